@@ -1,0 +1,129 @@
+//! `pbvs`: run the seed paper's experiments and any scenario.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context as _;
+use clap::{Parser, Subcommand};
+use pbvs_cli::{ControllerKind, EstimatorKind, Scenario, report};
+use pbvs_control::StopReason;
+
+/// Position-based visual servoing: simulate, estimate, control.
+#[derive(Parser, Debug)]
+#[command(name = "pbvs", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run one closed-loop episode and print the paper's table (default: experiment 1).
+    Run(RunArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    /// The paper's experiment: 1 (0.5 m → 1.2 m, rpy 15/−15/−30°) or 2 (the reverse).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=2), conflicts_with = "config")]
+    experiment: Option<u8>,
+    /// A TOML scenario (missing keys take experiment 1's values).
+    #[arg(long, value_name = "FILE.toml")]
+    config: Option<PathBuf>,
+    /// Pose estimator.
+    #[arg(long, value_enum)]
+    estimator: Option<EstimatorKind>,
+    /// Controller.
+    #[arg(long, value_enum)]
+    controller: Option<ControllerKind>,
+    /// Controller gain K (1/s).
+    #[arg(long)]
+    gain: Option<f64>,
+    /// Gaussian pixel noise, standard deviation (px).
+    #[arg(long)]
+    noise_px: Option<f64>,
+    /// RNG seed of the sensor noise.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Number of iterations.
+    #[arg(long)]
+    iterations: Option<usize>,
+    /// Write one CSV row per iteration to this file.
+    #[arg(long, value_name = "FILE.csv")]
+    csv: Option<PathBuf>,
+}
+
+/// A failure with its exit code: 2 for bad input (flags, files), 1 for a run that aborted.
+struct Failure(u8, anyhow::Error);
+
+fn scenario_of(args: &RunArgs) -> anyhow::Result<Scenario> {
+    let mut scenario = match &args.config {
+        Some(path) => {
+            let text =
+                std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            Scenario::from_toml(&text).with_context(|| format!("{}", path.display()))?
+        }
+        None => Scenario::experiment(args.experiment.unwrap_or(1)).context("unknown experiment")?,
+    };
+    if let Some(v) = args.estimator {
+        scenario.estimator.kind = v;
+    }
+    if let Some(v) = args.controller {
+        scenario.controller.kind = v;
+    }
+    if let Some(v) = args.gain {
+        scenario.controller.gain = v;
+    }
+    if let Some(v) = args.noise_px {
+        scenario.sensor.noise_px = v;
+    }
+    if let Some(v) = args.seed {
+        scenario.sensor.seed = v;
+    }
+    if let Some(v) = args.iterations {
+        scenario.iterations = v;
+    }
+    scenario.validate().context("invalid scenario")?;
+    Ok(scenario)
+}
+
+fn run(args: &RunArgs) -> Result<(), Failure> {
+    let scenario = scenario_of(args).map_err(|e| Failure(2, e))?;
+    // Open the CSV before running, so a bad path fails fast and loses no work.
+    let mut csv = match &args.csv {
+        Some(path) => Some((
+            path,
+            std::fs::File::create(path)
+                .with_context(|| format!("creating {}", path.display()))
+                .map_err(|e| Failure(2, e))?,
+        )),
+        None => None,
+    };
+    let episode = scenario.build().run(scenario.stop_rule());
+    print!("{}", report::table(&scenario, &episode));
+    if let Some((path, file)) = &mut csv {
+        let mut w = std::io::BufWriter::new(file);
+        report::write_csv(&episode, &mut w)
+            .and_then(|()| std::io::Write::flush(&mut w))
+            .with_context(|| format!("writing {}", path.display()))
+            .map_err(|e| Failure(2, e))?;
+    }
+    match episode.stop {
+        StopReason::Aborted(e) => Err(Failure(1, anyhow::Error::new(e).context("the run aborted"))),
+        _ => Ok(()),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse(); // clap prints usage errors and exits with code 2
+    let result = match &cli.command {
+        Command::Run(args) => run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure(code, error)) => {
+            eprintln!("pbvs: error: {error:#}");
+            ExitCode::from(code)
+        }
+    }
+}

@@ -1,0 +1,151 @@
+//! The paper's table and the per-iteration CSV.
+
+use std::fmt::Write as _;
+use std::io::{self, Write};
+
+use pbvs_control::{Episode, EpisodeSummary, StopReason};
+use pbvs_core::nalgebra::Vector3;
+
+use crate::{PaperRow, Scenario};
+
+fn value_name(v: impl clap::ValueEnum) -> String {
+    v.to_possible_value().map_or_else(String::new, |p| p.get_name().to_owned())
+}
+
+fn triple(v: &Vector3<f64>) -> String {
+    format!("({:.3}, {:.3}, {:.3})", v.x, v.y, v.z)
+}
+
+fn iterations(n: Option<usize>, dt_secs: f64) -> String {
+    n.map_or_else(|| "not reached".to_owned(), |k| format!("{k} ({:.2} s)", k as f64 * dt_secs))
+}
+
+fn situation(s: &crate::SituationConfig) -> String {
+    let fmt = |v: f64| {
+        let r = format!("{v:.3}");
+        let r = r.trim_end_matches('0').trim_end_matches('.');
+        if r == "-0" { "0".to_owned() } else { r.to_owned() }
+    };
+    format!(
+        "({}, {}, {} m, {}, {}, {}°)",
+        fmt(s.x_m),
+        fmt(s.y_m),
+        fmt(s.z_m),
+        fmt(s.roll_deg),
+        fmt(s.pitch_deg),
+        fmt(s.yaw_deg)
+    )
+}
+
+/// The table `pbvs run` prints: the scenario, then the paper's figures of merit beside the
+/// paper's values when the scenario is one of its experiments.
+#[must_use]
+pub fn table(scenario: &Scenario, episode: &Episode) -> String {
+    let s = EpisodeSummary::of(episode);
+    let paper: Option<PaperRow> = scenario.paper_row();
+    let c = &scenario.controller;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "pbvs run · {}: c_from_o {} → cd_from_o {}",
+        scenario.name,
+        situation(&scenario.initial),
+        situation(&scenario.desired)
+    );
+    let _ = writeln!(
+        out,
+        "estimator {} · controller {} (gain {}) · T = {} ms · noise {} px (seed {}) · {} iterations",
+        value_name(scenario.estimator.kind),
+        value_name(c.kind),
+        c.gain,
+        scenario.dt_secs * 1e3,
+        scenario.sensor.noise_px,
+        scenario.sensor.seed,
+        s.iterations
+    );
+    let _ = writeln!(out);
+    let row = |out: &mut String, label: &str, value: String, reference: &str| {
+        let line = format!("{label:<34}{value:<34}{reference}");
+        let _ = writeln!(out, "{}", line.trim_end());
+    };
+    row(&mut out, "", "this run".into(), if paper.is_some() { "paper" } else { "" });
+    let measured_x = s.x0_measured.map_or_else(|| "no estimate".into(), |x| triple(&x));
+    let measured_y = s.y0_measured.map_or_else(|| "no estimate".into(), |y| triple(&y));
+    let px = paper.map(|p| triple(&Vector3::from(p.x0))).unwrap_or_default();
+    let py = paper.map(|p| triple(&Vector3::from(p.y0))).unwrap_or_default();
+    row(&mut out, "x(0) measured [m]", measured_x, &px);
+    row(&mut out, "y(0) measured", measured_y, &py);
+    row(&mut out, "x(0) true [m]", triple(&s.x0_true), "");
+    row(&mut out, "y(0) true", triple(&s.y0_true), "");
+    row(&mut out, "iterations to 10 %", iterations(s.iterations_to_10_percent, episode.dt_secs), "");
+    row(
+        &mut out,
+        "iterations to 1 %",
+        iterations(s.iterations_to_1_percent, episode.dt_secs),
+        if paper.is_some() { "convergence at around 100" } else { "" },
+    );
+    row(&mut out, "iterations to 1 mm", iterations(s.iterations_to_1_mm, episode.dt_secs), "");
+    row(
+        &mut out,
+        "final error",
+        format!("{:.3e} m, {:.3e}°", s.final_translation_error_m, s.final_rotation_error_rad.to_degrees()),
+        "",
+    );
+    row(
+        &mut out,
+        "max deviation from straight line",
+        format!("{:.2} mm", s.max_path_deviation_m * 1e3),
+        if paper.is_some() { "approximates a straight line" } else { "" },
+    );
+    row(&mut out, "estimator failures", s.estimator_failures.to_string(), "");
+    let stop = match &episode.stop {
+        StopReason::MaxIterations => "iteration cap".to_owned(),
+        StopReason::Converged => "converged (stop rule)".to_owned(),
+        StopReason::Aborted(e) => format!("aborted: {e}"),
+    };
+    row(&mut out, "stopped by", stop, "");
+    out
+}
+
+/// Writes one CSV row per iteration: time, true and estimated X, the twist and the estimator's
+/// diagnostics. Units: m, m/s, rad/s; `y` is dimensionless.
+///
+/// # Errors
+/// Any I/O error of `w`.
+pub fn write_csv(episode: &Episode, w: &mut impl Write) -> io::Result<()> {
+    writeln!(
+        w,
+        "k,t_secs,x_true_m_0,x_true_m_1,x_true_m_2,y_true_0,y_true_1,y_true_2,\
+         x_est_m_0,x_est_m_1,x_est_m_2,y_est_0,y_est_1,y_est_2,\
+         v_m_per_s_0,v_m_per_s_1,v_m_per_s_2,w_rad_per_s_0,w_rad_per_s_1,w_rad_per_s_2,\
+         visible_points,reprojection_rms_px,estimator_iterations,predicted,saturation_scale,estimator_error"
+    )?;
+    for s in &episode.steps {
+        let t = &s.true_state;
+        write!(w, "{},{:.6}", s.k, s.stamp.as_secs())?;
+        for v in t.x.iter().chain(t.y.iter()) {
+            write!(w, ",{v:.12e}")?;
+        }
+        match &s.estimated_state {
+            Some(e) => {
+                for v in e.x.iter().chain(e.y.iter()) {
+                    write!(w, ",{v:.12e}")?;
+                }
+            }
+            None => write!(w, ",,,,,,")?,
+        }
+        for v in s.twist.linear.iter().chain(s.twist.angular.iter()) {
+            write!(w, ",{v:.12e}")?;
+        }
+        let (rms, iters) = s.estimate.as_ref().map_or((String::new(), String::new()), |e| {
+            (format!("{:.6e}", e.reprojection_rms_px), e.iterations.to_string())
+        });
+        let scale = s.control.map_or(String::new(), |c| format!("{}", c.saturation_scale));
+        let error = s
+            .estimator_error
+            .as_ref()
+            .map_or(String::new(), |e| format!("\"{}\"", e.to_string().replace('"', "'")));
+        writeln!(w, ",{},{rms},{iters},{},{scale},{error}", s.visible_points, s.predicted)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,228 @@
+//! The common loop: plant → sensor → estimator → filter → controller → plant.
+//!
+//! Each iteration `k` (period `T`):
+//!
+//! ```text
+//! observation_k = plant.observe()                  (image at t_k = k·T)
+//! estimate_k    = filter.update(estimator.estimate(observation_k))
+//! U_k           = controller.command(estimate_k, T)
+//! plant.step(U_k, T)                               (held for T, exact SE(3) integration)
+//! ```
+//!
+//! **When the estimator fails** on a frame, the loop asks the filter for a prediction
+//! ([`PoseFilter::predict`]); if there is none (the passthrough filter has none) the robot is sent
+//! the zero twist for that period. The failure is recorded in the step. After
+//! `max_consecutive_failures` failed frames in a row the episode stops with
+//! [`LoopError::TooManyFailures`]. A `NotConverged` estimate counts as a failure: the loop never
+//! acts on a pose the estimator itself did not accept. Plant, filter and controller errors stop the
+//! episode at once. Nothing recorded is lost: the [`Episode`] keeps every step up to the stop.
+
+use pbvs_core::{
+    ControlOutput, Controller, EstimateError, PbvsState, Plant, PoseEstimate, PoseEstimator, PoseFilter,
+    Timestamp, Twist,
+};
+
+use crate::LoopError;
+
+/// When an episode ends.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StopRule {
+    /// Iteration cap.
+    pub max_iterations: usize,
+    /// Stop once the estimated `‖x‖` is below this (m) — and the rotation test holds, if set.
+    pub translation_tol_m: Option<f64>,
+    /// Stop once the estimated θ is below this (rad) — and the translation test holds, if set.
+    pub rotation_tol_rad: Option<f64>,
+}
+
+impl StopRule {
+    /// Run exactly `max_iterations` iterations.
+    #[must_use]
+    pub fn iterations(max_iterations: usize) -> Self {
+        Self { max_iterations, translation_tol_m: None, rotation_tol_rad: None }
+    }
+
+    /// Also stop when the estimated error is within both tolerances (a `None` test is skipped;
+    /// with both `None` the rule never converges early).
+    #[must_use]
+    pub fn until_converged(mut self, translation_tol_m: Option<f64>, rotation_tol_rad: Option<f64>) -> Self {
+        self.translation_tol_m = translation_tol_m;
+        self.rotation_tol_rad = rotation_tol_rad;
+        self
+    }
+
+    fn converged(&self, control: &ControlOutput) -> bool {
+        if self.translation_tol_m.is_none() && self.rotation_tol_rad.is_none() {
+            return false;
+        }
+        self.translation_tol_m.is_none_or(|tol| control.translation_error_m < tol)
+            && self.rotation_tol_rad.is_none_or(|tol| control.rotation_error_rad < tol)
+    }
+}
+
+/// Why an episode ended.
+#[derive(Clone, Debug)]
+pub enum StopReason {
+    /// The iteration cap was reached.
+    MaxIterations,
+    /// The stop rule's tolerances were met at the recorded iteration.
+    Converged,
+    /// An error stopped the loop.
+    Aborted(LoopError),
+}
+
+/// What happened in one iteration.
+#[derive(Clone, Debug)]
+pub struct StepRecord {
+    /// Iteration index.
+    pub k: usize,
+    /// Time of the image.
+    pub stamp: Timestamp,
+    /// True state `X` before the command (from the plant's ground truth).
+    pub true_state: PbvsState,
+    /// Number of LEDs in the image.
+    pub visible_points: usize,
+    /// The (filtered) pose the controller acted on, if any.
+    pub estimate: Option<PoseEstimate>,
+    /// `X` of that estimate.
+    pub estimated_state: Option<PbvsState>,
+    /// Whether the estimate is a filter prediction standing in for a failed frame.
+    pub predicted: bool,
+    /// The estimator's error on this frame, if it failed.
+    pub estimator_error: Option<EstimateError>,
+    /// The controller's output (None when the robot was stopped for lack of a pose).
+    pub control: Option<ControlOutput>,
+    /// The twist sent to the plant.
+    pub twist: Twist,
+}
+
+/// A whole run: every step, the state after the last one, and why it stopped.
+#[derive(Clone, Debug)]
+pub struct Episode {
+    /// One record per iteration.
+    pub steps: Vec<StepRecord>,
+    /// True state after the last executed command.
+    pub final_true_state: PbvsState,
+    /// Why the run ended.
+    pub stop: StopReason,
+    /// Sampling period (s).
+    pub dt_secs: f64,
+}
+
+impl Episode {
+    /// The true states `X_0 … X_N` (the last is [`Episode::final_true_state`]).
+    pub fn true_states(&self) -> impl Iterator<Item = &PbvsState> {
+        self.steps.iter().map(|s| &s.true_state).chain(std::iter::once(&self.final_true_state))
+    }
+}
+
+/// The servo loop over any plant, estimator, filter and controller (also `Box<dyn …>`).
+#[derive(Debug)]
+pub struct ServoLoop<P, E, F, C> {
+    /// The robot and camera.
+    pub plant: P,
+    /// The pose estimator.
+    pub estimator: E,
+    /// The pose filter.
+    pub filter: F,
+    /// The controller.
+    pub controller: C,
+    dt_secs: f64,
+    max_consecutive_failures: usize,
+}
+
+impl<P: Plant, E: PoseEstimator, F: PoseFilter, C: Controller> ServoLoop<P, E, F, C> {
+    /// Wires the four parts with the paper's 80 ms period.
+    #[must_use]
+    pub fn new(plant: P, estimator: E, filter: F, controller: C) -> Self {
+        Self { plant, estimator, filter, controller, dt_secs: 0.08, max_consecutive_failures: 10 }
+    }
+
+    /// Sampling period (s). Default: 0.08, the paper's (twice the 40 ms image time).
+    #[must_use]
+    pub fn dt_secs(mut self, dt_secs: f64) -> Self {
+        self.dt_secs = dt_secs;
+        self
+    }
+
+    /// Failed frames in a row before the episode is aborted. Default: 10 (0.8 s at 80 ms).
+    #[must_use]
+    pub fn max_consecutive_failures(mut self, n: usize) -> Self {
+        self.max_consecutive_failures = n.max(1);
+        self
+    }
+
+    fn true_state(&self) -> PbvsState {
+        PbvsState::from_poses(self.controller.cd_from_o(), &self.plant.ground_truth().c_from_o())
+    }
+
+    /// Runs one iteration and returns its record.
+    ///
+    /// # Errors
+    /// Any [`LoopError`] except `TooManyFailures` (counted by [`ServoLoop::run`]).
+    pub fn step(&mut self, k: usize) -> Result<StepRecord, LoopError> {
+        let true_state = self.true_state();
+        let observation = self.plant.observe()?;
+        let (estimate, predicted, estimator_error) = match self.estimator.estimate(&observation) {
+            Ok(raw) => (Some(self.filter.update(&raw)?), false, None),
+            Err(error) => {
+                let prediction = self.filter.predict(observation.stamp);
+                let predicted = prediction.is_some();
+                (prediction, predicted, Some(error))
+            }
+        };
+        let cd_from_o = *self.controller.cd_from_o();
+        let (control, twist) = match &estimate {
+            Some(e) => {
+                let out = self.controller.command(e, self.dt_secs)?;
+                (Some(out), out.twist)
+            }
+            None => (None, Twist::zero()),
+        };
+        self.plant.step(&twist, self.dt_secs)?;
+        Ok(StepRecord {
+            k,
+            stamp: observation.stamp,
+            true_state,
+            visible_points: observation.points.len(),
+            estimated_state: estimate.as_ref().map(|e| PbvsState::from_poses(&cd_from_o, &e.c_from_o)),
+            estimate,
+            predicted,
+            estimator_error,
+            control,
+            twist,
+        })
+    }
+
+    /// Runs until the stop rule, or an error; never panics, and keeps every step.
+    pub fn run(&mut self, rule: StopRule) -> Episode {
+        let mut steps = Vec::with_capacity(rule.max_iterations);
+        let mut failures = 0;
+        let mut stop = StopReason::MaxIterations;
+        for k in 0..rule.max_iterations {
+            match self.step(k) {
+                Ok(record) => {
+                    failures = if record.estimator_error.is_some() { failures + 1 } else { 0 };
+                    let converged = record.control.as_ref().is_some_and(|c| rule.converged(c));
+                    let last_error = record.estimator_error.clone();
+                    steps.push(record);
+                    if failures >= self.max_consecutive_failures {
+                        let last = last_error.unwrap_or(EstimateError::NoGroundTruth);
+                        stop =
+                            StopReason::Aborted(LoopError::TooManyFailures { consecutive: failures, last });
+                        break;
+                    }
+                    if converged {
+                        stop = StopReason::Converged;
+                        break;
+                    }
+                }
+                Err(error) => {
+                    stop = StopReason::Aborted(error);
+                    break;
+                }
+            }
+        }
+        Episode { steps, final_true_state: self.true_state(), stop, dt_secs: self.dt_secs }
+    }
+}

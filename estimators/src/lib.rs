@@ -1,0 +1,32 @@
+//! # pbvs_estimators — pose estimators and pose filters
+//!
+//! * [`Posit`]: DeMenthon & Davis' POSIT for non-coplanar points, iterated to convergence.
+//! * [`TruthEstimator`]: returns the ground truth an observation carries (ideal-sensor runs).
+//! * [`Passthrough`]: the identity [`PoseFilter`](pbvs_core::PoseFilter).
+//!
+//! Frames: `c` camera, `o` object (the LED target). Estimates are ᶜTₒ (`c_from_o`).
+//!
+//! ```
+//! use pbvs_core::{LedPoint, LedTarget, Observation, PinholeIntrinsics, PoseEstimator, Situation};
+//! use pbvs_estimators::Posit;
+//!
+//! let intrinsics = PinholeIntrinsics::default();
+//! let target = LedTarget::tetrahedron(0.10);
+//! let c_from_o = Situation::new(0.05, -0.02, 0.8, 10.0, -20.0, 30.0).to_pose();
+//! let points = target.points_in_object().iter().enumerate().map(|(id, p)| LedPoint {
+//!     id: id as u32,
+//!     uv: intrinsics.project(&(c_from_o * p)).unwrap(),
+//! });
+//! let observation = Observation { points: points.collect(), ..Default::default() };
+//! let estimate = Posit::new(intrinsics, target).estimate(&observation)?;
+//! assert!((estimate.c_from_o.translation.vector - c_from_o.translation.vector).norm() < 1e-9);
+//! # Ok::<(), pbvs_core::EstimateError>(())
+//! ```
+
+mod filter;
+mod posit;
+mod truth;
+
+pub use filter::Passthrough;
+pub use posit::Posit;
+pub use truth::TruthEstimator;

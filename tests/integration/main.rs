@@ -1,0 +1,6 @@
+//! Cross-crate integration tests: one binary (nalgebra's `tests/lib.rs` style).
+
+mod closed_loop;
+mod controllers;
+mod estimators;
+mod plant;
