@@ -23,6 +23,7 @@ enum Command {
 }
 
 #[derive(clap::Args, Debug)]
+#[command(allow_negative_numbers = true)]
 struct RunArgs {
     /// The paper's experiment: 1 (0.5 m → 1.2 m, rpy 15/−15/−30°) or 2 (the reverse).
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=2), conflicts_with = "config")]

@@ -4,3 +4,4 @@ mod closed_loop;
 mod controllers;
 mod estimators;
 mod plant;
+mod support;

@@ -1,0 +1,132 @@
+//! Process-level tests of the `pbvs` binary: output, exit codes, files written.
+
+use std::process::{Command, Output};
+
+fn pbvs(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pbvs")).args(args).output().expect("spawn pbvs")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn temp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("pbvs-cli-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn default_run_prints_the_papers_table() {
+    let o = pbvs(&["run"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.contains("experiment 1"), "{out}");
+    assert!(out.contains("estimator posit · controller nonlinear (gain 0.5) · T = 80 ms"), "{out}");
+    let line = |label: &str| {
+        out.lines().find(|l| l.starts_with(label)).unwrap_or_else(|| panic!("{label}: {out}")).to_owned()
+    };
+    assert!(line("x(0) measured").contains("(0.173, 0.050, 0.733)"));
+    assert!(line("x(0) measured").contains("(0.173, 0.049, 0.733)"), "the paper's column");
+    assert!(line("y(0) measured").contains("(-0.175, 0.302, 0.454)"));
+    assert!(line("iterations to 1 %").contains("113 (9.04 s)"));
+    assert!(line("stopped by").contains("iteration cap"));
+}
+
+#[test]
+fn flags_change_the_run() {
+    let o = pbvs(&[
+        "run",
+        "--experiment",
+        "2",
+        "--estimator",
+        "truth",
+        "--controller",
+        "theta-u",
+        "--iterations",
+        "50",
+        "--gain",
+        "1.0",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(
+        out.contains("experiment 2") && out.contains("estimator truth · controller theta-u (gain 1)"),
+        "{out}"
+    );
+    assert!(out.contains("50 iterations"), "{out}");
+    let noisy = stdout(&pbvs(&["run", "--noise-px", "0.5", "--seed", "3", "--iterations", "20"]));
+    assert!(noisy.contains("noise 0.5 px (seed 3)"), "{noisy}");
+}
+
+#[test]
+fn csv_has_one_row_per_iteration() {
+    let path = temp("run.csv");
+    let o = pbvs(&["run", "--iterations", "25", "--csv", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&path).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 26);
+    let columns = lines[0].split(',').count();
+    assert!(lines.iter().all(|l| l.split(',').count() == columns));
+    assert!(lines[1].starts_with("0,0.000000,1.729579"), "{}", lines[1]);
+}
+
+fn assert_usage_error(o: &Output, needle: &str) {
+    assert_eq!(o.status.code(), Some(2), "stdout {} stderr {}", stdout(o), stderr(o));
+    let err = stderr(o);
+    assert!(err.contains(needle), "expected {needle:?} in {err}");
+}
+
+#[test]
+fn bad_flags_exit_with_code_2() {
+    assert_usage_error(&pbvs(&["run", "--experiment", "3"]), "3");
+    assert_usage_error(&pbvs(&["run", "--estimator", "magic"]), "magic");
+    assert_usage_error(&pbvs(&["run", "--frobnicate"]), "frobnicate");
+    assert_usage_error(&pbvs(&["run", "--gain", "-1"]), "controller.gain");
+    assert_usage_error(&pbvs(&["run", "--noise-px", "nan"]), "sensor.noise_px");
+    assert_usage_error(&pbvs(&["run", "--iterations", "0"]), "iterations");
+}
+
+#[test]
+fn bad_files_exit_with_code_2_and_one_line() {
+    let missing = pbvs(&["run", "--config", "/nonexistent/scenario.toml"]);
+    assert_usage_error(&missing, "reading /nonexistent/scenario.toml");
+    assert_eq!(stderr(&missing).trim_end().lines().count(), 1);
+    let path = temp("bad.toml");
+    std::fs::write(&path, "iterations = 10\n[controller]\ngian = 0.4\n").unwrap();
+    let o = pbvs(&["run", "--config", path.to_str().unwrap()]);
+    assert_usage_error(&o, "controller.gian");
+    assert_eq!(stderr(&o).trim_end().lines().count(), 1, "{}", stderr(&o));
+    let o = pbvs(&["run", "--csv", "/nonexistent/dir/out.csv"]);
+    assert_usage_error(&o, "creating /nonexistent/dir/out.csv");
+}
+
+#[test]
+fn a_config_file_drives_the_run() {
+    let path = temp("ok.toml");
+    std::fs::write(
+        &path,
+        "name = \"near-to-near\"\niterations = 30\n[initial]\nz_m = 0.6\n[desired]\nz_m = 0.7\nyaw_deg = 10.0\n[controller]\nkind = \"pd\"\n",
+    )
+    .unwrap();
+    let o = pbvs(&["run", "--config", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.contains("near-to-near") && out.contains("controller pd"), "{out}");
+    assert!(!out.contains("paper"), "no paper column for a custom scenario: {out}");
+}
+
+#[test]
+fn an_aborted_run_prints_its_table_and_exits_1() {
+    let path = temp("lost.toml");
+    std::fs::write(&path, "[desired]\nx_m = 0.8\nz_m = 1.2\n").unwrap();
+    let o = pbvs(&["run", "--config", path.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stdout(&o).contains("aborted"), "{}", stdout(&o));
+    assert!(stderr(&o).contains("consecutive frames without a pose"), "{}", stderr(&o));
+}
