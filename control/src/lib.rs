@@ -49,7 +49,7 @@ pub(crate) fn checked_state(
 ) -> Result<PbvsState, ControlError> {
     let p = &estimate.c_from_o;
     let finite = p.translation.vector.iter().chain(p.rotation.coords.iter()).all(|v| v.is_finite());
-    if !finite || !(dt_secs.is_finite() && dt_secs > 0.0) {
+    if !(finite && dt_secs.is_finite() && dt_secs > 0.0) {
         return Err(ControlError::InvalidInput);
     }
     Ok(PbvsState::from_poses(cd_from_o, p))

@@ -27,6 +27,15 @@ use pbvs_core::{
     PoseEstimator, collect_correspondences,
 };
 
+/// One pass's result: the rotation rows `i, j, k` of `c_from_o` and the scale `s = 1/Z₀`.
+#[derive(Clone, Copy)]
+struct Pass {
+    i: Vector3<f64>,
+    j: Vector3<f64>,
+    k: Vector3<f64>,
+    s: f64,
+}
+
 /// DeMenthon & Davis' POSIT for non-coplanar LED targets.
 #[derive(Clone, Debug)]
 pub struct Posit {
@@ -110,7 +119,7 @@ impl Posit {
             self.cache_ids.clear();
             self.cache_ids.extend(self.correspondences.iter().map(|c| c.id));
         }
-        if !(self.cache_condition <= self.max_condition) {
+        if self.cache_condition.is_nan() || self.cache_condition > self.max_condition {
             return Err(EstimateError::Degenerate {
                 reason: "model points are coplanar or collinear (POSIT needs a rank-3 object matrix)",
                 condition: self.cache_condition,
@@ -119,8 +128,8 @@ impl Posit {
         Ok(())
     }
 
-    /// One POSIT pass from the current `ε`: returns `(rotation rows i, j, k, scale s)`.
-    fn pass(&self) -> Option<(Vector3<f64>, Vector3<f64>, Vector3<f64>, f64)> {
+    /// One POSIT pass from the current `ε`.
+    fn pass(&self) -> Option<Pass> {
         let c0 = &self.correspondences[0];
         let xy0 = self.intrinsics.normalise(&c0.uv);
         let mut sum_x = Vector3::zeros();
@@ -142,10 +151,10 @@ impl Posit {
         let f = (i - j).try_normalize(1e-12)?;
         let i = (e + f) * std::f64::consts::FRAC_1_SQRT_2;
         let j = (e - f) * std::f64::consts::FRAC_1_SQRT_2;
-        Some((i, j, i.cross(&j), (s1 * s2).sqrt()))
+        Some(Pass { i, j, k: i.cross(&j), s: (s1 * s2).sqrt() })
     }
 
-    fn pose_from(&self, i: Vector3<f64>, j: Vector3<f64>, k: Vector3<f64>, s: f64) -> Pose {
+    fn pose_from(&self, Pass { i, j, k, s }: Pass) -> Pose {
         let c0 = &self.correspondences[0];
         let xy0 = self.intrinsics.normalise(&c0.uv);
         let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_rows(&[
@@ -195,22 +204,21 @@ impl PoseEstimator for Posit {
         let mut last = None;
         while iterations < self.max_iterations {
             iterations += 1;
-            let (i, j, k, s) = self.pass().ok_or_else(|| degenerate_image.clone())?;
+            let pass = self.pass().ok_or_else(|| degenerate_image.clone())?;
             let c0 = self.correspondences[0].point_in_object;
             let mut change: f64 = 0.0;
             for (c, eps) in self.correspondences[1..].iter().zip(&mut self.epsilons[1..]) {
-                let new = s * (c.point_in_object - c0).dot(&k);
+                let new = pass.s * (c.point_in_object - c0).dot(&pass.k);
                 change = change.max((new - *eps).abs());
                 *eps = new;
             }
-            last = Some((i, j, k, s));
+            last = Some(pass);
             if change < self.tolerance {
                 converged = true;
                 break;
             }
         }
-        let (i, j, k, s) = last.ok_or(degenerate_image)?;
-        let c_from_o = self.pose_from(i, j, k, s);
+        let c_from_o = self.pose_from(last.ok_or(degenerate_image)?);
         let rms = self.reprojection_rms(&c_from_o)?;
         let estimate = PoseEstimate {
             reprojection_rms_px: rms,
