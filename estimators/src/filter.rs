@@ -43,3 +43,25 @@ impl PoseFilter for Passthrough {
         "none"
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pbvs_core::Pose;
+
+    #[test]
+    fn passthrough_passes_rejects_and_predicts_nothing() {
+        let mut f = Passthrough::default();
+        assert!(f.predict(Timestamp(0)).is_none());
+        let m = PoseEstimate::from_pose(Timestamp(80), Pose::identity());
+        assert_eq!(f.update(&m).unwrap(), m);
+        assert!(f.predict(Timestamp(160)).is_none(), "no motion model, no prediction");
+        let older = PoseEstimate::from_pose(Timestamp(40), Pose::identity());
+        assert!(matches!(f.update(&older), Err(FilterError::OutOfOrder { .. })));
+        let mut nan = m.clone();
+        nan.c_from_o.translation.y = f64::NAN;
+        assert!(matches!(f.update(&nan), Err(FilterError::NonFinite)));
+        f.reset();
+        assert!(f.update(&older).is_ok(), "reset forgets the last stamp");
+    }
+}

@@ -2,6 +2,8 @@
 
 mod closed_loop;
 mod controllers;
+mod dependency_direction;
 mod estimators;
+mod loop_errors;
 mod plant;
 mod support;

@@ -1,0 +1,90 @@
+//! Errors from the plant and the filter stop the loop with a typed error, keeping every step.
+
+use pbvs_control::{LoopError, NonlinearPbvs, ServoLoop, StopReason, StopRule};
+use pbvs_core::{
+    FilterError, GroundTruth, LedTarget, Observation, PinholeIntrinsics, Plant, PlantError, PoseEstimate,
+    PoseFilter, Situation, Timestamp, Twist,
+};
+use pbvs_estimators::{Passthrough, TruthEstimator};
+use pbvs_plants::SimulatedEyeInHand;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn sim() -> SimulatedEyeInHand<ChaCha8Rng> {
+    SimulatedEyeInHand::new(
+        PinholeIntrinsics::default(),
+        LedTarget::default(),
+        Situation::new(0.0, 0.0, 0.5, 0.0, 0.0, 0.0).to_pose(),
+        ChaCha8Rng::seed_from_u64(0),
+    )
+}
+
+/// A plant whose robot faults after `ok_steps` commands.
+struct FaultyRobot {
+    inner: SimulatedEyeInHand<ChaCha8Rng>,
+    ok_steps: usize,
+}
+
+impl Plant for FaultyRobot {
+    fn step(&mut self, twist: &Twist, dt_secs: f64) -> Result<(), PlantError> {
+        if self.ok_steps == 0 {
+            return Err(PlantError::NonFiniteCommand);
+        }
+        self.ok_steps -= 1;
+        self.inner.step(twist, dt_secs)
+    }
+    fn observe(&mut self) -> Result<Observation, PlantError> {
+        self.inner.observe()
+    }
+    fn ground_truth(&self) -> GroundTruth {
+        self.inner.ground_truth()
+    }
+}
+
+/// A filter that rejects its third measurement.
+struct PickyFilter(usize);
+
+impl PoseFilter for PickyFilter {
+    fn update(&mut self, m: &PoseEstimate) -> Result<PoseEstimate, FilterError> {
+        self.0 += 1;
+        if self.0 == 3 { Err(FilterError::NonFinite) } else { Ok(m.clone()) }
+    }
+    fn predict(&mut self, _: Timestamp) -> Option<PoseEstimate> {
+        None
+    }
+    fn reset(&mut self) {}
+    fn name(&self) -> &str {
+        "picky"
+    }
+}
+
+fn law() -> NonlinearPbvs {
+    NonlinearPbvs::new(Situation::new(0.0, 0.0, 1.2, 15.0, -15.0, -30.0).to_pose())
+}
+
+#[test]
+fn a_plant_fault_aborts_with_its_error() {
+    let plant = FaultyRobot { inner: sim(), ok_steps: 5 };
+    let episode =
+        ServoLoop::new(plant, TruthEstimator, Passthrough::default(), law()).run(StopRule::iterations(50));
+    assert!(matches!(episode.stop, StopReason::Aborted(LoopError::Plant(PlantError::NonFiniteCommand))));
+    assert_eq!(episode.steps.len(), 5);
+}
+
+#[test]
+fn a_filter_rejection_aborts_with_its_error() {
+    let episode = ServoLoop::new(sim(), TruthEstimator, PickyFilter(0), law()).run(StopRule::iterations(50));
+    assert!(matches!(episode.stop, StopReason::Aborted(LoopError::Filter(FilterError::NonFinite))));
+    assert_eq!(episode.steps.len(), 2);
+}
+
+#[test]
+fn the_stop_rule_ends_a_converged_run_early() {
+    let rule = StopRule::iterations(1000).until_converged(Some(1e-3), Some(1e-3));
+    let episode = ServoLoop::new(sim(), TruthEstimator, Passthrough::default(), law()).run(rule);
+    assert!(matches!(episode.stop, StopReason::Converged));
+    let last = episode.steps.last().unwrap().control.unwrap();
+    assert!(last.translation_error_m < 1e-3 && last.rotation_error_rad < 1e-3);
+    let before = episode.steps[episode.steps.len() - 2].control.unwrap();
+    assert!(before.translation_error_m >= 1e-3 || before.rotation_error_rad >= 1e-3);
+}
