@@ -16,7 +16,7 @@ pub mod report;
 mod scenario;
 
 pub use scenario::{
-    CameraConfig, ControllerConfig, ControllerKind, EstimatorConfig, EstimatorKind, PaperRow, RobotConfig,
-    Scenario, ScenarioError, SensorConfig, ServoLoopDyn, SingularityConfig, SituationConfig, StopConfig,
-    TargetConfig, TwistHoldConfig,
+    CameraConfig, ControllerConfig, ControllerKind, EstimatorConfig, EstimatorKind, FilterConfig, FilterKind,
+    PaperRow, RobotConfig, Scenario, ScenarioError, SensorConfig, ServoLoopDyn, SingularityConfig,
+    SituationConfig, StopConfig, TargetConfig, TwistHoldConfig,
 };

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
-use pbvs_cli::{ControllerKind, EstimatorKind, Scenario, report};
+use pbvs_cli::{ControllerKind, EstimatorKind, FilterKind, Scenario, report};
 use pbvs_control::StopReason;
 
 /// Position-based visual servoing: simulate, estimate, control.
@@ -34,6 +34,9 @@ struct RunArgs {
     /// Pose estimator.
     #[arg(long, value_enum)]
     estimator: Option<EstimatorKind>,
+    /// Pose filter.
+    #[arg(long, value_enum)]
+    filter: Option<FilterKind>,
     /// Controller.
     #[arg(long, value_enum)]
     controller: Option<ControllerKind>,
@@ -68,6 +71,9 @@ fn scenario_of(args: &RunArgs) -> anyhow::Result<Scenario> {
     };
     if let Some(v) = args.estimator {
         scenario.estimator.kind = v;
+    }
+    if let Some(v) = args.filter {
+        scenario.filter.kind = v;
     }
     if let Some(v) = args.controller {
         scenario.controller.kind = v;

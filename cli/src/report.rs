@@ -54,8 +54,9 @@ pub fn table(scenario: &Scenario, episode: &Episode) -> String {
     );
     let _ = writeln!(
         out,
-        "estimator {} · controller {} (gain {}) · T = {} ms · noise {} px (seed {}) · {} iterations",
+        "estimator {} · filter {} · controller {} (gain {}) · T = {} ms · noise {} px (seed {}) · {} iterations",
         value_name(scenario.estimator.kind),
+        value_name(scenario.filter.kind),
         value_name(c.kind),
         c.gain,
         scenario.dt_secs * 1e3,

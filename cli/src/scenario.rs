@@ -4,7 +4,7 @@ use pbvs_control::{
     NonlinearPbvs, PdBaseline, ServoLoop, SingularityPolicy, StopRule, ThetaUPbvs, VelocityLimits,
 };
 use pbvs_core::{Controller, LedTarget, PinholeIntrinsics, Plant, PoseEstimator, PoseFilter, Situation};
-use pbvs_estimators::{Passthrough, Posit, TruthEstimator};
+use pbvs_estimators::{CvKalman, FeatureEkf, LmPnp, Passthrough, Posit, TruthEstimator};
 use pbvs_plants::{SimulatedEyeInHand, TwistHold};
 use rand_chacha::{ChaCha8Rng, rand_core::SeedableRng};
 use serde::Deserialize;
@@ -139,6 +139,10 @@ pub enum EstimatorKind {
     /// DeMenthon & Davis' POSIT.
     #[default]
     Posit,
+    /// Levenberg–Marquardt PnP (POSIT start).
+    Lm,
+    /// The 12-state feature EKF.
+    Ekf,
     /// The plant's ground truth (ideal 3D sensor).
     Truth,
 }
@@ -147,7 +151,7 @@ pub enum EstimatorKind {
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimatorConfig {
-    /// `posit` or `truth`. Default: `posit`.
+    /// `posit`, `lm`, `ekf` or `truth`. Default: `posit`.
     pub kind: EstimatorKind,
     /// POSIT iteration cap. Default: 100.
     pub max_iterations: u32,
@@ -159,6 +163,25 @@ impl Default for EstimatorConfig {
     fn default() -> Self {
         Self { kind: EstimatorKind::Posit, max_iterations: 100, tolerance: 1e-12 }
     }
+}
+
+/// Which pose filter a scenario uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum FilterKind {
+    /// No filter (passthrough).
+    #[default]
+    None,
+    /// Constant-velocity Kalman filter on SE(3).
+    CvKalman,
+}
+
+/// `[filter]`.
+#[derive(Clone, Copy, Debug, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FilterConfig {
+    /// `none` or `cv-kalman`. Default: `none`.
+    pub kind: FilterKind,
 }
 
 /// Which controller a scenario uses.
@@ -270,6 +293,8 @@ pub struct Scenario {
     pub sensor: SensorConfig,
     /// Estimator.
     pub estimator: EstimatorConfig,
+    /// Pose filter.
+    pub filter: FilterConfig,
     /// Controller.
     pub controller: ControllerConfig,
     /// Stop rule.
@@ -306,6 +331,7 @@ impl Scenario {
             target: TargetConfig::default(),
             sensor: SensorConfig::default(),
             estimator: EstimatorConfig::default(),
+            filter: FilterConfig::default(),
             controller: ControllerConfig::default(),
             stop: StopConfig::default(),
         })
@@ -437,7 +463,16 @@ impl Scenario {
                     .max_iterations(self.estimator.max_iterations)
                     .tolerance(self.estimator.tolerance),
             ),
+            EstimatorKind::Lm => Box::new(LmPnp::new(intrinsics, target)),
+            EstimatorKind::Ekf => {
+                let sigma = if self.sensor.noise_px > 0.0 { self.sensor.noise_px } else { 0.5 };
+                Box::new(FeatureEkf::new(intrinsics, target).pixel_std_px(sigma))
+            }
             EstimatorKind::Truth => Box::new(TruthEstimator),
+        };
+        let filter: Box<dyn PoseFilter> = match self.filter.kind {
+            FilterKind::None => Box::new(Passthrough::default()),
+            FilterKind::CvKalman => Box::new(CvKalman::new()),
         };
         let c = &self.controller;
         let cd_from_o = self.desired.situation().to_pose();
@@ -458,14 +493,9 @@ impl Scenario {
             ControllerKind::ThetaU => Box::new(ThetaUPbvs::new(cd_from_o).gain(c.gain).limits(limits)),
             ControllerKind::Pd => Box::new(PdBaseline::new(cd_from_o).kp(c.gain).kd(c.kd).limits(limits)),
         };
-        ServoLoop::new(
-            Box::new(plant) as Box<dyn Plant>,
-            estimator,
-            Box::new(Passthrough::default()) as Box<dyn PoseFilter>,
-            controller,
-        )
-        .dt_secs(self.dt_secs)
-        .max_consecutive_failures(self.stop.max_consecutive_failures)
+        ServoLoop::new(Box::new(plant) as Box<dyn Plant>, estimator, filter, controller)
+            .dt_secs(self.dt_secs)
+            .max_consecutive_failures(self.stop.max_consecutive_failures)
     }
 }
 

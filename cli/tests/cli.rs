@@ -26,7 +26,10 @@ fn default_run_prints_the_papers_table() {
     assert!(o.status.success(), "{}", stderr(&o));
     let out = stdout(&o);
     assert!(out.contains("experiment 1"), "{out}");
-    assert!(out.contains("estimator posit · controller nonlinear (gain 0.5) · T = 80 ms"), "{out}");
+    assert!(
+        out.contains("estimator posit · filter none · controller nonlinear (gain 0.5) · T = 80 ms"),
+        "{out}"
+    );
     let line = |label: &str| {
         out.lines().find(|l| l.starts_with(label)).unwrap_or_else(|| panic!("{label}: {out}")).to_owned()
     };
@@ -55,7 +58,8 @@ fn flags_change_the_run() {
     assert!(o.status.success(), "{}", stderr(&o));
     let out = stdout(&o);
     assert!(
-        out.contains("experiment 2") && out.contains("estimator truth · controller theta-u (gain 1)"),
+        out.contains("experiment 2")
+            && out.contains("estimator truth · filter none · controller theta-u (gain 1)"),
         "{out}"
     );
     assert!(out.contains("50 iterations"), "{out}");

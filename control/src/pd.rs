@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! e = (x, θu(R)),  (R, x) = cd_from_c                       [m, rad]
-//! ė  from the filter's rate when the estimate carries one:   ė ≈ (e(T·exp(hξ)) − e(T·exp(−hξ)))/2h
+//! ė  from the filter's rate when the estimate carries one:   ė ≈ (e(exp(hw)·T) − e(exp(−hw)·T))/2h
 //!    otherwise from the loop's history:                     ė ≈ (e_k − e_{k−1})/(t_k − t_{k−1})  (0 at the first step)
 //! v = −Rᵀ (K_p x + K_d ẋ)       [m/s,   camera frame]
 //! ω = −(K_p θu + K_d d(θu)/dt)  [rad/s, camera frame]
@@ -74,8 +74,8 @@ impl Controller for PdBaseline {
         let e_dot = match (estimate.c_from_o_rate, self.previous) {
             (Some(rate), _) => {
                 const H: f64 = 1e-4; // s; the error map is smooth, central difference error O(h²)
-                let ahead = self.error(&(estimate.c_from_o * rate.exp(H)));
-                let behind = self.error(&(estimate.c_from_o * rate.exp(-H)));
+                let ahead = self.error(&(rate.exp(H) * estimate.c_from_o));
+                let behind = self.error(&(rate.exp(-H) * estimate.c_from_o));
                 (ahead - behind) / (2.0 * H)
             }
             (None, Some((stamp, previous))) => {

@@ -6,6 +6,7 @@
 //! observation_k = plant.observe()                  (image at t_k = k·T)
 //! estimate_k    = filter.update(estimator.estimate(observation_k))
 //! U_k           = controller.command(estimate_k, T)
+//! estimator/filter.apply_camera_motion(U_k, T)     (the control input of tracking models)
 //! plant.step(U_k, T)                               (held for T, exact SE(3) integration)
 //! ```
 //!
@@ -179,6 +180,8 @@ impl<P: Plant, E: PoseEstimator, F: PoseFilter, C: Controller> ServoLoop<P, E, F
             }
             None => (None, Twist::zero()),
         };
+        self.estimator.apply_camera_motion(&twist, self.dt_secs);
+        self.filter.apply_camera_motion(&twist, self.dt_secs);
         self.plant.step(&twist, self.dt_secs)?;
         Ok(StepRecord {
             k,

@@ -60,6 +60,13 @@ pub enum EstimateError {
         /// The best estimate reached.
         best: Box<PoseEstimate>,
     },
+    /// A tracking estimator's uncertainty grew past its limit (too long without enough points);
+    /// it has reset and re-initialises on the next usable frame.
+    #[error("track lost: position uncertainty {position_std_m:.3} m")]
+    TrackLost {
+        /// `√tr Σ_t` when the track was dropped (m).
+        position_std_m: f64,
+    },
     /// The `truth` estimator was given an observation without ground truth.
     #[error(
         "the observation carries no ground truth (the truth estimator needs a simulator or a log with ground truth)"

@@ -8,9 +8,13 @@
 //! exp(ξ dt), ξ = (v, ω):  R = exp([ω dt]×)
 //!                        t = J(ω dt) · v dt,
 //!                        J(φ) = I + (1 − cos θ)/θ² [φ]× + (θ − sin θ)/θ³ [φ]×²,  θ = ‖φ‖
+//! log(T) = (J(φ)⁻¹ t, φ),  φ = θu(R),
+//!          J(φ)⁻¹ = I − ½[φ]× + (1/θ² − (1 + cos θ)/(2θ sin θ)) [φ]×²
+//! Ad(T)  = | R  [t]×R |        exp(Ad(T)·ξ) = T·exp(ξ)·T⁻¹      (6-vectors ordered [ρ; φ])
+//!          | 0    R   |
 //! ```
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6};
 
 /// A rigid transform, always bound to a name `a_from_b` (see the crate docs).
 pub type Pose = Isometry3<f64>;
@@ -44,6 +48,25 @@ pub fn theta_u(rotation: &UnitQuaternion<f64>) -> Vector3<f64> {
     }
     let angle = 2.0 * s.atan2(w);
     v * (angle / s)
+}
+
+/// The adjoint of a pose, `Ad(T) = [[R, [t]×R], [0, R]]`, acting on `[ρ; φ]` twists:
+/// `T · exp(ξ) = exp(Ad(T) ξ) · T`.
+#[must_use]
+pub fn adjoint(pose: &Pose) -> Matrix6<f64> {
+    let r = *pose.rotation.to_rotation_matrix().matrix();
+    let tr = skew(&pose.translation.vector) * r;
+    let mut ad = Matrix6::zeros();
+    ad.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    ad.fixed_view_mut::<3, 3>(0, 3).copy_from(&tr);
+    ad.fixed_view_mut::<3, 3>(3, 3).copy_from(&r);
+    ad
+}
+
+/// A 6-vector `[ρ; φ]` as a twist (linear ρ, angular φ).
+#[must_use]
+pub fn twist_from_vector(xi: &Vector6<f64>) -> Twist {
+    Twist::new(Vector3::new(xi[0], xi[1], xi[2]), Vector3::new(xi[3], xi[4], xi[5]))
 }
 
 /// Rotation from roll, pitch, yaw (radians): `R = Rz(yaw) · Ry(pitch) · Rx(roll)`.
@@ -149,6 +172,35 @@ impl Twist {
         Self::new(self.linear * s, self.angular * s)
     }
 
+    /// `[v; ω]` as a 6-vector.
+    #[must_use]
+    pub fn to_vector(&self) -> Vector6<f64> {
+        Vector6::new(
+            self.linear.x,
+            self.linear.y,
+            self.linear.z,
+            self.angular.x,
+            self.angular.y,
+            self.angular.z,
+        )
+    }
+
+    /// The SE(3) logarithm: the twist `ξ` with `ξ.exp(1.0) == pose` (rotation angle below π).
+    #[must_use]
+    pub fn log(pose: &Pose) -> Self {
+        let phi = theta_u(&pose.rotation);
+        let theta2 = phi.norm_squared();
+        let theta = theta2.sqrt();
+        let c = if theta < 1e-4 {
+            1.0 / 12.0 + theta2 / 720.0
+        } else {
+            1.0 / theta2 - (1.0 + theta.cos()) / (2.0 * theta * theta.sin())
+        };
+        let k = skew(&phi);
+        let v_inv = Matrix3::identity() - k * 0.5 + k * k * c;
+        Self::new(v_inv * pose.translation.vector, phi)
+    }
+
     /// The displacement `c_k_from_c_k+1` produced by holding this body twist for `dt_secs`:
     /// the SE(3) exponential `exp(ξ dt)` (exact, not a first-order step).
     ///
@@ -201,6 +253,25 @@ mod tests {
             let tu = theta_u(&q);
             assert!((tu - axis * angle).norm() < 1e-12, "angle {angle}: {tu}");
         }
+    }
+
+    #[test]
+    fn log_inverts_exp_and_adjoint_conjugates() {
+        for (v, w) in [
+            (Vector3::new(0.3, -0.1, 0.2), Vector3::new(0.4, 0.9, -0.7)),
+            (Vector3::new(1.0, 2.0, 3.0), Vector3::new(1e-7, 0.0, -2e-7)),
+            (Vector3::new(0.0, 0.0, 0.5), Vector3::new(0.0, 2.9, 0.0)),
+        ] {
+            let xi = Twist::new(v, w);
+            let back = Twist::log(&xi.exp(1.0));
+            assert!((back.linear - v).norm() < 1e-10 && (back.angular - w).norm() < 1e-12, "{back:?}");
+        }
+        let t = Twist::new(Vector3::new(0.1, 0.2, -0.3), Vector3::new(0.5, -0.2, 0.1)).exp(1.0);
+        let xi = Twist::new(Vector3::new(-0.2, 0.05, 0.1), Vector3::new(0.02, 0.3, -0.1));
+        let lhs = t * xi.exp(1.0);
+        let rhs = twist_from_vector(&(adjoint(&t) * xi.to_vector())).exp(1.0) * t;
+        assert!((lhs.translation.vector - rhs.translation.vector).norm() < 1e-12);
+        assert!(lhs.rotation.angle_to(&rhs.rotation) < 1e-12);
     }
 
     #[test]

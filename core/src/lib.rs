@@ -41,7 +41,9 @@ mod traits;
 
 pub use camera::PinholeIntrinsics;
 pub use error::{ControlError, EstimateError, FilterError, PlantError};
-pub use geometry::{Pose, Situation, Twist, rotation_from_rpy, skew, theta_u, vee};
+pub use geometry::{
+    Pose, Situation, Twist, adjoint, rotation_from_rpy, skew, theta_u, twist_from_vector, vee,
+};
 pub use observation::{Correspondence, LedPoint, Observation, Timestamp, collect_correspondences};
 pub use state::PbvsState;
 pub use target::LedTarget;

@@ -16,9 +16,14 @@ pub struct PoseEstimate {
     pub c_from_o: Pose,
     /// Covariance of a left perturbation `δ = [ρ; φ]` (camera frame, m and rad), when known.
     pub covariance: Option<Matrix6<f64>>,
-    /// Rate of the relative pose as an object-frame twist `ξ`, `c_from_o(t + h) ≈ c_from_o(t) · exp(h ξ)`,
-    /// when the source estimates it (a filter); `None` for per-frame estimators.
+    /// Rate of the relative pose as a camera-frame (left) twist `w`,
+    /// `c_from_o(t + h) ≈ exp(h w) · c_from_o(t)`, when the source estimates it (a filter, the EKF);
+    /// `None` for per-frame estimators. A static target seen from a camera moving with twist `U`
+    /// has `w = −U`.
     pub c_from_o_rate: Option<Twist>,
+    /// Condition number of the estimate's (scaled) information matrix, when the method has one:
+    /// large values mean some pose direction is poorly determined by the pixels.
+    pub condition_number: Option<f64>,
     /// Root-mean-square reprojection error over the points used (px); 0 when not applicable.
     pub reprojection_rms_px: f64,
     /// Iterations the method ran.
@@ -34,6 +39,7 @@ impl PoseEstimate {
             c_from_o,
             covariance: None,
             c_from_o_rate: None,
+            condition_number: None,
             reprojection_rms_px: 0.0,
             iterations: 0,
         }
@@ -49,6 +55,9 @@ pub trait PoseEstimator {
     fn estimate(&mut self, observation: &Observation) -> Result<PoseEstimate, EstimateError>;
     /// Smallest number of LED points the method accepts.
     fn min_points(&self) -> usize;
+    /// Tells a tracking estimator that the camera will move with `camera_twist` (camera frame)
+    /// for the next `dt_secs`: the control input of a motion model. Per-frame methods ignore it.
+    fn apply_camera_motion(&mut self, _camera_twist: &Twist, _dt_secs: f64) {}
     /// Forgets any state carried between frames.
     fn reset(&mut self) {}
     /// Short name for tables and logs (`posit`, `truth`, …).
@@ -62,8 +71,12 @@ pub trait PoseFilter {
     /// # Errors
     /// A [`FilterError`] when the measurement is unusable (non-finite, out of order).
     fn update(&mut self, measured: &PoseEstimate) -> Result<PoseEstimate, FilterError>;
-    /// The prediction at `stamp` without a measurement (a dropped frame); `None` before the first update.
+    /// The prediction at `stamp` without a measurement (a dropped frame); `None` before the first
+    /// update, or for a filter without a motion model.
     fn predict(&mut self, stamp: Timestamp) -> Option<PoseEstimate>;
+    /// Tells the filter the camera will move with `camera_twist` for the next `dt_secs` (the
+    /// control input of its motion model). Default: ignored.
+    fn apply_camera_motion(&mut self, _camera_twist: &Twist, _dt_secs: f64) {}
     /// Forgets the state.
     fn reset(&mut self);
     /// Short name (`none`, `cv-kalman`, …).
@@ -154,12 +167,14 @@ macro_rules! forward_box {
 forward_box!(PoseEstimator {
     fn estimate(&mut self, o: &Observation) -> Result<PoseEstimate, EstimateError> { (**self).estimate(o) }
     fn min_points(&self) -> usize { (**self).min_points() }
+    fn apply_camera_motion(&mut self, t: &Twist, dt: f64) { (**self).apply_camera_motion(t, dt) }
     fn reset(&mut self) { (**self).reset() }
     fn name(&self) -> &str { (**self).name() }
 });
 forward_box!(PoseFilter {
     fn update(&mut self, m: &PoseEstimate) -> Result<PoseEstimate, FilterError> { (**self).update(m) }
     fn predict(&mut self, s: Timestamp) -> Option<PoseEstimate> { (**self).predict(s) }
+    fn apply_camera_motion(&mut self, t: &Twist, dt: f64) { (**self).apply_camera_motion(t, dt) }
     fn reset(&mut self) { (**self).reset() }
     fn name(&self) -> &str { (**self).name() }
 });

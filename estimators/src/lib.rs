@@ -1,8 +1,11 @@
 //! # pbvs_estimators — pose estimators and pose filters
 //!
 //! * [`Posit`]: DeMenthon & Davis' POSIT for non-coplanar points, iterated to convergence.
+//! * [`LmPnp`]: Levenberg–Marquardt PnP on SE(3), from 4 points, POSIT or warm start.
+//! * [`FeatureEkf`]: a Wilson-style 12-state EKF over the LEDs' pixels, error-state on SE(3).
 //! * [`TruthEstimator`]: returns the ground truth an observation carries (ideal-sensor runs).
 //! * [`Passthrough`]: the identity [`PoseFilter`](pbvs_core::PoseFilter).
+//! * [`CvKalman`]: a constant-velocity Kalman filter on SE(3) over pose estimates.
 //!
 //! Frames: `c` camera, `o` object (the LED target). Estimates are ᶜTₒ (`c_from_o`).
 //!
@@ -23,10 +26,17 @@
 //! # Ok::<(), pbvs_core::EstimateError>(())
 //! ```
 
+mod ekf;
 mod filter;
+mod lm_pnp;
 mod posit;
+mod projection;
+mod se3_cv;
 mod truth;
 
-pub use filter::Passthrough;
+pub use ekf::{EkfUpdate, FeatureEkf};
+pub use filter::{CvKalman, Passthrough};
+pub use lm_pnp::{LmInit, LmPnp};
 pub use posit::Posit;
+pub use se3_cv::ProcessNoise;
 pub use truth::TruthEstimator;

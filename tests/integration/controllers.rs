@@ -195,9 +195,9 @@ fn theta_u_and_nonlinear_share_translation_and_axis() {
 fn pd_derivative_from_history_and_from_a_rate() {
     let cd_from_o = Situation::new(0.0, 0.0, 1.0, 0.0, 0.0, 0.0).to_pose();
     let c0 = Situation::new(0.0, 0.0, 0.6, 0.0, 0.0, 0.0).to_pose();
-    // the object approaches along the optical axis at 0.1 m/s (object-frame twist −0.1 z)
+    // the object approaches along the optical axis at 0.1 m/s (camera-frame twist −0.1 z)
     let rate = Twist::new(Vector3::new(0.0, 0.0, -0.1), Vector3::zeros());
-    let c1 = c0 * rate.exp(0.08);
+    let c1 = rate.exp(0.08) * c0;
     let p = |kd: f64| PdBaseline::new(cd_from_o).kp(0.5).kd(kd);
     // history: the second command's D term is kd·Δe/Δt
     let mut pd = p(1.0);

@@ -1,0 +1,293 @@
+//! Iterative PnP: Levenberg–Marquardt on SE(3) minimising the pixel reprojection error
+//! (`shared/reference/pnp-lm.md`).
+//!
+//! ```text
+//! p_c,i = T · P_i,          T = c_from_o
+//! r_i   = π(p_c,i) − uv_i                                              [px]
+//! J_i   = ∂π/∂p_c · [ I₃  −[p_c,i]× ]      left perturbation T ← exp(δ)·T, δ = [ρ; φ] (camera frame)
+//! ∂π/∂p_c = | fx/Z   0    −fx X/Z² |
+//!           |  0    fy/Z  −fy Y/Z² |
+//! (H + λ·diag(H)) δ = −g,   H = Σ J_iᵀJ_i,  g = Σ J_iᵀ r_i                (Marquardt scaling)
+//! accept if the cost Σ‖r_i‖² drops (λ ← λ/10), else λ ← 10λ
+//! Σ_δ = σ² H⁻¹,   σ² = known pixel variance, or Σ‖r_i‖²/(2n − 6)
+//! ```
+//!
+//! It needs only 4 points (OpenCV's `SOLVEPNP_ITERATIVE` needs 6 non-planar points for its DLT
+//! start): the cold start is POSIT. A warm start is an explicit input,
+//! [`LmPnp::estimate_from`], or the [`LmInit::Previous`] policy of [`PoseEstimator::estimate`].
+//! The condition number reported is that of the Marquardt-scaled information
+//! `D^{-1/2} H D^{-1/2}`, `D = diag(H)`, so metres and radians do not skew it.
+
+use pbvs_core::{
+    Correspondence, EstimateError, LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimate,
+    PoseEstimator, collect_correspondences,
+    nalgebra::{Matrix6, Vector2, Vector6},
+    twist_from_vector,
+};
+
+use crate::{Posit, projection::project_with_jacobian};
+
+/// Where [`PoseEstimator::estimate`] starts the iteration.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LmInit {
+    /// From POSIT on the same frame (cold start).
+    #[default]
+    Posit,
+    /// From the previous frame's solution; from POSIT on the first frame and after a failure.
+    Previous,
+}
+
+/// Levenberg–Marquardt PnP on SE(3).
+#[derive(Clone, Debug)]
+pub struct LmPnp {
+    intrinsics: PinholeIntrinsics,
+    target: LedTarget,
+    posit: Posit,
+    init: LmInit,
+    max_iterations: u32,
+    step_tolerance: f64,
+    pixel_noise_std_px: Option<f64>,
+    previous: Option<Pose>,
+    correspondences: Vec<Correspondence>,
+}
+
+struct Linearisation {
+    h: Matrix6<f64>,
+    g: Vector6<f64>,
+    cost: f64,
+}
+
+impl LmPnp {
+    /// LM PnP for a camera and a target: POSIT start, 50 iterations at most, step tolerance 1e-10,
+    /// covariance from the residual.
+    #[must_use]
+    pub fn new(intrinsics: PinholeIntrinsics, target: LedTarget) -> Self {
+        Self {
+            intrinsics,
+            // LM polishes the pose: a POSIT start to 1e-6 in ε is far inside its basin.
+            posit: Posit::new(intrinsics, target.clone()).tolerance(1e-6).max_iterations(100),
+            target,
+            init: LmInit::Posit,
+            max_iterations: 50,
+            step_tolerance: 1e-10,
+            pixel_noise_std_px: None,
+            previous: None,
+            correspondences: Vec::new(),
+        }
+    }
+
+    /// Start policy of [`PoseEstimator::estimate`]. Default: [`LmInit::Posit`].
+    #[must_use]
+    pub fn init(mut self, init: LmInit) -> Self {
+        self.init = init;
+        self
+    }
+
+    /// Iteration cap. Default: 50.
+    #[must_use]
+    pub fn max_iterations(mut self, n: u32) -> Self {
+        self.max_iterations = n.max(1);
+        self
+    }
+
+    /// Converged when an accepted step has `‖δ‖ <` this (m and rad). Default: 1e-10.
+    #[must_use]
+    pub fn step_tolerance(mut self, tolerance: f64) -> Self {
+        self.step_tolerance = tolerance;
+        self
+    }
+
+    /// Known pixel noise σ (px) for the covariance `σ² H⁻¹`. Default: `None`, estimate σ² from the
+    /// residual over `2n − 6` degrees of freedom (no covariance then at `n = 3`).
+    #[must_use]
+    pub fn pixel_noise_std_px(mut self, sigma: Option<f64>) -> Self {
+        self.pixel_noise_std_px = sigma;
+        self
+    }
+
+    /// `H`, `g` and the cost at `c_from_o`; `Err(id, depth)` if a point is not in front.
+    fn linearise(&self, c_from_o: &Pose) -> Result<Linearisation, (u32, f64)> {
+        let k = &self.intrinsics;
+        let mut h = Matrix6::zeros();
+        let mut g = Vector6::zeros();
+        let mut cost = 0.0;
+        for c in &self.correspondences {
+            let p = c_from_o * c.point_in_object;
+            let (uv, j) = project_with_jacobian(k, &p).ok_or((c.id, p.z))?;
+            let r = Vector2::new(uv.x - c.uv.x, uv.y - c.uv.y);
+            cost += r.norm_squared();
+            h += j.transpose() * j;
+            g += j.transpose() * r;
+        }
+        Ok(Linearisation { h, g, cost })
+    }
+
+    /// Runs LM from `c_from_o_guess` (a warm start) on this observation.
+    ///
+    /// # Errors
+    /// * the input errors of [`pbvs_core::collect_correspondences`] (4 points at least);
+    /// * `PointBehindCamera` when the guess puts an LED behind the camera;
+    /// * `NotConverged` with the best pose after `max_iterations`.
+    pub fn estimate_from(
+        &mut self,
+        observation: &Observation,
+        c_from_o_guess: &Pose,
+    ) -> Result<PoseEstimate, EstimateError> {
+        collect_correspondences(observation, &self.target, 4, &mut self.correspondences)?;
+        let result = self.solve(observation, *c_from_o_guess);
+        self.previous = result.as_ref().ok().map(|e| e.c_from_o);
+        result
+    }
+
+    fn solve(&self, observation: &Observation, mut pose: Pose) -> Result<PoseEstimate, EstimateError> {
+        let mut lin = self
+            .linearise(&pose)
+            .map_err(|(id, depth_m)| EstimateError::PointBehindCamera { id, depth_m })?;
+        let mut lambda = 1e-3;
+        let mut converged = false;
+        let mut iterations = 0;
+        while iterations < self.max_iterations {
+            iterations += 1;
+            let mut a = lin.h;
+            for i in 0..6 {
+                a[(i, i)] += lambda * lin.h[(i, i)].max(1e-12);
+            }
+            let Some(chol) = a.cholesky() else {
+                lambda *= 10.0;
+                continue;
+            };
+            let delta = -chol.solve(&lin.g);
+            let candidate = twist_from_vector(&delta).exp(1.0) * pose;
+            match self.linearise(&candidate) {
+                Ok(next) if next.cost <= lin.cost => {
+                    pose = candidate;
+                    lin = next;
+                    lambda = (lambda * 0.1).max(1e-12);
+                    if delta.norm() < self.step_tolerance {
+                        converged = true;
+                        break;
+                    }
+                }
+                _ => {
+                    lambda *= 10.0;
+                    // No step of any length lowers the cost: we are at the minimum to machine precision.
+                    if lambda > 1e12 {
+                        converged = true;
+                        break;
+                    }
+                }
+            }
+        }
+        let n = self.correspondences.len();
+        let rms = (lin.cost / n as f64).sqrt();
+        let sigma2 = match self.pixel_noise_std_px {
+            Some(s) => Some(s * s),
+            None if 2 * n > 6 => Some(lin.cost / (2 * n - 6) as f64),
+            None => None,
+        };
+        let covariance = sigma2.and_then(|s2| lin.h.try_inverse().map(|inv| inv * s2));
+        let d: Vector6<f64> = lin.h.diagonal().map(|v| 1.0 / v.max(1e-300).sqrt());
+        let scaled = Matrix6::from_fn(|i, j| lin.h[(i, j)] * d[i] * d[j]);
+        let eig = scaled.symmetric_eigenvalues();
+        let condition_number = Some(if eig.min() > 0.0 { eig.max() / eig.min() } else { f64::INFINITY });
+        let estimate = PoseEstimate {
+            covariance,
+            condition_number,
+            reprojection_rms_px: rms,
+            iterations,
+            ..PoseEstimate::from_pose(observation.stamp, pose)
+        };
+        if converged {
+            Ok(estimate)
+        } else {
+            Err(EstimateError::NotConverged { iterations, rms_px: rms, best: Box::new(estimate) })
+        }
+    }
+}
+
+impl PoseEstimator for LmPnp {
+    /// # Errors
+    /// As [`LmPnp::estimate_from`], plus POSIT's errors on a cold start (`Degenerate`, …).
+    fn estimate(&mut self, observation: &Observation) -> Result<PoseEstimate, EstimateError> {
+        let guess = match (self.init, self.previous) {
+            (LmInit::Previous, Some(previous)) => previous,
+            _ => match self.posit.estimate(observation) {
+                Ok(e) => e.c_from_o,
+                Err(EstimateError::NotConverged { best, .. }) => best.c_from_o,
+                Err(e) => {
+                    self.previous = None;
+                    return Err(e);
+                }
+            },
+        };
+        self.estimate_from(observation, &guess)
+    }
+
+    fn min_points(&self) -> usize {
+        4
+    }
+
+    fn reset(&mut self) {
+        self.previous = None;
+        self.posit.reset();
+    }
+
+    fn name(&self) -> &str {
+        "lm"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pbvs_core::{LedPoint, Situation, Twist, nalgebra::Vector3};
+
+    fn observe(c_from_o: &Pose) -> Observation {
+        let k = PinholeIntrinsics::default();
+        let points = LedTarget::default()
+            .points_in_object()
+            .iter()
+            .enumerate()
+            .map(|(id, p)| LedPoint { id: id as u32, uv: k.project(&(c_from_o * p)).unwrap() })
+            .collect();
+        Observation { points, ..Default::default() }
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let mut lm = LmPnp::new(PinholeIntrinsics::default(), LedTarget::default());
+        let truth = Situation::new(0.03, -0.02, 0.7, 10.0, 20.0, -15.0).to_pose();
+        let obs = observe(&truth);
+        collect_correspondences(&obs, &lm.target, 4, &mut lm.correspondences).unwrap();
+        let at = Situation::new(0.05, -0.01, 0.75, 12.0, 18.0, -10.0).to_pose();
+        // g = Jᵀr; check ∂cost/∂δ = 2g by central differences of the cost along each δ axis.
+        let lin = lm.linearise(&at).unwrap();
+        for axis in 0..6 {
+            let h = 1e-6;
+            let mut d = Vector6::zeros();
+            d[axis] = h;
+            let plus = lm.linearise(&(twist_from_vector(&d).exp(1.0) * at)).unwrap().cost;
+            let minus = lm.linearise(&(twist_from_vector(&-d).exp(1.0) * at)).unwrap().cost;
+            let fd = (plus - minus) / (2.0 * h);
+            assert!(
+                (fd - 2.0 * lin.g[axis]).abs() < 1e-5 * (1.0 + fd.abs()),
+                "axis {axis}: {fd} vs {}",
+                2.0 * lin.g[axis]
+            );
+        }
+    }
+
+    #[test]
+    fn warm_start_is_an_explicit_input() {
+        let truth = Situation::new(0.0, 0.0, 1.0, 5.0, -10.0, 20.0).to_pose();
+        let obs = observe(&truth);
+        let mut lm = LmPnp::new(PinholeIntrinsics::default(), LedTarget::default());
+        let guess =
+            Twist::new(Vector3::new(0.01, -0.02, 0.05), Vector3::new(0.05, 0.0, -0.05)).exp(1.0) * truth;
+        let est = lm.estimate_from(&obs, &guess).unwrap();
+        assert!((est.c_from_o.translation.vector - truth.translation.vector).norm() < 1e-9);
+        // A guess with the target behind the camera is refused, not silently replaced.
+        let behind = Pose::translation(0.0, 0.0, -1.0);
+        assert!(matches!(lm.estimate_from(&obs, &behind), Err(EstimateError::PointBehindCamera { .. })));
+    }
+}

@@ -1,0 +1,118 @@
+//! A constant-velocity state on SE(3), shared by the pose filter and the feature EKF.
+//!
+//! ```text
+//! state      T = c_from_o,  w = [v; ω]  (camera-frame left twist of the target's own motion)
+//! error      T = exp(δ)·T̂,  w = ŵ + δw,   12-vector [δρ; δφ; δv; δω]      (no Euler angles)
+//! predict    T⁻ = exp(−U·Δ) · exp(ŵ·Δ) · T̂          U: commanded camera twist (control input)
+//!            F  = | A   Δ·A |,   A = Ad(exp(−U·Δ)·exp(ŵ·Δ))
+//!                 | 0    I  |
+//!            P⁻ = F P Fᵀ + Q,  Q = per axis q·| Δ³/3  Δ²/2 |  (white acceleration, PSD q)
+//!                                              | Δ²/2   Δ   |
+//! correct    T = exp(δ̂[0..6])·T⁻,  w = ŵ + δ̂[6..12]
+//! ```
+//! A static target seen by a camera moving with `U` has `ŵ = 0`; without the control input the
+//! velocity states must carry the camera's motion instead (`ŵ = −U`), with the lag that implies.
+
+use pbvs_core::{
+    Pose, Timestamp, Twist, adjoint,
+    nalgebra::{Matrix6, SMatrix, SVector, Vector6},
+    twist_from_vector,
+};
+
+pub(crate) type Matrix12 = SMatrix<f64, 12, 12>;
+pub(crate) type Vector12 = SVector<f64, 12>;
+
+/// White-acceleration process noise of the constant-velocity model.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProcessNoise {
+    /// Power spectral density of the linear acceleration (m²/s³).
+    pub linear_psd: f64,
+    /// Power spectral density of the angular acceleration (rad²/s³).
+    pub angular_psd: f64,
+}
+
+impl Default for ProcessNoise {
+    /// 0.01 m²/s³ and 0.01 rad²/s³: over one 80 ms period, velocity random walks of 2.8 cm/s and
+    /// 1.6 °/s.
+    fn default() -> Self {
+        Self { linear_psd: 0.01, angular_psd: 0.01 }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub(crate) struct Se3Cv {
+    pub c_from_o: Pose,
+    pub velocity: Vector6<f64>,
+    pub p: Matrix12,
+    pub stamp: Timestamp,
+}
+
+impl Se3Cv {
+    pub fn new(stamp: Timestamp, c_from_o: Pose, pose_cov: &Matrix6<f64>, velocity_std: [f64; 2]) -> Self {
+        let mut p = Matrix12::zeros();
+        p.fixed_view_mut::<6, 6>(0, 0).copy_from(pose_cov);
+        for i in 0..3 {
+            p[(6 + i, 6 + i)] = velocity_std[0] * velocity_std[0];
+            p[(9 + i, 9 + i)] = velocity_std[1] * velocity_std[1];
+        }
+        Self { c_from_o, velocity: Vector6::zeros(), p, stamp }
+    }
+
+    /// Moves the state to `stamp` with the camera twist `u` held meanwhile.
+    pub fn predict(&mut self, stamp: Timestamp, u: &Twist, q: &ProcessNoise) {
+        let dt = stamp.0.saturating_sub(self.stamp.0) as f64 * 1e-9;
+        self.stamp = self.stamp.max(stamp);
+        if dt <= 0.0 {
+            return;
+        }
+        let motion = u.scaled(-1.0).exp(dt) * twist_from_vector(&self.velocity).exp(dt);
+        self.c_from_o = motion * self.c_from_o;
+        let a = adjoint(&motion);
+        // P ← F P Fᵀ with F = [[A, ΔA], [0, I]], block-wise: M = [A, ΔA] = A·[I, ΔI]
+        let p = &self.p;
+        let p_pp = p.fixed_view::<6, 6>(0, 0);
+        let p_pv = p.fixed_view::<6, 6>(0, 6);
+        let p_vv = p.fixed_view::<6, 6>(6, 6);
+        let b_pp = p_pp + (p_pv + p_pv.transpose()) * dt + p_vv * (dt * dt);
+        let b_pv = p_pv + p_vv * dt;
+        let new_pp = a * b_pp * a.transpose();
+        let new_pv = a * b_pv;
+        let mut next = Matrix12::zeros();
+        next.fixed_view_mut::<6, 6>(0, 0).copy_from(&new_pp);
+        next.fixed_view_mut::<6, 6>(0, 6).copy_from(&new_pv);
+        next.fixed_view_mut::<6, 6>(6, 0).copy_from(&new_pv.transpose());
+        next.fixed_view_mut::<6, 6>(6, 6).copy_from(&p_vv);
+        for i in 0..6 {
+            let qi = if i < 3 { q.linear_psd } else { q.angular_psd };
+            next[(i, i)] += qi * dt * dt * dt / 3.0;
+            next[(i, i + 6)] += qi * dt * dt / 2.0;
+            next[(i + 6, i)] += qi * dt * dt / 2.0;
+            next[(i + 6, i + 6)] += qi * dt;
+        }
+        self.p = next;
+    }
+
+    /// Applies a correction `δ` (12-vector) and symmetrises `P`.
+    pub fn correct(&mut self, delta: &Vector12) {
+        let d_pose: Vector6<f64> = delta.fixed_rows::<6>(0).into_owned();
+        self.c_from_o = twist_from_vector(&d_pose).exp(1.0) * self.c_from_o;
+        self.c_from_o.rotation.renormalize();
+        self.velocity += delta.fixed_rows::<6>(6);
+        self.p = (self.p + self.p.transpose()) * 0.5;
+    }
+
+    /// Pose covariance block.
+    pub fn pose_covariance(&self) -> Matrix6<f64> {
+        self.p.fixed_view::<6, 6>(0, 0).into_owned()
+    }
+
+    /// `√(tr Σ_ρ)`: one number for the position uncertainty (m).
+    pub fn position_std_m(&self) -> f64 {
+        (self.p[(0, 0)] + self.p[(1, 1)] + self.p[(2, 2)]).sqrt()
+    }
+
+    /// The rate of `c_from_o` including the camera's own motion `u`: `w − U`.
+    pub fn relative_rate(&self, u: &Twist) -> Twist {
+        twist_from_vector(&(self.velocity - u.to_vector()))
+    }
+}
