@@ -457,17 +457,19 @@ impl Scenario {
             TwistHoldConfig::CameraFrame => TwistHold::CameraFrame,
             TwistHoldConfig::BaseFrame => TwistHold::BaseFrame,
         });
+        // The pixel noise the estimators assume (covariances, EKF): the sensor's, or 0.5 px for an
+        // ideal sensor (a zero variance would make the filters trust every pixel infinitely).
+        let pixel_sigma = if self.sensor.noise_px > 0.0 { self.sensor.noise_px } else { 0.5 };
         let estimator: Box<dyn PoseEstimator> = match self.estimator.kind {
             EstimatorKind::Posit => Box::new(
                 Posit::new(intrinsics, target)
                     .max_iterations(self.estimator.max_iterations)
                     .tolerance(self.estimator.tolerance),
             ),
-            EstimatorKind::Lm => Box::new(LmPnp::new(intrinsics, target)),
-            EstimatorKind::Ekf => {
-                let sigma = if self.sensor.noise_px > 0.0 { self.sensor.noise_px } else { 0.5 };
-                Box::new(FeatureEkf::new(intrinsics, target).pixel_std_px(sigma))
+            EstimatorKind::Lm => {
+                Box::new(LmPnp::new(intrinsics, target).pixel_noise_std_px(Some(pixel_sigma)))
             }
+            EstimatorKind::Ekf => Box::new(FeatureEkf::new(intrinsics, target).pixel_std_px(pixel_sigma)),
             EstimatorKind::Truth => Box::new(TruthEstimator),
         };
         let filter: Box<dyn PoseFilter> = match self.filter.kind {

@@ -32,10 +32,12 @@ pub struct ProcessNoise {
 }
 
 impl Default for ProcessNoise {
-    /// 0.01 m²/s³ and 0.01 rad²/s³: over one 80 ms period, velocity random walks of 2.8 cm/s and
-    /// 1.6 °/s.
+    /// 1e-4 m²/s³ and 1e-4 rad²/s³ (per 80 ms period, velocity random walks of 2.8 mm/s and
+    /// 0.16 °/s): a static target, and a robot that executes its commands, whose twist is the
+    /// model's control input. Raise it for a moving target or when the control input is off
+    /// (the velocity states must then follow the camera's own accelerations).
     fn default() -> Self {
-        Self { linear_psd: 0.01, angular_psd: 0.01 }
+        Self { linear_psd: 1e-4, angular_psd: 1e-4 }
     }
 }
 

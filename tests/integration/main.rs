@@ -1,6 +1,7 @@
 //! Cross-crate integration tests: one binary (nalgebra's `tests/lib.rs` style).
 
 mod closed_loop;
+mod conformance;
 mod controllers;
 mod dependency_direction;
 mod estimators;

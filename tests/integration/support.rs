@@ -36,3 +36,34 @@ pub fn observe(intrinsics: &PinholeIntrinsics, target: &LedTarget, c_from_o: &Po
 pub fn pose_error(a: &Pose, b: &Pose) -> (f64, f64) {
     ((a.translation.vector - b.translation.vector).norm(), a.rotation.angle_to(&b.rotation))
 }
+
+/// A seeded random ᶜTₒ at 0.4–1.5 m with a rotation of at most `max_angle_deg`, target in view.
+pub fn random_c_from_o(rng: &mut impl rand::Rng, max_angle_deg: f64) -> Pose {
+    use rand::RngExt;
+    let z = rng.random_range(0.4..1.5);
+    let (u, v) = (rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1));
+    let axis = loop {
+        let a = Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        if a.norm() > 0.1 && a.norm() <= 1.0 {
+            break a.normalize();
+        }
+    };
+    let angle = rng.random_range(0.0..max_angle_deg.to_radians());
+    Pose::from_parts(Translation3::new(u * z, v * z, z), UnitQuaternion::from_scaled_axis(axis * angle))
+}
+
+/// `observation` with independent N(0, σ²) noise on every pixel coordinate.
+pub fn with_noise(observation: &Observation, sigma_px: f64, rng: &mut impl rand::Rng) -> Observation {
+    use rand_distr::{Distribution, StandardNormal};
+    let mut noisy = observation.clone();
+    for p in &mut noisy.points {
+        let (a, b): (f64, f64) = (StandardNormal.sample(rng), StandardNormal.sample(rng));
+        p.uv.x += sigma_px * a;
+        p.uv.y += sigma_px * b;
+    }
+    noisy
+}

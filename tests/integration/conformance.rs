@@ -1,0 +1,371 @@
+//! One conformance suite for every estimator and estimator + filter combination, on the same
+//! reference scenes (ViSP's `testPose.cpp` idea): exactness, Monte Carlo accuracy against the
+//! maximum-likelihood pose, the EKF's steady state, tracking through occlusion, and every error path.
+
+use pbvs_core::{
+    EstimateError, LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimate, PoseEstimator, PoseFilter,
+    Situation, Timestamp, Twist,
+    nalgebra::{Matrix6, Vector3, Vector6},
+};
+use pbvs_estimators::{CvKalman, FeatureEkf, LmInit, LmPnp, Passthrough, Posit, TruthEstimator};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::support::{observe, pose_error, random_c_from_o, with_noise};
+
+fn k() -> PinholeIntrinsics {
+    PinholeIntrinsics::default()
+}
+
+fn target() -> LedTarget {
+    LedTarget::default()
+}
+
+fn estimators() -> Vec<Box<dyn PoseEstimator>> {
+    vec![
+        Box::new(Posit::new(k(), target())),
+        Box::new(LmPnp::new(k(), target())),
+        Box::new(LmPnp::new(k(), target()).init(LmInit::Previous)),
+        Box::new(FeatureEkf::new(k(), target())),
+        Box::new(TruthEstimator),
+    ]
+}
+
+fn filters() -> Vec<Box<dyn PoseFilter>> {
+    vec![Box::new(Passthrough::default()), Box::new(CvKalman::new())]
+}
+
+/// The reference scenes: the paper's two situations and 50 seeded random poses.
+fn scenes() -> Vec<Pose> {
+    let mut rng = ChaCha8Rng::seed_from_u64(2024);
+    let mut s = vec![
+        Situation::new(0.0, 0.0, 0.5, 0.0, 0.0, 0.0).to_pose(),
+        Situation::new(0.0, 0.0, 1.2, 15.0, -15.0, -30.0).to_pose(),
+    ];
+    s.extend((0..50).map(|_| random_c_from_o(&mut rng, 40.0)));
+    s
+}
+
+fn at(obs: &Observation, k: u64) -> Observation {
+    Observation { stamp: Timestamp(k * 80_000_000), ..obs.clone() }
+}
+
+#[test]
+fn every_combination_is_exact_on_noise_free_pixels() {
+    for truth in scenes() {
+        let obs = observe(&k(), &target(), &truth);
+        for mut estimator in estimators() {
+            for mut filter in filters() {
+                // a static sequence of five identical frames
+                for frame in 0..5 {
+                    let raw = estimator.estimate(&at(&obs, frame)).unwrap();
+                    let out = filter.update(&raw).unwrap();
+                    let (dt, dr) = pose_error(&out.c_from_o, &truth);
+                    assert!(
+                        dt < 1e-9 && dr < 1e-9,
+                        "{} + {} frame {frame}: {dt:e} m, {dr:e} rad",
+                        estimator.name(),
+                        filter.name()
+                    );
+                }
+            }
+        }
+    }
+}
+
+struct Stats {
+    translation_mse: f64,
+    rotation_mse: f64,
+}
+
+fn monte_carlo(
+    estimator: &mut dyn PoseEstimator,
+    truth: &Pose,
+    sigma: f64,
+    trials: usize,
+    seed: u64,
+) -> Stats {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let clean = observe(&k(), &target(), truth);
+    let (mut t, mut r) = (0.0, 0.0);
+    for _ in 0..trials {
+        estimator.reset();
+        let e = estimator.estimate(&with_noise(&clean, sigma, &mut rng)).unwrap();
+        let (dt, dr) = pose_error(&e.c_from_o, truth);
+        t += dt * dt;
+        r += dr * dr;
+    }
+    Stats { translation_mse: t / trials as f64, rotation_mse: r / trials as f64 }
+}
+
+/// The Cramér–Rao bound at the true pose: σ²(JᵀJ)⁻¹ (left perturbation, camera frame).
+fn cramer_rao(truth: &Pose, sigma: f64) -> Matrix6<f64> {
+    let clean = observe(&k(), &target(), truth);
+    let mut lm = LmPnp::new(k(), target()).pixel_noise_std_px(Some(sigma));
+    lm.estimate_from(&clean, truth).unwrap().covariance.unwrap()
+}
+
+#[test]
+fn monte_carlo_lm_reaches_the_ml_error_and_posit_is_a_little_worse() {
+    // A 40° rotation at 0.8 m; 1500 trials per noise level, fixed seeds.
+    let truth = Situation::new(0.03, -0.02, 0.8, 20.0, -25.0, 15.0).to_pose();
+    for (sigma, seed) in [(0.1, 1), (0.5, 2), (1.0, 3)] {
+        let crb = cramer_rao(&truth, sigma);
+        // translation MSE bound: tr Σ_ρ (the left perturbation moves t by ρ + φ × t; compare the
+        // rotation block only, and the translation through its own Monte Carlo)
+        let crb_rot = crb[(3, 3)] + crb[(4, 4)] + crb[(5, 5)];
+        let lm = monte_carlo(&mut LmPnp::new(k(), target()), &truth, sigma, 1500, seed);
+        let posit = monte_carlo(&mut Posit::new(k(), target()), &truth, sigma, 1500, seed);
+        let ratio = lm.rotation_mse / crb_rot;
+        assert!((0.85..1.2).contains(&ratio), "σ = {sigma}: LM rotation MSE / CRB = {ratio}");
+        assert!(posit.rotation_mse > lm.rotation_mse, "σ = {sigma}: POSIT should be worse than ML");
+        assert!(posit.rotation_mse < 1.6 * lm.rotation_mse, "σ = {sigma}: but only a little worse");
+        assert!(posit.translation_mse >= 0.98 * lm.translation_mse, "σ = {sigma}");
+    }
+}
+
+#[test]
+fn lm_from_cold_reaches_the_same_minimum_as_from_the_truth() {
+    // Issue target: ≥ 99.9 % of frames at σ = 0.5 px, poses at 0.4–1.5 m, rotations up to 40°.
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    let mut lm = LmPnp::new(k(), target());
+    let mut reference = LmPnp::new(k(), target());
+    let n = 4000;
+    let mut same = 0;
+    for _ in 0..n {
+        let truth = random_c_from_o(&mut rng, 40.0);
+        let obs = with_noise(&observe(&k(), &target(), &truth), 0.5, &mut rng);
+        let cold = lm.estimate(&obs).unwrap();
+        let ml = reference.estimate_from(&obs, &truth).unwrap();
+        let (dt, dr) = pose_error(&cold.c_from_o, &ml.c_from_o);
+        if dt < 1e-7 && dr < 1e-7 {
+            same += 1;
+        }
+    }
+    assert!(same as f64 >= 0.999 * n as f64, "{same} of {n} frames reached the ML pose");
+}
+
+#[test]
+fn lm_covariance_is_consistent() {
+    // With the known σ, the normalised estimation error squared averages 6 (χ²₆).
+    let truth = Situation::new(0.0, 0.05, 1.0, 10.0, 10.0, -20.0).to_pose();
+    let clean = observe(&k(), &target(), &truth);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut lm = LmPnp::new(k(), target()).pixel_noise_std_px(Some(0.5));
+    let trials = 2000;
+    let mut nees = 0.0;
+    for _ in 0..trials {
+        let e = lm.estimate(&with_noise(&clean, 0.5, &mut rng)).unwrap();
+        let err = Twist::log(&(truth * e.c_from_o.inverse())).to_vector();
+        nees += (err.transpose() * e.covariance.unwrap().try_inverse().unwrap() * err)[(0, 0)];
+    }
+    let mean = nees / trials as f64;
+    assert!((5.5..6.5).contains(&mean), "mean NEES {mean}");
+    // Residual-based σ² over 2n − 6 = 2 dof is unbiased but noisy: it exists and is positive.
+    let e = LmPnp::new(k(), target()).estimate(&with_noise(&clean, 0.5, &mut rng)).unwrap();
+    assert!(e.covariance.unwrap().diagonal().iter().all(|v| *v > 0.0));
+    assert!(e.condition_number.unwrap() >= 1.0);
+}
+
+fn static_run(
+    estimator: &mut dyn PoseEstimator,
+    filter: &mut dyn PoseFilter,
+    truth: &Pose,
+    frames: u64,
+) -> f64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(77);
+    let clean = observe(&k(), &target(), truth);
+    let mut sq = 0.0;
+    let settle = 50;
+    for frame in 0..frames {
+        let raw = estimator.estimate(&with_noise(&at(&clean, frame), 0.5, &mut rng)).unwrap();
+        let out = filter.update(&raw).unwrap();
+        if frame >= settle {
+            sq += pose_error(&out.c_from_o, truth).0.powi(2);
+        }
+    }
+    (sq / (frames - settle) as f64).sqrt()
+}
+
+#[test]
+fn ekf_steady_state_beats_the_per_frame_estimators_at_a_static_pose() {
+    let truth = Situation::new(0.02, 0.01, 1.0, 10.0, -10.0, 20.0).to_pose();
+    let frames = 400;
+    let posit = static_run(&mut Posit::new(k(), target()), &mut Passthrough::default(), &truth, frames);
+    let lm = static_run(&mut LmPnp::new(k(), target()), &mut Passthrough::default(), &truth, frames);
+    let ekf = static_run(&mut FeatureEkf::new(k(), target()), &mut Passthrough::default(), &truth, frames);
+    // LM told the pixel noise, so its covariance — the filter's R — is calibrated.
+    let calibrated = || LmPnp::new(k(), target()).pixel_noise_std_px(Some(0.5));
+    let lm_kf = static_run(&mut calibrated(), &mut CvKalman::new(), &truth, frames);
+    assert!(ekf < 0.5 * lm, "EKF {ekf:e} m vs LM {lm:e} m");
+    assert!(lm <= posit * 1.02, "LM {lm:e} vs POSIT {posit:e}");
+    assert!(lm_kf < 0.5 * lm, "LM + CV Kalman {lm_kf:e} vs LM {lm:e}");
+}
+
+#[test]
+fn ekf_keeps_tracking_with_three_two_one_and_no_led() {
+    // The camera approaches a static target at 5 cm/s; LEDs drop out for 8 frames each.
+    let start = Situation::new(0.01, -0.02, 1.0, 5.0, 10.0, -15.0).to_pose();
+    let u = Twist::new(Vector3::new(0.0, 0.0, 0.05), Vector3::new(0.0, 0.02, 0.0));
+    let mut ekf = FeatureEkf::new(k(), target()).pixel_std_px(0.3);
+    let mut lm = LmPnp::new(k(), target());
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let mut c_from_o = start;
+    let mut worst: f64 = 0.0;
+    let mut stds = Vec::new();
+    for frame in 0..60u64 {
+        let visible = match frame {
+            20..28 => 3,
+            28..36 => 2,
+            36..44 => 1,
+            44..48 => 0,
+            _ => 4,
+        };
+        let mut obs = with_noise(&at(&observe(&k(), &target(), &c_from_o), frame), 0.3, &mut rng);
+        obs.points.truncate(visible);
+        let e = ekf.estimate(&obs).unwrap();
+        let std = e.covariance.unwrap().fixed_view::<3, 3>(0, 0).trace().sqrt();
+        stds.push(std);
+        if frame >= 10 {
+            worst = worst.max(pose_error(&e.c_from_o, &c_from_o).0);
+        }
+        if visible < 4 {
+            assert!(matches!(lm.estimate(&obs), Err(EstimateError::TooFewPoints { .. })));
+        }
+        ekf.apply_camera_motion(&u, 0.08);
+        c_from_o = u.scaled(-1.0).exp(0.08) * c_from_o; // the camera moved
+    }
+    // Per-frame LM at 1 m and 0.3 px has σ_Z ≈ 3.8 mm; the EKF stays within 5 mm throughout.
+    assert!(worst < 5e-3, "worst EKF position error {worst} m");
+    // Its uncertainty grows while LEDs are missing and collapses when they return.
+    assert!(stds[47] > 2.0 * stds[19], "{} vs {}", stds[47], stds[19]);
+    assert!(stds[59] < 0.5 * stds[47], "{} vs {}", stds[59], stds[47]);
+    assert_eq!(ekf.covariance_is_spd(), Some(true));
+}
+
+#[test]
+fn ekf_loses_the_track_and_restarts_after_a_long_blackout() {
+    let truth = Situation::new(0.0, 0.0, 0.8, 0.0, 10.0, 0.0).to_pose();
+    let clean = observe(&k(), &target(), &truth);
+    let mut ekf = FeatureEkf::new(k(), target()).max_position_std_m(0.02);
+    ekf.estimate(&at(&clean, 0)).unwrap();
+    let blind = Observation { points: vec![], ..at(&clean, 1) };
+    let mut lost = None;
+    for frame in 1..200 {
+        match ekf.estimate(&Observation { stamp: Timestamp(frame * 80_000_000), ..blind.clone() }) {
+            Ok(_) => {}
+            Err(e) => {
+                lost = Some((frame, e));
+                break;
+            }
+        }
+    }
+    let (frame, error) = lost.expect("the track must be declared lost");
+    assert!(
+        matches!(error, EstimateError::TrackLost { position_std_m } if position_std_m > 0.02),
+        "{error:?}"
+    );
+    // Without points it cannot restart; with four it does.
+    assert!(matches!(ekf.estimate(&at(&blind, frame + 1)), Err(EstimateError::TooFewPoints { .. })));
+    let back = ekf.estimate(&at(&clean, frame + 2)).unwrap();
+    assert!(pose_error(&back.c_from_o, &truth).0 < 1e-9);
+    assert!(ekf.last_update().initialised);
+}
+
+#[test]
+fn ekf_gates_an_outlier_led() {
+    let truth = Situation::new(0.0, 0.0, 0.8, 0.0, 10.0, 0.0).to_pose();
+    let clean = observe(&k(), &target(), &truth);
+    let mut ekf = FeatureEkf::new(k(), target());
+    for frame in 0..10 {
+        ekf.estimate(&at(&clean, frame)).unwrap();
+    }
+    let mut bad = at(&clean, 10);
+    bad.points[2].uv.x += 40.0;
+    let e = ekf.estimate(&bad).unwrap();
+    assert_eq!(ekf.last_update().gated, 1);
+    assert_eq!(ekf.last_update().used, 3);
+    assert!(pose_error(&e.c_from_o, &truth).0 < 1e-6);
+}
+
+#[test]
+fn ekf_covariance_stays_symmetric_positive_definite_in_a_noisy_loop() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut ekf = FeatureEkf::new(k(), target());
+    let mut c_from_o = Situation::new(0.0, 0.0, 0.6, 0.0, 0.0, 0.0).to_pose();
+    let u = Twist::new(Vector3::new(0.01, 0.0, -0.05), Vector3::new(0.0, 0.0, 0.05));
+    for frame in 0..500 {
+        let obs = with_noise(&at(&observe(&k(), &target(), &c_from_o), frame), 1.0, &mut rng);
+        ekf.estimate(&obs).unwrap();
+        assert_eq!(ekf.covariance_is_spd(), Some(true), "frame {frame}");
+        ekf.apply_camera_motion(&u, 0.08);
+        c_from_o = u.scaled(-1.0).exp(0.08) * c_from_o;
+    }
+}
+
+#[test]
+fn cv_kalman_predicts_dropped_frames_along_the_motion() {
+    // Constant camera twist, control input given: a prediction over a dropped frame lands on the truth.
+    let u = Twist::new(Vector3::new(0.0, 0.02, 0.1), Vector3::new(0.0, 0.05, 0.0));
+    let mut f = CvKalman::new();
+    let mut c_from_o = Situation::new(0.0, 0.0, 1.0, 0.0, 0.0, 0.0).to_pose();
+    assert!(f.predict(Timestamp(0)).is_none(), "nothing to predict before the first update");
+    for frame in 0..10u64 {
+        f.update(&PoseEstimate::from_pose(Timestamp(frame * 80_000_000), c_from_o)).unwrap();
+        f.apply_camera_motion(&u, 0.08);
+        c_from_o = u.scaled(-1.0).exp(0.08) * c_from_o;
+    }
+    let predicted = f.predict(Timestamp(10 * 80_000_000)).unwrap();
+    assert!(pose_error(&predicted.c_from_o, &c_from_o).0 < 1e-6);
+    // and its rate is the relative motion −U
+    let rate = predicted.c_from_o_rate.unwrap();
+    assert!((rate.to_vector() + u.to_vector()).norm() < 1e-6, "{rate:?}");
+}
+
+#[test]
+fn every_estimator_reports_its_error_paths() {
+    let truth = Situation::new(0.02, -0.01, 0.5, 10.0, -5.0, 20.0).to_pose();
+    let clean = observe(&k(), &target(), &truth);
+    let mut flat_points = target().points_in_object().to_vec();
+    flat_points[3].z = flat_points[0].z;
+    let flat = LedTarget::from_points(flat_points);
+    let flat_obs = observe(&k(), &flat, &truth);
+    let per_frame: Vec<(Box<dyn PoseEstimator>, Box<dyn PoseEstimator>)> = vec![
+        (Box::new(Posit::new(k(), target())), Box::new(Posit::new(k(), flat.clone()))),
+        (Box::new(LmPnp::new(k(), target())), Box::new(LmPnp::new(k(), flat.clone()))),
+        (Box::new(FeatureEkf::new(k(), target())), Box::new(FeatureEkf::new(k(), flat.clone()))),
+    ];
+    for (mut e, mut on_flat) in per_frame {
+        let name = e.name().to_owned();
+        let mut few = clean.clone();
+        few.points.truncate(3);
+        assert!(
+            matches!(e.estimate(&few), Err(EstimateError::TooFewPoints { required: 4, actual: 3 })),
+            "{name}"
+        );
+        let mut nan = clean.clone();
+        nan.points[0].uv.x = f64::NAN;
+        assert!(matches!(e.estimate(&nan), Err(EstimateError::NonFinitePixel { id: 0 })), "{name}");
+        assert!(matches!(on_flat.estimate(&flat_obs), Err(EstimateError::Degenerate { .. })), "{name}");
+        let mut dup = clean.clone();
+        dup.points[1].id = 0;
+        assert!(matches!(e.estimate(&dup), Err(EstimateError::DuplicateLed { id: 0 })), "{name}");
+    }
+    // Points behind the camera: LM from a guess behind it, the EKF when its prediction is behind.
+    let mut lm = LmPnp::new(k(), target());
+    assert!(matches!(
+        lm.estimate_from(&clean, &Pose::translation(0.0, 0.0, -1.0)),
+        Err(EstimateError::PointBehindCamera { .. })
+    ));
+    let mut ekf = FeatureEkf::new(k(), target());
+    ekf.estimate(&at(&clean, 0)).unwrap();
+    ekf.apply_camera_motion(&Twist::new(Vector3::new(0.0, 0.0, 10.0), Vector3::zeros()), 0.08);
+    assert!(matches!(ekf.estimate(&at(&clean, 1)), Err(EstimateError::PointBehindCamera { .. })));
+    // A covariance of the wrong shape never reaches the filters: NaN poses are refused.
+    let mut nan_pose = PoseEstimate::from_pose(Timestamp(0), truth);
+    nan_pose.c_from_o.translation.z = f64::NAN;
+    for mut f in filters() {
+        assert!(f.update(&nan_pose).is_err(), "{}", f.name());
+    }
+    let _ = Vector6::<f64>::zeros();
+}
