@@ -151,11 +151,16 @@ impl FeatureEkf {
     fn output(&self, state: &Se3Cv, rms: f64) -> PoseEstimate {
         PoseEstimate {
             covariance: Some(state.pose_covariance()),
-            c_from_o_rate: Some(state.relative_rate(&self.pending)),
+            c_from_o_rate: Some(state.relative_rate(&self.control_input())),
             reprojection_rms_px: rms,
             iterations: 1,
             ..PoseEstimate::from_pose(state.stamp, state.c_from_o)
         }
+    }
+
+    /// The camera twist the motion model uses (zero when the control input is off).
+    fn control_input(&self) -> Twist {
+        if self.use_control_input { self.pending } else { Twist::zero() }
     }
 
     fn initialise(&mut self, observation: &Observation) -> Result<PoseEstimate, EstimateError> {
@@ -181,7 +186,7 @@ impl PoseEstimator for FeatureEkf {
         let Some(mut state) = self.state.take() else {
             return self.initialise(observation);
         };
-        let u = if self.use_control_input { self.pending } else { Twist::zero() };
+        let u = self.control_input();
         state.predict(observation.stamp, &u, &self.process);
 
         let r = Matrix2::identity() * (self.pixel_std_px * self.pixel_std_px);

@@ -116,12 +116,17 @@ impl CvKalman {
     fn output(&self, state: &Se3Cv, measured: Option<&PoseEstimate>) -> PoseEstimate {
         PoseEstimate {
             covariance: Some(state.pose_covariance()),
-            c_from_o_rate: Some(state.relative_rate(&self.pending)),
+            c_from_o_rate: Some(state.relative_rate(&self.control_input())),
             reprojection_rms_px: measured.map_or(0.0, |m| m.reprojection_rms_px),
             iterations: measured.map_or(0, |m| m.iterations),
             condition_number: measured.and_then(|m| m.condition_number),
             ..PoseEstimate::from_pose(state.stamp, state.c_from_o)
         }
+    }
+
+    /// The camera twist the motion model uses (zero when the control input is off).
+    fn control_input(&self) -> Twist {
+        if self.use_control_input { self.pending } else { Twist::zero() }
     }
 
     fn measurement_covariance(&self, measured: &PoseEstimate) -> Matrix6<f64> {
@@ -145,6 +150,7 @@ impl PoseFilter for CvKalman {
             return Err(FilterError::NonFinite);
         }
         let r = self.measurement_covariance(measured);
+        let u = self.control_input();
         let Some(state) = self.state.as_mut() else {
             let state = Se3Cv::new(measured.stamp, measured.c_from_o, &r, self.initial_velocity_std);
             let out = self.output(&state, Some(measured));
@@ -154,7 +160,6 @@ impl PoseFilter for CvKalman {
         if measured.stamp < state.stamp {
             return Err(FilterError::OutOfOrder { stamp: measured.stamp, state: state.stamp });
         }
-        let u = if self.use_control_input { self.pending } else { Twist::zero() };
         state.predict(measured.stamp, &u, &self.process);
         let z = Twist::log(&(measured.c_from_o * state.c_from_o.inverse())).to_vector();
         let s = state.p.fixed_view::<6, 6>(0, 0) + r;
@@ -176,7 +181,7 @@ impl PoseFilter for CvKalman {
     }
 
     fn predict(&mut self, stamp: Timestamp) -> Option<PoseEstimate> {
-        let u = if self.use_control_input { self.pending } else { Twist::zero() };
+        let u = self.control_input();
         let state = self.state.as_mut()?;
         state.predict(stamp, &u, &self.process);
         let state = state.clone();

@@ -21,7 +21,7 @@
 //! pixels give the exact pose. Per frame it allocates nothing once its buffers have grown to the
 //! number of points; `(AᵀA)⁻¹` is cached for the last sequence of LED ids.
 
-use pbvs_core::nalgebra::{Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use pbvs_core::nalgebra::{Matrix3, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use pbvs_core::{
     Correspondence, EstimateError, LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimate,
     PoseEstimator, collect_correspondences,
@@ -36,6 +36,15 @@ struct Pass {
     s: f64,
 }
 
+/// Per-point constants of the iteration (`i ≥ 1`) and the current `εᵢ`.
+#[derive(Clone, Copy, Debug)]
+struct PointTerms {
+    a: Vector3<f64>,
+    bx: Vector3<f64>,
+    by: Vector3<f64>,
+    epsilon: f64,
+}
+
 /// DeMenthon & Davis' POSIT for non-coplanar LED targets.
 #[derive(Clone, Debug)]
 pub struct Posit {
@@ -45,7 +54,8 @@ pub struct Posit {
     tolerance: f64,
     max_condition: f64,
     correspondences: Vec<Correspondence>,
-    epsilons: Vec<f64>,
+    terms: Vec<PointTerms>,
+    base: (Vector3<f64>, Vector3<f64>, Point2<f64>),
     cache_ids: Vec<u32>,
     cache_inv_ata: Matrix3<f64>,
     cache_condition: f64,
@@ -62,7 +72,8 @@ impl Posit {
             tolerance: 1e-12,
             max_condition: 1e4,
             correspondences: Vec::new(),
-            epsilons: Vec::new(),
+            terms: Vec::new(),
+            base: (Vector3::zeros(), Vector3::zeros(), Point2::origin()),
             cache_ids: Vec::new(),
             cache_inv_ata: Matrix3::zeros(),
             cache_condition: f64::INFINITY,
@@ -128,20 +139,31 @@ impl Posit {
         Ok(())
     }
 
-    /// One POSIT pass from the current `ε`.
-    fn pass(&self) -> Option<Pass> {
-        let c0 = &self.correspondences[0];
+    /// Precomputes the iteration's constant terms: with `B = (AᵀA)⁻¹`,
+    /// `I = B Σ aᵢ(xᵢ − x₀) + Σ εᵢ (B aᵢ xᵢ)`, and the same for `J` with `y`.
+    fn prepare(&mut self) {
+        let c0 = self.correspondences[0];
         let xy0 = self.intrinsics.normalise(&c0.uv);
-        let mut sum_x = Vector3::zeros();
-        let mut sum_y = Vector3::zeros();
-        for (c, eps) in self.correspondences[1..].iter().zip(&self.epsilons[1..]) {
+        let (mut base_x, mut base_y) = (Vector3::zeros(), Vector3::zeros());
+        self.terms.clear();
+        for c in &self.correspondences[1..] {
             let a = c.point_in_object - c0.point_in_object;
             let xy = self.intrinsics.normalise(&c.uv);
-            sum_x += a * (xy.x * (1.0 + eps) - xy0.x);
-            sum_y += a * (xy.y * (1.0 + eps) - xy0.y);
+            base_x += a * (xy.x - xy0.x);
+            base_y += a * (xy.y - xy0.y);
+            let ba = self.cache_inv_ata * a;
+            self.terms.push(PointTerms { a, bx: ba * xy.x, by: ba * xy.y, epsilon: 0.0 });
         }
-        let big_i = self.cache_inv_ata * sum_x;
-        let big_j = self.cache_inv_ata * sum_y;
+        self.base = (self.cache_inv_ata * base_x, self.cache_inv_ata * base_y, xy0);
+    }
+
+    /// One POSIT pass from the current `ε`.
+    fn pass(&self) -> Option<Pass> {
+        let (mut big_i, mut big_j, _) = self.base;
+        for t in &self.terms {
+            big_i += t.bx * t.epsilon;
+            big_j += t.by * t.epsilon;
+        }
         let (s1, s2) = (big_i.norm(), big_j.norm());
         if !(s1 > 0.0 && s2 > 0.0 && s1.is_finite() && s2.is_finite()) {
             return None;
@@ -156,7 +178,7 @@ impl Posit {
 
     fn pose_from(&self, Pass { i, j, k, s }: Pass) -> Pose {
         let c0 = &self.correspondences[0];
-        let xy0 = self.intrinsics.normalise(&c0.uv);
+        let xy0 = self.base.2;
         let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_rows(&[
             i.transpose(),
             j.transpose(),
@@ -192,8 +214,7 @@ impl PoseEstimator for Posit {
     fn estimate(&mut self, observation: &Observation) -> Result<PoseEstimate, EstimateError> {
         collect_correspondences(observation, &self.target, 4, &mut self.correspondences)?;
         self.update_object_matrix()?;
-        self.epsilons.clear();
-        self.epsilons.resize(self.correspondences.len(), 0.0);
+        self.prepare();
 
         let degenerate_image = EstimateError::Degenerate {
             reason: "image points are collinear or coincident",
@@ -205,12 +226,11 @@ impl PoseEstimator for Posit {
         while iterations < self.max_iterations {
             iterations += 1;
             let pass = self.pass().ok_or_else(|| degenerate_image.clone())?;
-            let c0 = self.correspondences[0].point_in_object;
             let mut change: f64 = 0.0;
-            for (c, eps) in self.correspondences[1..].iter().zip(&mut self.epsilons[1..]) {
-                let new = pass.s * (c.point_in_object - c0).dot(&pass.k);
-                change = change.max((new - *eps).abs());
-                *eps = new;
+            for t in &mut self.terms {
+                let new = pass.s * t.a.dot(&pass.k);
+                change = change.max((new - t.epsilon).abs());
+                t.epsilon = new;
             }
             last = Some(pass);
             if change < self.tolerance {

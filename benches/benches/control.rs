@@ -1,44 +1,15 @@
-//! Criterion benches: POSIT per frame, each controller's command, one servo-loop step.
-//!
-//! Inputs are built once, from fixed seeds, outside `b.iter`.
+//! Each controller's command, and one whole servo-loop step.
 
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use pbvs_benches::{FAR, NEAR};
 use pbvs_control::{NonlinearPbvs, PdBaseline, ServoLoop, ThetaUPbvs};
-use pbvs_core::{
-    Controller, LedPoint, LedTarget, Observation, PinholeIntrinsics, PoseEstimate, PoseEstimator, Situation,
-    Timestamp,
-};
+use pbvs_core::{Controller, LedTarget, PinholeIntrinsics, PoseEstimate, Timestamp};
 use pbvs_estimators::{Passthrough, Posit};
 use pbvs_plants::SimulatedEyeInHand;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-
-const NEAR: Situation = Situation::new(0.0, 0.0, 0.5, 0.0, 0.0, 0.0);
-const FAR: Situation = Situation::new(0.0, 0.0, 1.2, 15.0, -15.0, -30.0);
-
-fn observation(s: Situation) -> Observation {
-    let k = PinholeIntrinsics::default();
-    let c_from_o = s.to_pose();
-    let points = LedTarget::default()
-        .points_in_object()
-        .iter()
-        .enumerate()
-        .map(|(id, p)| LedPoint { id: id as u32, uv: k.project(&(c_from_o * p)).unwrap() })
-        .collect();
-    Observation { points, ..Default::default() }
-}
-
-fn posit(c: &mut Criterion) {
-    let mut g = c.benchmark_group("posit");
-    for (name, s) in [("0.5m", NEAR), ("1.2m", FAR)] {
-        let obs = observation(s);
-        let mut posit = Posit::new(PinholeIntrinsics::default(), LedTarget::default());
-        g.bench_function(name, |b| b.iter(|| posit.estimate(black_box(&obs)).unwrap()));
-    }
-    g.finish();
-}
 
 fn controllers(c: &mut Criterion) {
     let cd_from_o = FAR.to_pose();
@@ -56,7 +27,7 @@ fn controllers(c: &mut Criterion) {
 }
 
 fn loop_step(c: &mut Criterion) {
-    // observe → POSIT → passthrough → non-linear law → SE(3) step, with 0.5 px noise.
+    // observe (0.5 px noise) → POSIT → passthrough → non-linear law → SE(3) step, recorded.
     let intrinsics = PinholeIntrinsics::default();
     let plant = SimulatedEyeInHand::new(
         intrinsics,
@@ -85,5 +56,5 @@ fn loop_step(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, posit, controllers, loop_step);
+criterion_group!(benches, controllers, loop_step);
 criterion_main!(benches);

@@ -1,0 +1,168 @@
+//! Estimators per frame: POSIT, LM PnP (cold and warm), the feature EKF (predict + update), at the
+//! 4-LED tetrahedron and at N = 16, 64, 256 points; and the Rust peers on the same pixels:
+//! `sqpnp_simple` (SQPnP) and `kornia-3d` (EPnP, EPnP + LM refinement).
+
+use std::hint::black_box;
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use kornia_3d::pnp::{EPnP, EPnPParams, LMRefineParams, PnPSolver, refine_pose_lm};
+use kornia_algebra::{Mat3AF32, Vec2F32, Vec3AF32};
+use pbvs_benches::{FAR, NEAR, observe, random_poses, target};
+use pbvs_core::{Observation, PinholeIntrinsics, PoseEstimator, Timestamp};
+use pbvs_estimators::{FeatureEkf, LmInit, LmPnp, Posit};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+const SIGMA: f64 = 0.5;
+
+/// 256 noisy frames of the 4-LED target at random poses (0.4–1.5 m, ≤ 40°), σ = 0.5 px.
+fn random_frames(n_leds: usize) -> Vec<Observation> {
+    let t = target(n_leds);
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    random_poses(256, 7).iter().map(|p| observe(&t, p, SIGMA, &mut rng)).collect()
+}
+
+fn posit(c: &mut Criterion) {
+    let k = PinholeIntrinsics::default();
+    let mut g = c.benchmark_group("posit");
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    for (name, s) in [("4/0.5m-noise-free", NEAR), ("4/1.2m-noise-free", FAR)] {
+        let obs = observe(&target(4), &s.to_pose(), 0.0, &mut rng);
+        let mut posit = Posit::new(k, target(4));
+        g.bench_function(name, |b| b.iter(|| posit.estimate(black_box(&obs)).unwrap()));
+    }
+    for n in [4, 16, 64, 256] {
+        let frames = random_frames(n);
+        let mut posit = Posit::new(k, target(n));
+        let mut i = 0;
+        g.bench_with_input(BenchmarkId::new("random-0.5px", n), &n, |b, _| {
+            b.iter(|| {
+                i = (i + 1) % frames.len();
+                posit.estimate(black_box(&frames[i]))
+            })
+        });
+    }
+    g.finish();
+}
+
+fn lm(c: &mut Criterion) {
+    let k = PinholeIntrinsics::default();
+    let mut g = c.benchmark_group("lm");
+    for n in [4, 16, 64, 256] {
+        let frames = random_frames(n);
+        let mut cold = LmPnp::new(k, target(n));
+        let mut i = 0;
+        g.bench_with_input(BenchmarkId::new("cold-random-0.5px", n), &n, |b, _| {
+            b.iter(|| {
+                i = (i + 1) % frames.len();
+                cold.estimate(black_box(&frames[i]))
+            })
+        });
+    }
+    // Warm start: the previous frame of a sequence at a fixed pose (the tracking case).
+    for n in [4, 16, 64, 256] {
+        let t = target(n);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let frames: Vec<_> = (0..256).map(|_| observe(&t, &FAR.to_pose(), SIGMA, &mut rng)).collect();
+        let mut warm = LmPnp::new(k, t).init(LmInit::Previous);
+        warm.estimate(&frames[0]).unwrap();
+        let mut i = 0;
+        g.bench_with_input(BenchmarkId::new("warm-1.2m-0.5px", n), &n, |b, _| {
+            b.iter(|| {
+                i = (i + 1) % frames.len();
+                warm.estimate(black_box(&frames[i]))
+            })
+        });
+    }
+    g.finish();
+}
+
+fn ekf(c: &mut Criterion) {
+    let k = PinholeIntrinsics::default();
+    let mut g = c.benchmark_group("ekf");
+    for n in [4, 16, 64, 256] {
+        let t = target(n);
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let frames: Vec<_> = (0..256).map(|_| observe(&t, &FAR.to_pose(), SIGMA, &mut rng)).collect();
+        let mut ekf = FeatureEkf::new(k, t).pixel_std_px(SIGMA);
+        ekf.estimate(&frames[0]).unwrap();
+        let mut frame = 0u64;
+        g.bench_with_input(BenchmarkId::new("predict+update-1.2m-0.5px", n), &n, |b, _| {
+            b.iter(|| {
+                frame += 1;
+                let mut obs = frames[(frame % 256) as usize].clone();
+                obs.stamp = Timestamp(frame * 80_000_000);
+                ekf.estimate(black_box(&obs))
+            })
+        });
+    }
+    g.finish();
+}
+
+/// The Rust peers on the same frames (normalised or pixel inputs as each expects, built outside
+/// the timed loop).
+fn peers(c: &mut Criterion) {
+    let k = PinholeIntrinsics::default();
+    let mut g = c.benchmark_group("peers");
+    let kk = Mat3AF32::from_cols_array(&[
+        k.fx as f32,
+        0.0,
+        0.0,
+        0.0,
+        k.fy as f32,
+        0.0,
+        k.cx as f32,
+        k.cy as f32,
+        1.0,
+    ]);
+    for n in [4, 16, 64, 256] {
+        let t = target(n);
+        let frames = random_frames(n);
+        let model: Vec<(f64, f64, f64)> = t.points_in_object().iter().map(|p| (p.x, p.y, p.z)).collect();
+        let normalised: Vec<Vec<(f64, f64)>> = frames
+            .iter()
+            .map(|f| {
+                f.points
+                    .iter()
+                    .map(|p| {
+                        let xy = k.normalise(&p.uv);
+                        (xy.x, xy.y)
+                    })
+                    .collect()
+            })
+            .collect();
+        let world: Vec<Vec3AF32> =
+            t.points_in_object().iter().map(|p| Vec3AF32::new(p.x as f32, p.y as f32, p.z as f32)).collect();
+        let pixels: Vec<Vec<Vec2F32>> = frames
+            .iter()
+            .map(|f| f.points.iter().map(|p| Vec2F32::new(p.uv.x as f32, p.uv.y as f32)).collect())
+            .collect();
+        let mut i = 0;
+        g.bench_with_input(BenchmarkId::new("sqpnp_simple", n), &n, |b, _| {
+            b.iter(|| {
+                i = (i + 1) % frames.len();
+                sqpnp_simple::sqpnp_solve(black_box(&model), black_box(&normalised[i]))
+            })
+        });
+        let params = EPnPParams::default();
+        g.bench_with_input(BenchmarkId::new("kornia-epnp", n), &n, |b, _| {
+            b.iter(|| {
+                i = (i + 1) % frames.len();
+                EPnP::solve(black_box(&world), black_box(&pixels[i]), &kk, None, &params)
+            })
+        });
+        let lm_params = LMRefineParams::default();
+        g.bench_with_input(BenchmarkId::new("kornia-epnp+lm", n), &n, |b, _| {
+            b.iter(|| {
+                i = (i + 1) % frames.len();
+                EPnP::solve(&world, &pixels[i], &kk, None, &params).and_then(|r| {
+                    refine_pose_lm(&world, &pixels[i], &kk, &r.rotation, &r.translation, None, &lm_params)
+                })
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, posit, lm, ekf, peers);
+criterion_main!(benches);
