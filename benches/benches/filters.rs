@@ -18,6 +18,8 @@ use rand_chacha::ChaCha8Rng;
 
 /// An estimator and the filter after it.
 type Pipeline = (Box<dyn PoseEstimator>, Box<dyn PoseFilter>);
+/// Builds a fresh [`Pipeline`] per seed.
+type MakePipeline = Box<dyn Fn() -> Pipeline>;
 
 const SIGMA: f64 = 0.5;
 const DT: f64 = 0.08;
@@ -59,7 +61,7 @@ fn lag_table() {
         Box::new(LmPnp::new(k, LedTarget::default()).pixel_noise_std_px(Some(SIGMA)))
             as Box<dyn PoseEstimator>
     };
-    let rows: Vec<(&str, Box<dyn Fn() -> Pipeline>)> = vec![
+    let rows: Vec<(&str, MakePipeline)> = vec![
         ("lm + none", Box::new(move || (lm(), Box::new(Passthrough::default()) as Box<dyn PoseFilter>))),
         (
             "lm + cv-kalman (control input)",
