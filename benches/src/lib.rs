@@ -46,7 +46,7 @@ pub fn observe(target: &LedTarget, c_from_o: &Pose, sigma_px: f64, rng: &mut imp
             let uv = k.project(&(c_from_o * p)).expect("in front");
             let (a, b): (f64, f64) = (StandardNormal.sample(rng), StandardNormal.sample(rng));
             LedPoint {
-                id: id as u32,
+                id: Some(id as u32),
                 uv: pbvs_core::nalgebra::Point2::new(uv.x + sigma_px * a, uv.y + sigma_px * b),
             }
         })

@@ -49,6 +49,9 @@ struct RunArgs {
     /// RNG seed of the sensor noise.
     #[arg(long)]
     seed: Option<u64>,
+    /// Identical LEDs: the sensor emits unlabeled points and a matcher assigns them.
+    #[arg(long)]
+    unlabeled: bool,
     /// Number of iterations.
     #[arg(long)]
     iterations: Option<usize>,
@@ -86,6 +89,9 @@ fn scenario_of(args: &RunArgs) -> anyhow::Result<Scenario> {
     }
     if let Some(v) = args.seed {
         scenario.sensor.seed = v;
+    }
+    if args.unlabeled {
+        scenario.sensor.unlabeled = true;
     }
     if let Some(v) = args.iterations {
         scenario.iterations = v;

@@ -54,8 +54,9 @@ pub fn table(scenario: &Scenario, episode: &Episode) -> String {
     );
     let _ = writeln!(
         out,
-        "estimator {} · filter {} · controller {} (gain {}) · T = {} ms · noise {} px (seed {}) · {} iterations",
+        "estimator {}{} · filter {} · controller {} (gain {}) · T = {} ms · noise {} px (seed {}) · {} iterations",
         value_name(scenario.estimator.kind),
+        if scenario.sensor.unlabeled { " (unlabeled LEDs, matched)" } else { "" },
         value_name(scenario.filter.kind),
         value_name(c.kind),
         c.gain,

@@ -4,7 +4,7 @@ use pbvs_control::{
     NonlinearPbvs, PdBaseline, ServoLoop, SingularityPolicy, StopRule, ThetaUPbvs, VelocityLimits,
 };
 use pbvs_core::{Controller, LedTarget, PinholeIntrinsics, Plant, PoseEstimator, PoseFilter, Situation};
-use pbvs_estimators::{CvKalman, FeatureEkf, LmPnp, Passthrough, Posit, TruthEstimator};
+use pbvs_estimators::{CvKalman, FeatureEkf, LedMatcher, LmPnp, Matched, Passthrough, Posit, TruthEstimator};
 use pbvs_plants::{SimulatedEyeInHand, TwistHold};
 use rand_chacha::{ChaCha8Rng, rand_core::SeedableRng};
 use serde::Deserialize;
@@ -130,6 +130,9 @@ pub struct SensorConfig {
     pub noise_px: f64,
     /// RNG seed (ChaCha8). Default: 0.
     pub seed: u64,
+    /// Identical LEDs (the paper's): points come without ids, in random order, and a matcher
+    /// labels them, seeded with the initial situation as its prior. Default: false.
+    pub unlabeled: bool,
 }
 
 /// Which estimator a scenario uses.
@@ -453,6 +456,7 @@ impl Scenario {
             ChaCha8Rng::seed_from_u64(self.sensor.seed),
         )
         .noise_std_px(self.sensor.noise_px)
+        .unlabeled(self.sensor.unlabeled)
         .twist_hold(match self.robot.twist_hold {
             TwistHoldConfig::CameraFrame => TwistHold::CameraFrame,
             TwistHoldConfig::BaseFrame => TwistHold::BaseFrame,
@@ -472,6 +476,14 @@ impl Scenario {
             EstimatorKind::Ekf => Box::new(FeatureEkf::new(intrinsics, target).pixel_std_px(pixel_sigma)),
             EstimatorKind::Truth => Box::new(TruthEstimator),
         };
+        let estimator: Box<dyn PoseEstimator> =
+            if self.sensor.unlabeled && self.estimator.kind != EstimatorKind::Truth {
+                let matcher = LedMatcher::new(intrinsics, LedTarget::tetrahedron(self.target.edge_m))
+                    .with_prior(self.initial.situation().to_pose());
+                Box::new(Matched::new(matcher, estimator))
+            } else {
+                estimator
+            };
         let filter: Box<dyn PoseFilter> = match self.filter.kind {
             FilterKind::None => Box::new(Passthrough::default()),
             FilterKind::CvKalman => Box::new(CvKalman::new()),

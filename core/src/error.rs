@@ -15,10 +15,24 @@ pub enum EstimateError {
         actual: usize,
     },
     /// A pixel coordinate is NaN or infinite.
-    #[error("LED {id}: pixel coordinate is not finite")]
+    #[error("image point {index}: pixel coordinate is not finite")]
     NonFinitePixel {
-        /// Offending LED.
-        id: u32,
+        /// Index of the offending point in the observation.
+        index: usize,
+    },
+    /// A point has no LED id: the sensor emits identical LEDs and no matcher labelled them.
+    #[error("image point {index} has no LED id (unlabeled LEDs need a matcher)")]
+    Unlabeled {
+        /// Index of the point in the observation.
+        index: usize,
+    },
+    /// The LED assignment is ambiguous: two assignments giving different poses fit equally well.
+    #[error("ambiguous LED assignment: best {best_rms_px:.3} px, next distinct pose {second_rms_px:.3} px")]
+    Ambiguous {
+        /// Reprojection RMS of the best assignment (px).
+        best_rms_px: f64,
+        /// Reprojection RMS of the best assignment with a different pose (px).
+        second_rms_px: f64,
     },
     /// An LED id the target model does not have.
     #[error("LED {id} is not in the target model ({target_leds} LEDs)")]

@@ -22,11 +22,13 @@ impl Timestamp {
     }
 }
 
-/// One LED's image: its id (index into the [`LedTarget`]) and its centroid in pixels.
+/// One LED's image: its id (index into the [`LedTarget`]), if the sensor can tell the LEDs apart,
+/// and its centroid in pixels. The paper's LEDs are identical: a sensor that cannot tell them
+/// apart reports `id: None`, and a matcher assigns the ids (`pbvs_estimators::LedMatcher`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LedPoint {
-    /// LED id.
-    pub id: u32,
+    /// LED id, or `None` for an unlabeled point.
+    pub id: Option<u32>,
     /// Image position (px), undistorted.
     pub uv: Point2<f64>,
 }
@@ -59,6 +61,7 @@ pub struct Correspondence {
 ///
 /// # Errors
 /// * [`EstimateError::NonFinitePixel`]: a coordinate is NaN or infinite.
+/// * [`EstimateError::Unlabeled`]: a point without an id (run a matcher first).
 /// * [`EstimateError::UnknownLed`]: an id the target does not have.
 /// * [`EstimateError::DuplicateLed`]: the same id twice.
 /// * [`EstimateError::TooFewPoints`]: fewer than `min_points` remain.
@@ -69,16 +72,17 @@ pub fn collect_correspondences(
     out: &mut Vec<Correspondence>,
 ) -> Result<(), EstimateError> {
     out.clear();
-    for p in &observation.points {
+    for (index, p) in observation.points.iter().enumerate() {
         if !(p.uv.x.is_finite() && p.uv.y.is_finite()) {
-            return Err(EstimateError::NonFinitePixel { id: p.id });
+            return Err(EstimateError::NonFinitePixel { index });
         }
+        let id = p.id.ok_or(EstimateError::Unlabeled { index })?;
         let point_in_object =
-            *target.point(p.id).ok_or(EstimateError::UnknownLed { id: p.id, target_leds: target.len() })?;
-        if out.iter().any(|c| c.id == p.id) {
-            return Err(EstimateError::DuplicateLed { id: p.id });
+            *target.point(id).ok_or(EstimateError::UnknownLed { id, target_leds: target.len() })?;
+        if out.iter().any(|c| c.id == id) {
+            return Err(EstimateError::DuplicateLed { id });
         }
-        out.push(Correspondence { id: p.id, point_in_object, uv: p.uv });
+        out.push(Correspondence { id, point_in_object, uv: p.uv });
     }
     if out.len() < min_points {
         return Err(EstimateError::TooFewPoints { required: min_points, actual: out.len() });

@@ -1,8 +1,10 @@
 //! # pbvs_estimators — pose estimators and pose filters
 //!
 //! * [`Posit`]: DeMenthon & Davis' POSIT for non-coplanar points, iterated to convergence.
+//! * [`CoplanarPosit`]: Oberkampf, DeMenthon & Davis' POSIT for planar targets, both poses.
 //! * [`LmPnp`]: Levenberg–Marquardt PnP on SE(3), from 4 points, POSIT or warm start.
 //! * [`FeatureEkf`]: a Wilson-style 12-state EKF over the LEDs' pixels, error-state on SE(3).
+//! * [`LedMatcher`], [`Matched`]: LED correspondence for identical (unlabeled) LEDs.
 //! * [`TruthEstimator`]: returns the ground truth an observation carries (ideal-sensor runs).
 //! * [`Passthrough`]: the identity [`PoseFilter`](pbvs_core::PoseFilter).
 //! * [`CvKalman`]: a constant-velocity Kalman filter on SE(3) over pose estimates.
@@ -17,7 +19,7 @@
 //! let target = LedTarget::tetrahedron(0.10);
 //! let c_from_o = Situation::new(0.05, -0.02, 0.8, 10.0, -20.0, 30.0).to_pose();
 //! let points = target.points_in_object().iter().enumerate().map(|(id, p)| LedPoint {
-//!     id: id as u32,
+//!     id: Some(id as u32),
 //!     uv: intrinsics.project(&(c_from_o * p)).unwrap(),
 //! });
 //! let observation = Observation { points: points.collect(), ..Default::default() };
@@ -29,7 +31,9 @@
 mod ekf;
 mod filter;
 mod lm_pnp;
+mod matcher;
 mod posit;
+mod posit_coplanar;
 mod projection;
 mod se3_cv;
 mod truth;
@@ -37,6 +41,8 @@ mod truth;
 pub use ekf::{EkfUpdate, FeatureEkf};
 pub use filter::{CvKalman, Passthrough};
 pub use lm_pnp::{LmInit, LmPnp};
+pub use matcher::{LedMatcher, MAX_EXHAUSTIVE_LEDS, MatchReport, Matched, MirrorPose};
 pub use posit::Posit;
+pub use posit_coplanar::{CoplanarPosit, CoplanarSolutions};
 pub use se3_cv::ProcessNoise;
 pub use truth::TruthEstimator;

@@ -248,7 +248,7 @@ mod tests {
             .points_in_object()
             .iter()
             .enumerate()
-            .map(|(id, p)| LedPoint { id: id as u32, uv: k.project(&(c_from_o * p)).unwrap() })
+            .map(|(id, p)| LedPoint { id: Some(id as u32), uv: k.project(&(c_from_o * p)).unwrap() })
             .collect();
         Observation { points, ..Default::default() }
     }

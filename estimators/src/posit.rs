@@ -70,7 +70,7 @@ impl Posit {
             target,
             max_iterations: 100,
             tolerance: 1e-12,
-            max_condition: 1e4,
+            max_condition: 100.0,
             correspondences: Vec::new(),
             terms: Vec::new(),
             base: (Vector3::zeros(), Vector3::zeros(), Point2::origin()),
@@ -95,8 +95,10 @@ impl Posit {
     }
 
     /// Largest accepted condition number of the object matrix `A` (ratio of its extreme singular
-    /// values); above it the points count as coplanar. Default: 1e4 (the regular tetrahedron has 2;
-    /// posit.md: 150 for a 1 mm apex on a 0.1 m base).
+    /// values); above it the points count as (nearly) coplanar or collinear and the frame is refused
+    /// as `Degenerate`: out-of-plane noise grows in proportion. Default: 100 (the regular
+    /// tetrahedron has 2; posit.md: 150 for a 1 mm apex on a 0.1 m base). Planar targets are for
+    /// [`crate::CoplanarPosit`].
     #[must_use]
     pub fn max_condition(mut self, max_condition: f64) -> Self {
         self.max_condition = max_condition;
@@ -276,7 +278,7 @@ mod tests {
             .points_in_object()
             .iter()
             .enumerate()
-            .map(|(id, p)| LedPoint { id: id as u32, uv: k.project(&(c_from_o * p)).unwrap() })
+            .map(|(id, p)| LedPoint { id: Some(id as u32), uv: k.project(&(c_from_o * p)).unwrap() })
             .collect();
         Observation { points, ..Default::default() }
     }

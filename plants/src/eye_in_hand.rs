@@ -5,7 +5,7 @@ use pbvs_core::{
     Twist,
     nalgebra::{Point2, Vector3},
 };
-use rand::Rng;
+use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
 
 /// How the robot holds a commanded twist during one period.
@@ -36,6 +36,7 @@ pub struct SimulatedEyeInHand<R> {
     time_ns: u64,
     noise_std_px: f64,
     hold: TwistHold,
+    unlabeled: bool,
     rng: R,
 }
 
@@ -52,6 +53,7 @@ impl<R: Rng> SimulatedEyeInHand<R> {
             time_ns: 0,
             noise_std_px: 0.0,
             hold: TwistHold::CameraFrame,
+            unlabeled: false,
             rng,
         }
     }
@@ -68,6 +70,14 @@ impl<R: Rng> SimulatedEyeInHand<R> {
     #[must_use]
     pub fn twist_hold(mut self, hold: TwistHold) -> Self {
         self.hold = hold;
+        self
+    }
+
+    /// Identical LEDs, as in the paper: the sensor reports points without ids, in a random order
+    /// (so the order carries no information). Default: false (labeled points, in id order).
+    #[must_use]
+    pub fn unlabeled(mut self, unlabeled: bool) -> Self {
+        self.unlabeled = unlabeled;
         self
     }
 
@@ -127,7 +137,17 @@ impl<R: Rng> Plant for SimulatedEyeInHand<R> {
                 continue;
             }
             let noisy = Point2::new(uv.x + self.noise(), uv.y + self.noise());
-            points.push(LedPoint { id: id as u32, uv: noisy });
+            points.push(LedPoint { id: Some(id as u32), uv: noisy });
+        }
+        if self.unlabeled {
+            // Fisher–Yates with the plant's own RNG, then drop the ids.
+            for i in (1..points.len()).rev() {
+                let j = self.rng.random_range(0..=i);
+                points.swap(i, j);
+            }
+            for p in &mut points {
+                p.id = None;
+            }
         }
         Ok(Observation { stamp: Timestamp(self.time_ns), points, ground_truth_c_from_o: Some(c_from_o) })
     }

@@ -44,7 +44,7 @@ fn frames() -> Vec<Observation> {
                 .map(|(id, p)| {
                     let uv = k.project(&(c_from_o * p)).unwrap();
                     LedPoint {
-                        id: id as u32,
+                        id: Some(id as u32),
                         uv: Point2::new(uv.x + wobble, uv.y - wobble * (id as f64 - 1.5)),
                     }
                 })

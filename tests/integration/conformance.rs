@@ -345,10 +345,10 @@ fn every_estimator_reports_its_error_paths() {
         );
         let mut nan = clean.clone();
         nan.points[0].uv.x = f64::NAN;
-        assert!(matches!(e.estimate(&nan), Err(EstimateError::NonFinitePixel { id: 0 })), "{name}");
+        assert!(matches!(e.estimate(&nan), Err(EstimateError::NonFinitePixel { index: 0 })), "{name}");
         assert!(matches!(on_flat.estimate(&flat_obs), Err(EstimateError::Degenerate { .. })), "{name}");
         let mut dup = clean.clone();
-        dup.points[1].id = 0;
+        dup.points[1].id = Some(0);
         assert!(matches!(e.estimate(&dup), Err(EstimateError::DuplicateLed { id: 0 })), "{name}");
     }
     // Points behind the camera: LM from a guess behind it, the EKF when its prediction is behind.

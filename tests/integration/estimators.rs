@@ -56,17 +56,17 @@ fn nan_and_infinite_pixels() {
     for bad in [f64::NAN, f64::INFINITY] {
         let mut obs = papers_near_observation();
         obs.points[2].uv.y = bad;
-        assert!(matches!(posit().estimate(&obs), Err(EstimateError::NonFinitePixel { id: 2 })));
+        assert!(matches!(posit().estimate(&obs), Err(EstimateError::NonFinitePixel { index: 2 })));
     }
 }
 
 #[test]
 fn unknown_and_duplicate_ids() {
     let mut obs = papers_near_observation();
-    obs.points[1].id = 9;
+    obs.points[1].id = Some(9);
     assert!(matches!(posit().estimate(&obs), Err(EstimateError::UnknownLed { id: 9, target_leds: 4 })));
     let mut obs = papers_near_observation();
-    obs.points[3].id = 0;
+    obs.points[3].id = Some(0);
     assert!(matches!(posit().estimate(&obs), Err(EstimateError::DuplicateLed { id: 0 })));
 }
 
@@ -80,7 +80,7 @@ fn coplanar_target_is_degenerate() {
     let obs = observe(&PinholeIntrinsics::default(), &flat, &c_from_o);
     let mut posit = Posit::new(PinholeIntrinsics::default(), flat);
     match posit.estimate(&obs) {
-        Err(EstimateError::Degenerate { condition, .. }) => assert!(condition > 1e4),
+        Err(EstimateError::Degenerate { condition, .. }) => assert!(condition > 100.0),
         other => panic!("expected Degenerate, got {other:?}"),
     }
 }
@@ -88,7 +88,7 @@ fn coplanar_target_is_degenerate() {
 #[test]
 fn nearly_coplanar_target_is_degenerate_above_the_threshold() {
     let mut points = LedTarget::tetrahedron(0.1).points_in_object().to_vec();
-    points[3].z = points[0].z + 1e-6; // a 1 µm apex on a 0.1 m base
+    points[3].z = points[0].z + 5e-4; // a 0.5 mm apex on a 0.1 m base: condition ≈ 300
     let target = LedTarget::from_points(points);
     let obs = observe(
         &PinholeIntrinsics::default(),
@@ -128,7 +128,10 @@ fn a_solution_behind_the_camera_is_an_error() {
         .enumerate()
         .map(|(id, p)| {
             let q = c_from_o * p;
-            LedPoint { id: id as u32, uv: Point2::new(k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy) }
+            LedPoint {
+                id: Some(id as u32),
+                uv: Point2::new(k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy),
+            }
         })
         .collect();
     let obs = Observation { points, ..Default::default() };

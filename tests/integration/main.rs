@@ -3,6 +3,8 @@
 mod closed_loop;
 mod conformance;
 mod controllers;
+mod coplanar;
+mod correspondence;
 mod dependency_direction;
 mod estimators;
 mod loop_errors;

@@ -77,7 +77,9 @@ fn leds_outside_the_image_or_behind_the_camera_are_not_reported() {
     let in_front = target.points_in_object().iter().filter(|p| (straddle * **p).z > 0.0).count();
     assert!(in_front < 4);
     assert!(obs.points.len() <= in_front);
-    assert!(obs.points.iter().all(|p| (straddle * target.points_in_object()[p.id as usize]).z > 0.0));
+    assert!(
+        obs.points.iter().all(|p| (straddle * target.points_in_object()[p.id.unwrap() as usize]).z > 0.0)
+    );
 }
 
 #[test]

@@ -27,7 +27,10 @@ pub fn observe(intrinsics: &PinholeIntrinsics, target: &LedTarget, c_from_o: &Po
         .points_in_object()
         .iter()
         .enumerate()
-        .map(|(id, p)| LedPoint { id: id as u32, uv: intrinsics.project(&(c_from_o * p)).expect("in front") })
+        .map(|(id, p)| LedPoint {
+            id: Some(id as u32),
+            uv: intrinsics.project(&(c_from_o * p)).expect("in front"),
+        })
         .collect();
     Observation { stamp: Timestamp(0), points, ground_truth_c_from_o: Some(*c_from_o) }
 }
