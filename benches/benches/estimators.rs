@@ -1,6 +1,7 @@
 //! Estimators per frame: POSIT, LM PnP (cold and warm), the feature EKF (predict + update), at the
 //! 4-LED tetrahedron and at N = 16, 64, 256 points; and the Rust peers on the same pixels:
-//! `sqpnp_simple` (SQPnP) and `kornia-3d` (EPnP, EPnP + LM refinement).
+//! `sqpnp_simple` (SQPnP) and `kornia-3d` (EPnP, EPnP + LM refinement); the correspondence search
+//! for identical LEDs; coplanar POSIT.
 
 use std::hint::black_box;
 
@@ -8,8 +9,10 @@ use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use kornia_3d::pnp::{EPnP, EPnPParams, LMRefineParams, PnPSolver, refine_pose_lm};
 use kornia_algebra::{Mat3AF32, Vec2F32, Vec3AF32};
 use pbvs_benches::{FAR, NEAR, observe, random_poses, target};
-use pbvs_core::{Observation, PinholeIntrinsics, PoseEstimator, Timestamp};
-use pbvs_estimators::{FeatureEkf, LmInit, LmPnp, Posit};
+use pbvs_core::{
+    LedTarget, Observation, PinholeIntrinsics, PoseEstimator, Situation, Timestamp, nalgebra::Point3,
+};
+use pbvs_estimators::{CoplanarPosit, FeatureEkf, LedMatcher, LmInit, LmPnp, Posit};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -164,5 +167,53 @@ fn peers(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, posit, lm, ekf, peers);
+/// The correspondence search for identical LEDs, and coplanar POSIT.
+fn correspondence(c: &mut Criterion) {
+    let k = PinholeIntrinsics::default();
+    let mut g = c.benchmark_group("correspondence");
+    let truth = FAR.to_pose();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut unlabeled = observe(&target(4), &truth, SIGMA, &mut rng);
+    unlabeled.points.reverse();
+    for p in &mut unlabeled.points {
+        p.id = None;
+    }
+    let mut out = Observation::default();
+    let mut with_mirror = LedMatcher::new(k, target(4)).with_prior(truth);
+    g.bench_function("tetrahedron/prior+mirror", |b| {
+        b.iter(|| with_mirror.assign(black_box(&unlabeled), &mut out))
+    });
+    let mut plain = LedMatcher::new(k, target(4)).with_prior(truth).report_mirror(false);
+    g.bench_function("tetrahedron/prior", |b| b.iter(|| plain.assign(black_box(&unlabeled), &mut out)));
+    // No prior: 120 POSIT runs over the assignments of 5 points of an asymmetric target.
+    let asymmetric = LedTarget::from_points(vec![
+        Point3::new(0.0, 0.0, 0.0),
+        Point3::new(0.12, 0.0, 0.0),
+        Point3::new(0.03, 0.08, 0.0),
+        Point3::new(0.05, 0.02, 0.09),
+        Point3::new(-0.04, 0.06, 0.03),
+    ])
+    .centred();
+    let mut five = observe(&asymmetric, &truth, SIGMA, &mut rng);
+    five.points.reverse();
+    for p in &mut five.points {
+        p.id = None;
+    }
+    let mut cold = LedMatcher::new(k, asymmetric).report_mirror(false);
+    g.bench_function("asymmetric-5/no-prior", |b| b.iter(|| cold.assign(black_box(&five), &mut out)));
+    g.finish();
+
+    let square = LedTarget::from_points(vec![
+        Point3::new(-0.05, -0.05, 0.0),
+        Point3::new(0.05, -0.05, 0.0),
+        Point3::new(0.05, 0.05, 0.0),
+        Point3::new(-0.05, 0.05, 0.0),
+    ]);
+    let planar =
+        observe(&square, &Situation::new(0.0, 0.0, 1.0, 25.0, -10.0, 5.0).to_pose(), SIGMA, &mut rng);
+    let mut coplanar = CoplanarPosit::new(k, square);
+    c.bench_function("posit-coplanar/square-1m-0.5px", |b| b.iter(|| coplanar.solve(black_box(&planar))));
+}
+
+criterion_group!(benches, posit, lm, ekf, peers, correspondence);
 criterion_main!(benches);

@@ -68,6 +68,39 @@ fn flags_change_the_run() {
 }
 
 #[test]
+fn every_estimator_and_filter_runs_from_the_cli() {
+    for estimator in ["posit", "lm", "ekf", "truth"] {
+        for filter in ["none", "cv-kalman"] {
+            let o = pbvs(&[
+                "run",
+                "--estimator",
+                estimator,
+                "--filter",
+                filter,
+                "--noise-px",
+                "0.3",
+                "--iterations",
+                "150",
+            ]);
+            assert!(o.status.success(), "{estimator} {filter}: {}", stderr(&o));
+            let out = stdout(&o);
+            assert!(out.contains(&format!("estimator {estimator} · filter {filter}")), "{out}");
+            assert!(out.contains("estimator failures                0"), "{out}");
+        }
+    }
+    assert_usage_error(&pbvs(&["run", "--filter", "median"]), "median");
+}
+
+#[test]
+fn unlabeled_leds_are_matched() {
+    let o = pbvs(&["run", "--unlabeled", "--noise-px", "0.5", "--iterations", "200"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.contains("estimator posit (unlabeled LEDs, matched)"), "{out}");
+    assert!(out.contains("estimator failures                0"), "{out}");
+}
+
+#[test]
 fn csv_has_one_row_per_iteration() {
     let path = temp("run.csv");
     let o = pbvs(&["run", "--iterations", "25", "--csv", path.to_str().unwrap()]);
