@@ -14,7 +14,7 @@
 //!          | 0    R   |
 //! ```
 
-use nalgebra::{Isometry3, Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
 
 /// A rigid transform, always bound to a name `a_from_b` (see the crate docs).
 pub type Pose = Isometry3<f64>;
@@ -224,10 +224,7 @@ impl Twist {
         };
         let k = skew(&phi);
         let jacobian = Matrix3::identity() + k * a + k * k * b;
-        Isometry3::from_parts(
-            Translation3::from(jacobian * rho),
-            UnitQuaternion::from_rotation_matrix(&Rotation3::new(phi)),
-        )
+        Isometry3::from_parts(Translation3::from(jacobian * rho), UnitQuaternion::from_scaled_axis(phi))
     }
 }
 

@@ -36,6 +36,7 @@ mod posit;
 mod posit_coplanar;
 mod projection;
 mod se3_cv;
+mod small_linalg;
 mod truth;
 
 pub use ekf::{EkfUpdate, FeatureEkf};

@@ -15,8 +15,11 @@
 //! It needs only 4 points (OpenCV's `SOLVEPNP_ITERATIVE` needs 6 non-planar points for its DLT
 //! start): the cold start is POSIT. A warm start is an explicit input,
 //! [`LmPnp::estimate_from`], or the [`LmInit::Previous`] policy of [`PoseEstimator::estimate`].
-//! The condition number reported is that of the Marquardt-scaled information
-//! `D^{-1/2} H D^{-1/2}`, `D = diag(H)`, so metres and radians do not skew it.
+//! The condition number reported is the Frobenius-norm condition `‖S‖_F‖S⁻¹‖_F` of the
+//! Marquardt-scaled information `S = D^{-1/2} H D^{-1/2}`, `D = diag(H)`, so metres and radians do
+//! not skew it (it lies between the 2-norm condition κ₂ and 6κ₂). Stops: an accepted step with
+//! `‖δ‖ <` the step tolerance, a predicted or actual relative cost decrease below 1e-10, or a cost
+//! flat to round-off.
 
 use pbvs_core::{
     Correspondence, EstimateError, LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimate,
@@ -25,7 +28,14 @@ use pbvs_core::{
     twist_from_vector,
 };
 
-use crate::{Posit, projection::project_with_jacobian};
+use crate::{
+    Posit,
+    projection::project_with_jacobian,
+    small_linalg::{cholesky6, cholesky6_inverse, cholesky6_solve},
+};
+
+/// Relative cost change below which LM counts as converged.
+const COST_TOLERANCE: f64 = 1e-10;
 
 /// Where [`PoseEstimator::estimate`] starts the iteration.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -64,8 +74,9 @@ impl LmPnp {
     pub fn new(intrinsics: PinholeIntrinsics, target: LedTarget) -> Self {
         Self {
             intrinsics,
-            // LM polishes the pose: a POSIT start to 1e-6 in ε is far inside its basin.
-            posit: Posit::new(intrinsics, target.clone()).tolerance(1e-6).max_iterations(100),
+            // LM polishes the pose: a POSIT start to 1e-4 in ε is far inside its basin (and
+            // measured fastest overall: 1e-6 or 1e-8 cost more POSIT passes than they save in LM).
+            posit: Posit::new(intrinsics, target.clone()).tolerance(1e-4).max_iterations(100),
             target,
             init: LmInit::Posit,
             max_iterations: 50,
@@ -108,16 +119,29 @@ impl LmPnp {
     /// `H`, `g` and the cost at `c_from_o`; `Err(id, depth)` if a point is not in front.
     fn linearise(&self, c_from_o: &Pose) -> Result<Linearisation, (u32, f64)> {
         let k = &self.intrinsics;
+        let rotation = c_from_o.rotation.to_rotation_matrix();
+        let t = c_from_o.translation.vector;
         let mut h = Matrix6::zeros();
         let mut g = Vector6::zeros();
         let mut cost = 0.0;
         for c in &self.correspondences {
-            let p = c_from_o * c.point_in_object;
+            let p = pbvs_core::nalgebra::Point3::from(rotation * c.point_in_object.coords + t);
             let (uv, j) = project_with_jacobian(k, &p).ok_or((c.id, p.z))?;
             let r = Vector2::new(uv.x - c.uv.x, uv.y - c.uv.y);
             cost += r.norm_squared();
-            h += j.transpose() * j;
-            g += j.transpose() * r;
+            // H += JᵀJ, upper triangle only (mirrored below); g += Jᵀr
+            for a in 0..6 {
+                let (j0a, j1a) = (j[(0, a)], j[(1, a)]);
+                g[a] += j0a * r.x + j1a * r.y;
+                for b in a..6 {
+                    h[(a, b)] += j0a * j[(0, b)] + j1a * j[(1, b)];
+                }
+            }
+        }
+        for a in 0..6 {
+            for b in 0..a {
+                h[(a, b)] = h[(b, a)];
+            }
         }
         Ok(Linearisation { h, g, cost })
     }
@@ -143,7 +167,8 @@ impl LmPnp {
         let mut lin = self
             .linearise(&pose)
             .map_err(|(id, depth_m)| EstimateError::PointBehindCamera { id, depth_m })?;
-        let mut lambda = 1e-3;
+        // A small initial damping: from a POSIT start the Gauss–Newton step is nearly always good.
+        let mut lambda = 1e-6;
         let mut converged = false;
         let mut iterations = 0;
         while iterations < self.max_iterations {
@@ -152,21 +177,39 @@ impl LmPnp {
             for i in 0..6 {
                 a[(i, i)] += lambda * lin.h[(i, i)].max(1e-12);
             }
-            let Some(chol) = a.cholesky() else {
+            let Some(chol) = cholesky6(&a) else {
                 lambda *= 10.0;
                 continue;
             };
-            let delta = -chol.solve(&lin.g);
+            let delta = -cholesky6_solve(&chol, &lin.g);
             let candidate = twist_from_vector(&delta).exp(1.0) * pose;
+            // The model's predicted decrease, −(2gᵀδ + δᵀHδ): when it is negligible, take the step
+            // and stop without paying for another linearisation (H, g stay those of the last
+            // iterate, which differs by a step below round-off).
+            let predicted = -(2.0 * lin.g.dot(&delta) + (delta.transpose() * lin.h * delta)[(0, 0)]);
+            if delta.norm() < self.step_tolerance || predicted.abs() <= COST_TOLERANCE * lin.cost {
+                pose = candidate;
+                converged = true;
+                break;
+            }
             match self.linearise(&candidate) {
                 Ok(next) if next.cost <= lin.cost => {
+                    let decrease = lin.cost - next.cost;
                     pose = candidate;
+                    let previous_cost = lin.cost;
                     lin = next;
                     lambda = (lambda * 0.1).max(1e-12);
-                    if delta.norm() < self.step_tolerance {
+                    // Converged: a negligible step, or a negligible relative cost decrease
+                    // (at the quadratic-convergence stage the pose is then within ~1e-8 m).
+                    if delta.norm() < self.step_tolerance || decrease <= COST_TOLERANCE * previous_cost {
                         converged = true;
                         break;
                     }
+                }
+                Ok(next) if next.cost - lin.cost <= COST_TOLERANCE * lin.cost => {
+                    // Rejected only by round-off: the cost is flat at the minimum.
+                    converged = true;
+                    break;
                 }
                 _ => {
                     lambda *= 10.0;
@@ -185,11 +228,16 @@ impl LmPnp {
             None if 2 * n > 6 => Some(lin.cost / (2 * n - 6) as f64),
             None => None,
         };
-        let covariance = sigma2.and_then(|s2| lin.h.try_inverse().map(|inv| inv * s2));
-        let d: Vector6<f64> = lin.h.diagonal().map(|v| 1.0 / v.max(1e-300).sqrt());
-        let scaled = Matrix6::from_fn(|i, j| lin.h[(i, j)] * d[i] * d[j]);
-        let eig = scaled.symmetric_eigenvalues();
-        let condition_number = Some(if eig.min() > 0.0 { eig.max() / eig.min() } else { f64::INFINITY });
+        let h_inv = cholesky6(&lin.h).map(|l| cholesky6_inverse(&l));
+        let covariance = sigma2.and_then(|s2| h_inv.map(|inv| inv * s2));
+        // κ_F(S) = ‖S‖_F ‖S⁻¹‖_F of S = D^{-1/2} H D^{-1/2}, D = diag(H): between κ₂ and 6κ₂,
+        // and cheap (S⁻¹ = D^{1/2} H⁻¹ D^{1/2} from the inverse we need anyway).
+        let d: Vector6<f64> = lin.h.diagonal().map(|v| v.max(1e-300).sqrt());
+        let condition_number = Some(h_inv.map_or(f64::INFINITY, |inv| {
+            let s = Matrix6::from_fn(|i, j| lin.h[(i, j)] / (d[i] * d[j]));
+            let s_inv = Matrix6::from_fn(|i, j| inv[(i, j)] * d[i] * d[j]);
+            s.norm() * s_inv.norm()
+        }));
         let estimate = PoseEstimate {
             covariance,
             condition_number,

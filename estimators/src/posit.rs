@@ -159,7 +159,26 @@ impl Posit {
         self.base = (self.cache_inv_ata * base_x, self.cache_inv_ata * base_y, xy0);
     }
 
-    /// One POSIT pass from the current `ε`.
+    /// The iteration's only need: `w = s·k` with `k = (I × J)/‖I × J‖`, `s = √(‖I‖‖J‖)`, so that
+    /// `εᵢ = aᵢ · w`. (The symmetric orthonormalisation of `(i, j)` has the same normal, so this
+    /// is the same fixed point as [`Posit::pass`] at a third of the square roots.)
+    #[inline]
+    fn scaled_normal(&self) -> Option<Vector3<f64>> {
+        let (mut big_i, mut big_j, _) = self.base;
+        for t in &self.terms {
+            big_i += t.bx * t.epsilon;
+            big_j += t.by * t.epsilon;
+        }
+        let n = big_i.cross(&big_j);
+        let nn = n.norm_squared();
+        let s2 = (big_i.norm_squared() * big_j.norm_squared()).sqrt(); // ‖I‖‖J‖ = s²
+        if !(nn > 0.0 && s2.is_finite()) {
+            return None;
+        }
+        Some(n * (s2.sqrt() / nn.sqrt()))
+    }
+
+    /// One full POSIT pass from the current `ε`: the rotation rows and the scale.
     fn pass(&self) -> Option<Pass> {
         let (mut big_i, mut big_j, _) = self.base;
         for t in &self.terms {
@@ -224,23 +243,21 @@ impl PoseEstimator for Posit {
         };
         let mut converged = false;
         let mut iterations = 0;
-        let mut last = None;
         while iterations < self.max_iterations {
             iterations += 1;
-            let pass = self.pass().ok_or_else(|| degenerate_image.clone())?;
+            let w = self.scaled_normal().ok_or_else(|| degenerate_image.clone())?;
             let mut change: f64 = 0.0;
             for t in &mut self.terms {
-                let new = pass.s * t.a.dot(&pass.k);
+                let new = t.a.dot(&w);
                 change = change.max((new - t.epsilon).abs());
                 t.epsilon = new;
             }
-            last = Some(pass);
             if change < self.tolerance {
                 converged = true;
                 break;
             }
         }
-        let c_from_o = self.pose_from(last.ok_or(degenerate_image)?);
+        let c_from_o = self.pose_from(self.pass().ok_or(degenerate_image)?);
         let rms = self.reprojection_rms(&c_from_o)?;
         let estimate = PoseEstimate {
             reprojection_rms_px: rms,
