@@ -8,7 +8,8 @@
 //! with a prior ᶜT̂ₒ (the previous pose, moved by the commanded twist):
 //!     r_j = uv_j − π(ᶜT̂ₒ · P_σ(j)),  cost(σ) = (Σ_j ‖r_j‖² − ‖Σ_j r_j‖²/m)/m
 //!                                  (px², temporal consistency, blind to a uniform image shift)
-//!     best σ, then POSIT on it for the reprojection check (m ≥ 4)
+//!     best σ; if the runner-up is within 2× in RMS, the two are re-ranked by
+//!     temporal² + POSIT reprojection² (the geometry breaks the tie; m ≥ 4)
 //! without a prior (the first frame):
 //!     cost(σ) = POSIT(σ) reprojection RMS²                 (needs m ≥ 4)
 //!     the best and the next assignment with a *different pose*; equal ⇒ Ambiguous
@@ -180,25 +181,37 @@ impl LedMatcher {
             self.projected
                 .extend(self.target.points_in_object().iter().map(|p| self.intrinsics.project(&(prior * p))));
             let (projected, points) = (&self.projected, &observation.points);
-            let (mut best, mut best_cost, mut second_cost) =
-                ([0usize; MAX_EXHAUSTIVE_LEDS], f64::INFINITY, f64::INFINITY);
+            let (mut best, mut second) = ([0usize; MAX_EXHAUSTIVE_LEDS], [0usize; MAX_EXHAUSTIVE_LEDS]);
+            let (mut best_cost, mut second_cost) = (f64::INFINITY, f64::INFINITY);
             let mut slots = [0usize; MAX_EXHAUSTIVE_LEDS];
             permutations(&mut slots[..m], n, 0, 0, &mut |a| {
                 let c = temporal_cost(points, projected, a);
                 if c < best_cost {
-                    second_cost = best_cost;
+                    (second_cost, second) = (best_cost, best);
                     best_cost = c;
                     best[..m].copy_from_slice(a);
                 } else if c < second_cost {
                     second_cost = c;
+                    second[..m].copy_from_slice(a);
                 }
             });
             if !best_cost.is_finite() {
                 return Err(EstimateError::TooFewPoints { required: 4, actual: 0 });
             }
             report.used_prior = true;
-            report.best_cost_px = (best_cost.max(0.0) / m.max(1) as f64).sqrt();
-            report.second_cost_px = (second_cost.max(0.0) / m.max(1) as f64).sqrt();
+            let per_point = |c: f64| (c.max(0.0) / m.max(1) as f64).sqrt();
+            report.best_cost_px = per_point(best_cost);
+            report.second_cost_px = per_point(second_cost);
+            // When the prior barely separates the two leading assignments (RMS within 2×), let the
+            // geometry decide: score each by temporal² + POSIT reprojection².
+            if m >= 4 && second_cost.is_finite() && second_cost < 4.0 * best_cost {
+                let a = self.combined_score(observation, &best[..m], per_point(best_cost));
+                let b = self.combined_score(observation, &second[..m], per_point(second_cost));
+                if b < a {
+                    std::mem::swap(&mut best, &mut second);
+                    std::mem::swap(&mut report.best_cost_px, &mut report.second_cost_px);
+                }
+            }
             best
         } else {
             self.search_by_reprojection(observation, &mut report)?
@@ -225,6 +238,22 @@ impl LedMatcher {
         }
         self.last = report;
         Ok(report)
+    }
+
+    /// `temporal² + reprojection²` (px²) of one assignment; ∞ when POSIT fails on it.
+    fn combined_score(&mut self, observation: &Observation, assignment: &[usize], temporal_px: f64) -> f64 {
+        let mut scratch = std::mem::take(&mut self.scratch);
+        scratch.points.clear();
+        scratch.points.extend(
+            observation
+                .points
+                .iter()
+                .zip(assignment)
+                .map(|(p, &i)| LedPoint { id: Some(i as u32), uv: p.uv }),
+        );
+        let rms = self.posit.estimate(&scratch).map_or(f64::INFINITY, |e| e.reprojection_rms_px);
+        self.scratch = scratch;
+        temporal_px * temporal_px + rms * rms
     }
 
     /// Exhaustive search by POSIT reprojection (no prior).

@@ -369,3 +369,20 @@ fn every_estimator_reports_its_error_paths() {
     }
     let _ = Vector6::<f64>::zeros();
 }
+
+#[test]
+fn lm_not_converged_carries_its_best_pose() {
+    let truth = Situation::new(0.0, 0.0, 0.9, 10.0, 20.0, -10.0).to_pose();
+    let obs = with_noise(&observe(&k(), &target(), &truth), 0.5, &mut ChaCha8Rng::seed_from_u64(4));
+    let far_guess = Twist::new(Vector3::new(0.05, -0.03, 0.2), Vector3::new(0.2, -0.1, 0.3)).exp(1.0) * truth;
+    let mut lm = LmPnp::new(k(), target()).max_iterations(1);
+    match lm.estimate_from(&obs, &far_guess) {
+        Err(EstimateError::NotConverged { iterations: 1, best, rms_px }) => {
+            let start = pose_error(&far_guess, &truth).0;
+            let after = pose_error(&best.c_from_o, &truth).0;
+            assert!(after < start, "one step improves the guess: {after} vs {start}");
+            assert_eq!(best.reprojection_rms_px, rms_px);
+        }
+        other => panic!("expected NotConverged, got {other:?}"),
+    }
+}
