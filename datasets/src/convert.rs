@@ -1,0 +1,89 @@
+//! Conversions between core types and log messages.
+
+use pbvs_core::{
+    LedTarget, PinholeIntrinsics, Pose, Timestamp, Twist,
+    nalgebra::{Point3, Quaternion, Translation3, UnitQuaternion, Vector3},
+};
+
+use crate::schema;
+
+pub(crate) fn vec3(v: &Vector3<f64>) -> schema::Vector3 {
+    schema::Vector3 { x: v.x, y: v.y, z: v.z }
+}
+
+pub(crate) fn from_vec3(v: &schema::Vector3) -> Vector3<f64> {
+    Vector3::new(v.x, v.y, v.z)
+}
+
+pub(crate) fn pose(p: &Pose) -> schema::Pose {
+    let q = p.rotation.quaternion();
+    schema::Pose {
+        position: vec3(&p.translation.vector),
+        orientation: schema::Quaternion { x: q.i, y: q.j, z: q.k, w: q.w },
+    }
+}
+
+/// `None` when the quaternion is not a finite, non-zero rotation.
+pub(crate) fn from_pose(p: &schema::Pose) -> Option<Pose> {
+    let o = &p.orientation;
+    let q = Quaternion::new(o.w, o.x, o.y, o.z);
+    let n = q.norm();
+    if !(n.is_finite() && n > 1e-6) {
+        return None;
+    }
+    let t = from_vec3(&p.position);
+    if !t.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    Some(Pose::from_parts(Translation3::from(t), UnitQuaternion::from_quaternion(q)))
+}
+
+pub(crate) fn time(t: Timestamp) -> schema::Time {
+    schema::Time::from_nanos(t.0)
+}
+
+pub(crate) fn calibration(k: &PinholeIntrinsics, stamp: Timestamp) -> schema::CameraCalibration {
+    schema::CameraCalibration {
+        timestamp: time(stamp),
+        frame_id: "camera".into(),
+        width: k.width,
+        height: k.height,
+        distortion_model: "plumb_bob".into(),
+        D: vec![],
+        K: [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
+        R: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        P: [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    }
+}
+
+pub(crate) fn from_calibration(c: &schema::CameraCalibration) -> Option<PinholeIntrinsics> {
+    let k = PinholeIntrinsics {
+        fx: c.K[0],
+        fy: c.K[4],
+        cx: c.K[2],
+        cy: c.K[5],
+        width: c.width,
+        height: c.height,
+    };
+    k.is_valid().then_some(k)
+}
+
+pub(crate) fn target(t: &LedTarget) -> schema::LedTarget {
+    schema::LedTarget {
+        frame_id: "object".into(),
+        points: t.points_in_object().iter().map(|p| vec3(&p.coords)).collect(),
+    }
+}
+
+pub(crate) fn from_target(t: &schema::LedTarget) -> LedTarget {
+    LedTarget::from_points(t.points.iter().map(|p| Point3::new(p.x, p.y, p.z)).collect())
+}
+
+pub(crate) fn twist(t: &Twist, stamp: Timestamp) -> schema::Twist {
+    schema::Twist {
+        timestamp: time(stamp),
+        frame_id: "camera".into(),
+        linear: vec3(&t.linear),
+        angular: vec3(&t.angular),
+    }
+}

@@ -1,0 +1,42 @@
+//! Errors of reading and writing logs.
+
+/// Why a log could not be written or read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DatasetError {
+    /// The MCAP layer failed (bad magic, a corrupt record, an I/O error while writing).
+    #[error("mcap: {0}")]
+    Mcap(#[from] mcap::McapError),
+    /// A message does not match its schema.
+    #[error("topic {topic}, message {index}: {message}")]
+    Schema {
+        /// Topic of the message.
+        topic: String,
+        /// Its index among that topic's messages (0-based).
+        index: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A topic the reader needs is absent.
+    #[error("required topic {topic} is missing")]
+    MissingTopic {
+        /// The topic.
+        topic: &'static str,
+    },
+    /// A record or chunk claims more bytes than the file can hold.
+    #[error("record at byte {offset} claims {claimed} bytes; limit {limit}")]
+    TooLarge {
+        /// Byte offset of the record.
+        offset: u64,
+        /// Its declared size.
+        claimed: u64,
+        /// The bound it broke.
+        limit: u64,
+    },
+    /// Serialising a message failed.
+    #[error("json: {0}")]
+    Json(#[from] serde_json::Error),
+    /// An I/O error.
+    #[error("io: {0}")]
+    Io(#[from] std::io::Error),
+}

@@ -1,0 +1,75 @@
+//! # pbvs_datasets — MCAP episode logs
+//!
+//! One MCAP file per episode, JSON-encoded channels with `jsonschema` schemas, so any MCAP tool
+//! can decode them and Foxglove opens them with no plugin. The format is documented in
+//! `docs/log-format.md`; [`topics`] names every topic and its schema.
+//!
+//! * [`EpisodeWriter`]: chunked, zstd-compressed, flushed every `flush_every` frames so a run
+//!   killed half way leaves a file whose complete chunks all read back.
+//! * [`read_episode`]: a linear reader that never trusts a length it has not checked against the
+//!   file (no summary-section reads), keeps every complete message of a truncated file with a
+//!   warning saying where it ended, tolerates unknown topics, and names the topic and message
+//!   index of a message that breaks its schema.
+//!
+//! ```
+//! use pbvs_core::{LedPoint, Observation, Timestamp, nalgebra::Point2};
+//! use pbvs_datasets::{EpisodeWriter, read_episode};
+//!
+//! let mut bytes = std::io::Cursor::new(Vec::new());
+//! let mut w = EpisodeWriter::options().create(&mut bytes)?;
+//! let obs = Observation {
+//!     stamp: Timestamp(80_000_000),
+//!     points: vec![LedPoint { id: Some(0), uv: Point2::new(400.0, 300.0) }],
+//!     ground_truth_c_from_o: None,
+//! };
+//! w.write_observation(&obs)?;
+//! w.finish()?;
+//! let episode = read_episode(bytes.get_ref())?;
+//! assert_eq!(episode.observations, vec![obs]);
+//! # Ok::<(), pbvs_datasets::DatasetError>(())
+//! ```
+
+mod convert;
+mod error;
+mod reader;
+pub mod schema;
+mod writer;
+
+pub use error::DatasetError;
+pub use reader::{Episode, MAX_CHUNK_EXPANSION, TopicInfo, Truncation, read_episode};
+pub use writer::{EpisodeWriter, EpisodeWriterOptions};
+
+/// Topic names and their schema names.
+pub mod topics {
+    /// `foxglove.CameraCalibration`, once, before the first image.
+    pub const CALIBRATION: &str = "/camera/calibration";
+    /// `pbvs.LedTarget`, once.
+    pub const TARGET: &str = "/target/model";
+    /// `pbvs.LedObservation`, one per image: the only required topic.
+    pub const LEDS: &str = "/camera/leds";
+    /// `foxglove.PoseInFrame`, the true ᶜTₒ (optional: a real robot has none).
+    pub const TRUTH: &str = "/truth/c_from_o";
+    /// `pbvs.PoseEstimate`, what the loop's estimator (after its filter) returned.
+    pub const ESTIMATE: &str = "/estimate";
+    /// `foxglove.PoseInFrame`, the estimated ᶜTₒ, for viewing.
+    pub const ESTIMATE_POSE: &str = "/estimate/c_from_o";
+    /// `pbvs.Twist`, the commanded camera twist.
+    pub const TWIST: &str = "/control/twist";
+    /// `pbvs.State`, the true `X`.
+    pub const STATE_TRUE: &str = "/state/true";
+    /// `pbvs.State`, the estimated `X`.
+    pub const STATE_ESTIMATED: &str = "/state/estimated";
+
+    /// `(topic, schema name)` for every topic pbvs writes.
+    pub const ALL: [(&str, &str); 9] = [
+        (CALIBRATION, "foxglove.CameraCalibration"),
+        (TARGET, "pbvs.LedTarget"),
+        (LEDS, "pbvs.LedObservation"),
+        (TRUTH, "foxglove.PoseInFrame"),
+        (ESTIMATE, "pbvs.PoseEstimate"),
+        (ESTIMATE_POSE, "foxglove.PoseInFrame"),
+        (TWIST, "pbvs.Twist"),
+        (STATE_TRUE, "pbvs.State"),
+        (STATE_ESTIMATED, "pbvs.State"),
+    ];
+}

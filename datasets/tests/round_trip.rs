@@ -1,0 +1,207 @@
+//! Write, read back, compare; truncation, corruption, schema violations, unknown topics.
+
+use std::collections::BTreeMap;
+use std::io::Cursor;
+
+use pbvs_core::{
+    LedPoint, LedTarget, Observation, PinholeIntrinsics, PoseEstimate, Situation, Timestamp, Twist,
+    nalgebra::{Point2, Vector3},
+};
+use pbvs_datasets::{DatasetError, EpisodeWriter, read_episode, topics};
+use proptest::prelude::*;
+
+fn observation(k: u64, labelled: bool) -> Observation {
+    let c_from_o =
+        Situation::new(0.01 * k as f64, -0.02, 0.5 + 0.01 * k as f64, 5.0, -3.0, 2.0 * k as f64).to_pose();
+    let intr = PinholeIntrinsics::default();
+    let points = LedTarget::default()
+        .points_in_object()
+        .iter()
+        .enumerate()
+        .map(|(id, p)| {
+            let uv = intr.project(&(c_from_o * p)).unwrap();
+            LedPoint {
+                id: labelled.then_some(id as u32),
+                uv: Point2::new(uv.x + 0.123456789 * k as f64, uv.y),
+            }
+        })
+        .collect();
+    Observation { stamp: Timestamp(k * 80_000_000), points, ground_truth_c_from_o: Some(c_from_o) }
+}
+
+fn write_log(frames: u64, flush_every: u32, chunk_size: u64) -> Vec<u8> {
+    let mut cursor = Cursor::new(Vec::new());
+    {
+        let mut w = EpisodeWriter::options()
+            .flush_every(flush_every)
+            .chunk_size(chunk_size)
+            .create(&mut cursor)
+            .unwrap();
+        let mut meta = BTreeMap::new();
+        meta.insert("seed".to_owned(), "42".to_owned());
+        w.write_metadata("pbvs", meta).unwrap();
+        w.write_calibration(&PinholeIntrinsics::default(), Timestamp(0)).unwrap();
+        w.write_target(&LedTarget::default(), Timestamp(0)).unwrap();
+        for k in 0..frames {
+            let obs = observation(k, k % 2 == 0);
+            w.write_observation(&obs).unwrap();
+            let est = PoseEstimate::from_pose(obs.stamp, obs.ground_truth_c_from_o.unwrap());
+            w.write_estimate(obs.stamp, "posit", Some(&est), None).unwrap();
+            w.write_twist(obs.stamp, &Twist::new(Vector3::new(0.1, 0.0, -0.2), Vector3::new(0.0, 0.01, 0.0)))
+                .unwrap();
+        }
+        w.finish().unwrap();
+    }
+    cursor.into_inner()
+}
+
+#[test]
+fn every_message_reads_back_identical() {
+    let bytes = write_log(50, 10, 4096);
+    let e = read_episode(&bytes).unwrap();
+    assert!(e.truncated.is_none());
+    assert_eq!(e.observations.len(), 50);
+    for (k, obs) in e.observations.iter().enumerate() {
+        let written = observation(k as u64, k % 2 == 0);
+        assert_eq!(obs.points, written.points, "frame {k}: bit-identical pixels and ids");
+        let (a, b) = (obs.ground_truth_c_from_o.unwrap(), written.ground_truth_c_from_o.unwrap());
+        assert_eq!(a.translation, b.translation);
+        assert!(a.rotation.angle_to(&b.rotation) < 1e-15);
+    }
+    assert_eq!(e.intrinsics, Some(PinholeIntrinsics::default()));
+    assert_eq!(e.target.as_ref().unwrap().points_in_object(), LedTarget::default().points_in_object());
+    assert_eq!(e.twists.len(), 50);
+    assert_eq!(e.estimates.len(), 50);
+    assert_eq!(e.metadata["pbvs"]["seed"], "42");
+    assert_eq!(e.topics[topics::LEDS].count, 50);
+    assert_eq!(e.topics[topics::LEDS].schema, "pbvs.LedObservation");
+    assert!(e.has_ground_truth());
+}
+
+#[test]
+fn a_truncated_file_keeps_every_complete_chunk() {
+    let bytes = write_log(100, 10, 1 << 20);
+    let full = read_episode(&bytes).unwrap();
+    let mut last = 0;
+    for cut in (8..bytes.len()).step_by(97) {
+        let e = read_episode(&bytes[..cut]).unwrap_or_else(|err| panic!("cut at {cut}: {err}"));
+        assert!(e.truncated.is_some(), "cut at {cut} must be reported");
+        assert!(e.observations.len() >= last, "more bytes never give fewer frames");
+        assert_eq!(e.observations[..], full.observations[..e.observations.len()], "a prefix of the frames");
+        last = e.observations.len();
+    }
+    // flushed every 10 frames: a file cut just before its summary loses nothing
+    assert!(last >= 90, "{last}");
+    assert!(matches!(read_episode(&bytes[..5]), Err(DatasetError::Mcap(_))));
+}
+
+#[test]
+fn a_writer_killed_half_way_leaves_a_readable_file() {
+    let dir = std::env::temp_dir().join(format!("pbvs-datasets-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("killed.mcap");
+    let file = std::fs::File::create(&path).unwrap();
+    let mut w = EpisodeWriter::options().flush_every(10).create(std::io::BufWriter::new(file)).unwrap();
+    for k in 0..95 {
+        w.write_observation(&observation(k, true)).unwrap();
+    }
+    // The process dies: no finish(), no Drop, buffers as the OS has them.
+    std::mem::forget(w);
+    let bytes = std::fs::read(&path).unwrap();
+    let e = read_episode(&bytes).unwrap();
+    assert!(e.truncated.is_some());
+    assert!(e.observations.len() >= 80, "{} of 95 frames survived", e.observations.len());
+}
+
+fn raw_log(topic: &str, schema: &str, payloads: &[&[u8]]) -> Vec<u8> {
+    let mut cursor = Cursor::new(Vec::new());
+    {
+        let mut w = mcap::WriteOptions::new().create(&mut cursor).unwrap();
+        let s = w.add_schema(schema, "jsonschema", b"{}").unwrap();
+        let c = w.add_channel(s, topic, "json", &BTreeMap::new()).unwrap();
+        let other_s = w.add_schema("someone.Else", "jsonschema", b"{}").unwrap();
+        let other = w.add_channel(other_s, "/their/topic", "json", &BTreeMap::new()).unwrap();
+        for (i, p) in payloads.iter().enumerate() {
+            let header = mcap::records::MessageHeader {
+                channel_id: c,
+                sequence: i as u32,
+                log_time: i as u64,
+                publish_time: 0,
+            };
+            w.write_to_known_channel(&header, p).unwrap();
+            let header = mcap::records::MessageHeader {
+                channel_id: other,
+                sequence: i as u32,
+                log_time: i as u64,
+                publish_time: 0,
+            };
+            w.write_to_known_channel(&header, b"not json at all").unwrap();
+        }
+        w.finish().unwrap();
+    }
+    cursor.into_inner()
+}
+
+#[test]
+fn schema_violations_name_topic_and_index_and_unknown_topics_are_tolerated() {
+    let good: &[u8] =
+        br#"{"timestamp":{"sec":0,"nsec":0},"frame_id":"camera","points":[{"id":null,"u":1.0,"v":2.0}]}"#;
+    let bad: &[u8] = br#"{"timestamp":{"sec":0,"nsec":0},"frame_id":"camera","points":5}"#;
+    let e = read_episode(&raw_log(topics::LEDS, "pbvs.LedObservation", &[good, good])).unwrap();
+    assert_eq!(e.observations.len(), 2);
+    assert_eq!(e.observations[0].points[0].id, None);
+    assert_eq!(e.topics["/their/topic"].count, 2, "unknown topic counted, not decoded");
+    match read_episode(&raw_log(topics::LEDS, "pbvs.LedObservation", &[good, good, bad])) {
+        Err(DatasetError::Schema { topic, index, .. }) => {
+            assert_eq!((topic.as_str(), index), (topics::LEDS, 2))
+        }
+        other => panic!("expected a schema error, got {other:?}"),
+    }
+    match read_episode(&raw_log(topics::LEDS, "wrong.Schema", &[good])) {
+        Err(DatasetError::Schema { topic, .. }) => assert_eq!(topic, topics::LEDS),
+        other => panic!("expected a schema error, got {other:?}"),
+    }
+    assert!(matches!(
+        read_episode(&raw_log("/just/other", "x.Y", &[good])),
+        Err(DatasetError::MissingTopic { topic: topics::LEDS })
+    ));
+}
+
+#[test]
+fn an_absurd_chunk_size_is_refused_before_allocating() {
+    let mut bytes = write_log(5, 0, 1 << 20);
+    // The first chunk record follows the header record; set its uncompressed size to 2⁶².
+    let mut offset = 8;
+    loop {
+        let op = bytes[offset];
+        let len = u64::from_le_bytes(bytes[offset + 1..offset + 9].try_into().unwrap()) as usize;
+        if op == 0x06 {
+            bytes[offset + 9 + 16..offset + 9 + 24].copy_from_slice(&(1u64 << 62).to_le_bytes());
+            break;
+        }
+        offset += 9 + len;
+    }
+    assert!(matches!(read_episode(&bytes), Err(DatasetError::TooLarge { .. })));
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 2000, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn random_bytes_never_panic(tail in proptest::collection::vec(any::<u8>(), 0..2048)) {
+        let mut bytes = b"\\x89MCAP0\\r\\n".to_vec();
+        bytes.extend_from_slice(&tail);
+        let _ = read_episode(&bytes);
+        let _ = read_episode(&tail);
+    }
+
+    #[test]
+    fn corrupted_logs_never_panic(flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..8)) {
+        let mut bytes = write_log(6, 2, 2048);
+        for (at, value) in flips {
+            let i = at % bytes.len();
+            bytes[i] = value;
+        }
+        let _ = read_episode(&bytes);
+    }
+}
