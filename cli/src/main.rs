@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
-use pbvs_cli::{ControllerKind, EstimatorKind, FilterKind, Scenario, report};
+use pbvs_cli::{ControllerKind, EstimatorKind, FilterKind, Scenario, record::Recorder, report};
 use pbvs_control::StopReason;
 
 /// Position-based visual servoing: simulate, estimate, control.
@@ -20,6 +20,8 @@ struct Cli {
 enum Command {
     /// Run one closed-loop episode and print the paper's table (default: experiment 1).
     Run(RunArgs),
+    /// Describe MCAP logs: topics, message counts, duration, metadata, ground truth.
+    Inspect(InspectArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -58,6 +60,16 @@ struct RunArgs {
     /// Write one CSV row per iteration to this file.
     #[arg(long, value_name = "FILE.csv")]
     csv: Option<PathBuf>,
+    /// Record the run as an MCAP log (docs/log-format.md), streamed as it runs.
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
+}
+
+#[derive(clap::Args, Debug)]
+struct InspectArgs {
+    /// MCAP logs to describe.
+    #[arg(required = true, value_name = "LOG.mcap")]
+    logs: Vec<PathBuf>,
 }
 
 /// A failure with its exit code: 2 for bad input (flags, files), 1 for a run that aborted.
@@ -112,7 +124,22 @@ fn run(args: &RunArgs) -> Result<(), Failure> {
         )),
         None => None,
     };
-    let episode = scenario.build().run(scenario.stop_rule());
+    let mut recorder = match &args.record {
+        Some(path) => Some(
+            Recorder::create(path, &scenario)
+                .with_context(|| format!("creating {}", path.display()))
+                .map_err(|e| Failure(2, e))?,
+        ),
+        None => None,
+    };
+    let episode = scenario.build().run_with(scenario.stop_rule(), |step| {
+        if let Some(r) = &mut recorder {
+            r.step(step);
+        }
+    });
+    if let (Some(r), Some(path)) = (recorder, &args.record) {
+        r.finish().with_context(|| format!("writing {}", path.display())).map_err(|e| Failure(2, e))?;
+    }
     print!("{}", report::table(&scenario, &episode));
     if let Some((path, file)) = &mut csv {
         let mut w = std::io::BufWriter::new(file);
@@ -127,10 +154,24 @@ fn run(args: &RunArgs) -> Result<(), Failure> {
     }
 }
 
+fn inspect(args: &InspectArgs) -> Result<(), Failure> {
+    for path in &args.logs {
+        let bytes = std::fs::read(path)
+            .with_context(|| format!("reading {}", path.display()))
+            .map_err(|e| Failure(2, e))?;
+        let log = pbvs_datasets::read_episode(&bytes)
+            .with_context(|| format!("{}", path.display()))
+            .map_err(|e| Failure(2, e))?;
+        print!("{}", report::inspection(&path.display().to_string(), bytes.len(), &log));
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse(); // clap prints usage errors and exits with code 2
     let result = match &cli.command {
         Command::Run(args) => run(args),
+        Command::Inspect(args) => inspect(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -8,7 +8,8 @@ use pbvs_core::nalgebra::Vector3;
 
 use crate::{PaperRow, Scenario};
 
-fn value_name(v: impl clap::ValueEnum) -> String {
+/// The CLI spelling of an enum value (`posit`, `cv-kalman`, …).
+pub fn value_name(v: impl clap::ValueEnum) -> String {
     v.to_possible_value().map_or_else(String::new, |p| p.get_name().to_owned())
 }
 
@@ -150,4 +151,45 @@ pub fn write_csv(episode: &Episode, w: &mut impl Write) -> io::Result<()> {
         writeln!(w, ",{},{rms},{iters},{},{scale},{error}", s.visible_points, s.predicted)?;
     }
     Ok(())
+}
+
+/// What `pbvs inspect` prints for one log.
+#[must_use]
+pub fn inspection(path: &str, size_bytes: usize, log: &pbvs_datasets::Episode) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "{path} ({size_bytes} bytes)");
+    if let Some(t) = &log.truncated {
+        let _ = writeln!(out, "  warning: truncated at byte {}: {}", t.offset, t.reason);
+    }
+    match log.time_span() {
+        Some((a, b)) => {
+            let _ =
+                writeln!(out, "  frames {} over {:.3} s", log.observations.len(), (b.0 - a.0) as f64 * 1e-9);
+        }
+        None => {
+            let _ = writeln!(out, "  frames 0");
+        }
+    }
+    let _ = writeln!(out, "  ground truth: {}", if log.has_ground_truth() { "yes" } else { "no" });
+    let _ = writeln!(out, "  calibration: {}", if log.intrinsics.is_some() { "yes" } else { "no" });
+    let _ = writeln!(
+        out,
+        "  target model: {}",
+        log.target.as_ref().map_or("no".to_owned(), |t| format!("{} LEDs", t.len()))
+    );
+    let _ = writeln!(out, "  topics:");
+    for (topic, info) in &log.topics {
+        let _ = writeln!(out, "    {topic:<22} {:<28} {:>7} messages", info.schema, info.count);
+    }
+    for (name, entries) in &log.metadata {
+        let _ = writeln!(out, "  metadata {name}:");
+        for (k, v) in entries {
+            if v.contains('\n') {
+                let _ = writeln!(out, "    {k}: ({} lines)", v.lines().count());
+            } else {
+                let _ = writeln!(out, "    {k}: {v}");
+            }
+        }
+    }
+    out
 }

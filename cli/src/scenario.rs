@@ -7,7 +7,7 @@ use pbvs_core::{Controller, LedTarget, PinholeIntrinsics, Plant, PoseEstimator, 
 use pbvs_estimators::{CvKalman, FeatureEkf, LedMatcher, LmPnp, Matched, Passthrough, Posit, TruthEstimator};
 use pbvs_plants::{SimulatedEyeInHand, TwistHold};
 use rand_chacha::{ChaCha8Rng, rand_core::SeedableRng};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// The servo loop with run-time-chosen parts.
 pub type ServoLoopDyn =
@@ -28,7 +28,7 @@ fn bad(key: &str, message: impl Into<String>) -> ScenarioError {
 }
 
 /// A pose in the paper's notation: metres and degrees, `R = Rz(yaw)·Ry(pitch)·Rx(roll)`.
-#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 #[allow(missing_docs)]
 pub struct SituationConfig {
@@ -68,7 +68,7 @@ impl SituationConfig {
 }
 
 /// `[camera]`: pinhole intrinsics.
-#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CameraConfig {
     /// Focal length (px). Default: 800.
@@ -90,7 +90,7 @@ impl Default for CameraConfig {
 }
 
 /// `[target]`: the LED tetrahedron.
-#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TargetConfig {
     /// Edge of the regular tetrahedron (m). Default: 0.10.
@@ -104,7 +104,7 @@ impl Default for TargetConfig {
 }
 
 /// How the robot holds a twist over one period.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum TwistHoldConfig {
     /// Held in the moving camera frame, exact SE(3) exponential.
@@ -115,7 +115,7 @@ pub enum TwistHoldConfig {
 }
 
 /// `[robot]`: the velocity-controlled Cartesian robot.
-#[derive(Clone, Copy, Debug, PartialEq, Default, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobotConfig {
     /// `camera-frame` or `base-frame`. Default: `camera-frame`.
@@ -123,7 +123,7 @@ pub struct RobotConfig {
 }
 
 /// `[sensor]`: pixel noise.
-#[derive(Clone, Copy, Debug, PartialEq, Default, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorConfig {
     /// Gaussian pixel noise, standard deviation per coordinate (px). Default: 0.
@@ -136,7 +136,7 @@ pub struct SensorConfig {
 }
 
 /// Which estimator a scenario uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum EstimatorKind {
     /// DeMenthon & Davis' POSIT.
@@ -151,7 +151,7 @@ pub enum EstimatorKind {
 }
 
 /// `[estimator]`.
-#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimatorConfig {
     /// `posit`, `lm`, `ekf` or `truth`. Default: `posit`.
@@ -169,7 +169,7 @@ impl Default for EstimatorConfig {
 }
 
 /// Which pose filter a scenario uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum FilterKind {
     /// No filter (passthrough).
@@ -180,7 +180,7 @@ pub enum FilterKind {
 }
 
 /// `[filter]`.
-#[derive(Clone, Copy, Debug, PartialEq, Default, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FilterConfig {
     /// `none` or `cv-kalman`. Default: `none`.
@@ -188,7 +188,7 @@ pub struct FilterConfig {
 }
 
 /// Which controller a scenario uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum ControllerKind {
     /// The seed paper's `U = −B⁻¹KX`.
@@ -201,7 +201,7 @@ pub enum ControllerKind {
 }
 
 /// What the non-linear law does at large rotations.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SingularityConfig {
     /// Switch to the θu law beyond `singularity_angle_deg`.
@@ -212,7 +212,7 @@ pub enum SingularityConfig {
 }
 
 /// `[controller]`.
-#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerConfig {
     /// `nonlinear`, `theta-u` or `pd`. Default: `nonlinear`.
@@ -246,7 +246,7 @@ impl Default for ControllerConfig {
 }
 
 /// `[stop]`.
-#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StopConfig {
     /// Stop early once the estimated `‖x‖` is below this (m). Default: none.
@@ -273,7 +273,7 @@ pub struct PaperRow {
 }
 
 /// Every parameter of a run. Missing TOML keys take experiment 1's values.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Scenario {
     /// A label for reports.
@@ -351,6 +351,12 @@ impl Scenario {
         } else {
             None
         }
+    }
+
+    /// The scenario as TOML (every key written), as stored in a recorded log's metadata.
+    #[must_use]
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
     }
 
     /// Parses and validates a TOML scenario.

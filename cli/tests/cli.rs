@@ -167,3 +167,38 @@ fn an_aborted_run_prints_its_table_and_exits_1() {
     assert!(stdout(&o).contains("aborted"), "{}", stdout(&o));
     assert!(stderr(&o).contains("consecutive frames without a pose"), "{}", stderr(&o));
 }
+
+#[test]
+fn record_then_inspect() {
+    let path = temp("rec.mcap");
+    let o = pbvs(&["run", "--iterations", "40", "--noise-px", "0.2", "--record", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = pbvs(&["inspect", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.contains("frames 40 over 3.120 s"), "{out}");
+    assert!(out.contains("ground truth: yes"), "{out}");
+    assert!(out.contains("/camera/leds           pbvs.LedObservation               40 messages"), "{out}");
+    assert!(out.contains("seed: 0"), "{out}");
+    // the recorded scenario is a valid scenario file
+    let bytes = std::fs::read(&path).unwrap();
+    let log = pbvs_datasets::read_episode(&bytes).unwrap();
+    let toml = &log.metadata["pbvs"]["scenario_toml"];
+    let scenario = pbvs_cli::Scenario::from_toml(toml).unwrap();
+    assert_eq!(scenario.iterations, 40);
+    assert_eq!(scenario.sensor.noise_px, 0.2);
+    // a cut log still inspects, with a warning
+    let cut = temp("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let o = pbvs(&["inspect", cut.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("warning: truncated at byte"), "{}", stdout(&o));
+    // garbage is a one-line error with code 2
+    let junk = temp("junk.mcap");
+    std::fs::write(&junk, b"definitely not mcap").unwrap();
+    assert_usage_error(&pbvs(&["inspect", junk.to_str().unwrap()]), "junk.mcap");
+    assert_usage_error(
+        &pbvs(&["run", "--record", "/nonexistent/dir/x.mcap"]),
+        "creating /nonexistent/dir/x.mcap",
+    );
+}

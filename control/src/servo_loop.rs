@@ -19,8 +19,8 @@
 //! episode at once. Nothing recorded is lost: the [`Episode`] keeps every step up to the stop.
 
 use pbvs_core::{
-    ControlOutput, Controller, EstimateError, PbvsState, Plant, PoseEstimate, PoseEstimator, PoseFilter,
-    Timestamp, Twist,
+    ControlOutput, Controller, EstimateError, Observation, PbvsState, Plant, PoseEstimate, PoseEstimator,
+    PoseFilter, Timestamp, Twist,
 };
 
 use crate::LoopError;
@@ -83,6 +83,8 @@ pub struct StepRecord {
     pub true_state: PbvsState,
     /// Number of LEDs in the image.
     pub visible_points: usize,
+    /// The image's LED points as the estimator saw them (with the plant's ground truth).
+    pub observation: Observation,
     /// The (filtered) pose the controller acted on, if any.
     pub estimate: Option<PoseEstimate>,
     /// `X` of that estimate.
@@ -188,6 +190,7 @@ impl<P: Plant, E: PoseEstimator, F: PoseFilter, C: Controller> ServoLoop<P, E, F
             stamp: observation.stamp,
             true_state,
             visible_points: observation.points.len(),
+            observation,
             estimated_state: estimate.as_ref().map(|e| PbvsState::from_poses(&cd_from_o, &e.c_from_o)),
             estimate,
             predicted,
@@ -199,6 +202,12 @@ impl<P: Plant, E: PoseEstimator, F: PoseFilter, C: Controller> ServoLoop<P, E, F
 
     /// Runs until the stop rule, or an error; never panics, and keeps every step.
     pub fn run(&mut self, rule: StopRule) -> Episode {
+        self.run_with(rule, |_| {})
+    }
+
+    /// As [`ServoLoop::run`], calling `on_step` with each record as soon as it exists (a recorder
+    /// streams it to disk, so a run killed half way leaves what it had done).
+    pub fn run_with(&mut self, rule: StopRule, mut on_step: impl FnMut(&StepRecord)) -> Episode {
         let mut steps = Vec::with_capacity(rule.max_iterations);
         let mut failures = 0;
         let mut stop = StopReason::MaxIterations;
@@ -208,6 +217,7 @@ impl<P: Plant, E: PoseEstimator, F: PoseFilter, C: Controller> ServoLoop<P, E, F
                     failures = if record.estimator_error.is_some() { failures + 1 } else { 0 };
                     let converged = record.control.as_ref().is_some_and(|c| rule.converged(c));
                     let last_error = record.estimator_error.clone();
+                    on_step(&record);
                     steps.push(record);
                     if failures >= self.max_consecutive_failures {
                         let last = last_error.unwrap_or(EstimateError::NoGroundTruth);
