@@ -12,6 +12,7 @@
 //! assert!(summary.final_translation_error_m < 1e-5);
 //! ```
 
+pub mod evaluate;
 pub mod record;
 pub mod report;
 mod scenario;

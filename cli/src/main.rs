@@ -22,6 +22,8 @@ enum Command {
     Run(RunArgs),
     /// Describe MCAP logs: topics, message counts, duration, metadata, ground truth.
     Inspect(InspectArgs),
+    /// Replay logs' LED points through every chosen estimator × filter and compare them.
+    Evaluate(EvaluateArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -63,6 +65,22 @@ struct RunArgs {
     /// Record the run as an MCAP log (docs/log-format.md), streamed as it runs.
     #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
+}
+
+#[derive(clap::Args, Debug)]
+struct EvaluateArgs {
+    /// MCAP logs to replay.
+    #[arg(required = true, value_name = "LOG.mcap")]
+    logs: Vec<PathBuf>,
+    /// Estimators, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "posit,lm,ekf")]
+    estimator: Vec<EstimatorKind>,
+    /// Filters, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "none,cv-kalman")]
+    filter: Vec<FilterKind>,
+    /// Also write the rows to FILE.csv or FILE.json.
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -167,11 +185,56 @@ fn inspect(args: &InspectArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+fn evaluate(args: &EvaluateArgs) -> Result<(), Failure> {
+    let mut rows = Vec::new();
+    for path in &args.logs {
+        let bytes = std::fs::read(path)
+            .with_context(|| format!("reading {}", path.display()))
+            .map_err(|e| Failure(2, e))?;
+        let log = pbvs_datasets::read_episode(&bytes)
+            .with_context(|| format!("{}", path.display()))
+            .map_err(|e| Failure(2, e))?;
+        if let Some(t) = &log.truncated {
+            eprintln!(
+                "pbvs: warning: {} is truncated at byte {} ({}); evaluating its complete frames",
+                path.display(),
+                t.offset,
+                t.reason
+            );
+        }
+        let name =
+            path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned());
+        for &e in &args.estimator {
+            for &f in &args.filter {
+                rows.push(
+                    pbvs_cli::evaluate::evaluate(&name, &log, e, f)
+                        .map_err(|m| Failure(2, anyhow::anyhow!("{}: {m}", path.display())))?,
+                );
+            }
+        }
+    }
+    print!("{}", pbvs_cli::evaluate::table(&rows));
+    if let Some(out) = &args.out {
+        let text = match out.extension().and_then(|e| e.to_str()) {
+            Some("json") => serde_json::to_string_pretty(&rows).map_err(|e| Failure(2, e.into()))?,
+            Some("csv") => pbvs_cli::evaluate::csv(&rows),
+            _ => {
+                return Err(Failure(2, anyhow::anyhow!("--out {}: use a .csv or .json file", out.display())));
+            }
+        };
+        std::fs::write(out, text)
+            .with_context(|| format!("writing {}", out.display()))
+            .map_err(|e| Failure(2, e))?;
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse(); // clap prints usage errors and exits with code 2
     let result = match &cli.command {
         Command::Run(args) => run(args),
         Command::Inspect(args) => inspect(args),
+        Command::Evaluate(args) => evaluate(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -202,3 +202,37 @@ fn record_then_inspect() {
         "creating /nonexistent/dir/x.mcap",
     );
 }
+
+#[test]
+fn evaluate_replays_recorded_logs() {
+    let path = temp("eval.mcap");
+    let o = pbvs(&["run", "--iterations", "60", "--noise-px", "0.5", "--record", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let json = temp("eval.json");
+    let o = pbvs(&[
+        "evaluate",
+        path.to_str().unwrap(),
+        "--estimator",
+        "posit,ekf",
+        "--filter",
+        "none",
+        "--out",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert_eq!(out.lines().count(), 3, "header + 2 rows: {out}");
+    let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(rows.as_array().unwrap().len(), 2);
+    for row in rows.as_array().unwrap() {
+        assert_eq!(row["frames"], 60);
+        assert_eq!(row["estimated"], 60);
+        let median = row["translation_error_m"]["median"].as_f64().unwrap();
+        assert!(median > 0.0 && median < 0.02, "{row}");
+    }
+    let csv = temp("eval.csv");
+    assert!(pbvs(&["evaluate", path.to_str().unwrap(), "--out", csv.to_str().unwrap()]).status.success());
+    assert_eq!(std::fs::read_to_string(&csv).unwrap().lines().count(), 1 + 6, "3 estimators × 2 filters");
+    assert_usage_error(&pbvs(&["evaluate", path.to_str().unwrap(), "--out", "x.txt"]), "csv or .json");
+    assert_usage_error(&pbvs(&["evaluate", "/nonexistent.mcap"]), "/nonexistent.mcap");
+}

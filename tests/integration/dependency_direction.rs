@@ -3,7 +3,7 @@
 #[test]
 fn siblings_depend_on_core_only() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-    for sibling in ["estimators", "control", "plants"] {
+    for sibling in ["estimators", "control", "plants", "datasets"] {
         let manifest = std::fs::read_to_string(root.join(sibling).join("Cargo.toml")).unwrap();
         let internal: Vec<&str> = manifest
             .lines()
