@@ -13,6 +13,7 @@
 //! ```
 
 pub mod evaluate;
+pub mod generate;
 pub mod record;
 pub mod report;
 mod scenario;

@@ -24,6 +24,11 @@ enum Command {
     Inspect(InspectArgs),
     /// Replay logs' LED points through every chosen estimator × filter and compare them.
     Evaluate(EvaluateArgs),
+    /// Shipped datasets.
+    Dataset {
+        #[command(subcommand)]
+        command: DatasetCommand,
+    },
 }
 
 #[derive(clap::Args, Debug)]
@@ -65,6 +70,16 @@ struct RunArgs {
     /// Record the run as an MCAP log (docs/log-format.md), streamed as it runs.
     #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
+}
+
+#[derive(Subcommand, Debug)]
+enum DatasetCommand {
+    /// Write the datasets of datasets/data/ (byte for byte from their seeds).
+    Generate {
+        /// Output directory.
+        #[arg(long, default_value = "datasets/data")]
+        out: PathBuf,
+    },
 }
 
 #[derive(clap::Args, Debug)]
@@ -235,6 +250,14 @@ fn main() -> ExitCode {
         Command::Run(args) => run(args),
         Command::Inspect(args) => inspect(args),
         Command::Evaluate(args) => evaluate(args),
+        Command::Dataset { command: DatasetCommand::Generate { out } } => pbvs_cli::generate::generate(out)
+            .with_context(|| format!("writing datasets to {}", out.display()))
+            .map_err(|e| Failure(2, e))
+            .map(|()| {
+                for (name, what) in pbvs_cli::generate::DATASETS {
+                    println!("{}: {what}", out.join(name).display());
+                }
+            }),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
