@@ -48,7 +48,11 @@ impl<P: Plant> Plant for Occluding<P> {
     }
 }
 
-fn record(scenario: &Scenario, path: &Path, occlusion: Option<Vec<(usize, usize, usize)>>) -> Result<(), DatasetError> {
+fn record(
+    scenario: &Scenario,
+    path: &Path,
+    occlusion: Option<Vec<(usize, usize, usize)>>,
+) -> Result<(), DatasetError> {
     let mut recorder = Recorder::create(path, scenario)?;
     let rule = scenario.stop_rule();
     match occlusion {
@@ -64,8 +68,13 @@ fn record(scenario: &Scenario, path: &Path, occlusion: Option<Vec<(usize, usize,
                 ChaCha8Rng::seed_from_u64(scenario.sensor.seed),
             )
             .noise_std_px(scenario.sensor.noise_px);
-            let mut servo = pbvs_control::ServoLoop::new(Occluding::new(plant, schedule), built.estimator, built.filter, built.controller)
-                .dt_secs(scenario.dt_secs);
+            let mut servo = pbvs_control::ServoLoop::new(
+                Occluding::new(plant, schedule),
+                built.estimator,
+                built.filter,
+                built.controller,
+            )
+            .dt_secs(scenario.dt_secs);
             servo.run_with(rule, |s| recorder.step(s));
         }
     }
@@ -88,8 +97,9 @@ fn static_poses(path: &Path, sigma: f64, seed: u64) -> Result<(), DatasetError> 
     w.write_target(&target, Timestamp(0))?;
     for frame in 0..200u64 {
         let c_from_o = random_pose(&mut rng);
-        let mut plant = SimulatedEyeInHand::new(k, target.clone(), c_from_o, ChaCha8Rng::seed_from_u64(rng.next_u64()))
-            .noise_std_px(sigma);
+        let mut plant =
+            SimulatedEyeInHand::new(k, target.clone(), c_from_o, ChaCha8Rng::seed_from_u64(rng.next_u64()))
+                .noise_std_px(sigma);
         let mut obs = plant.observe().map_err(|e| std::io::Error::other(e.to_string()))?;
         obs.stamp = Timestamp(frame * 80_000_000);
         w.write_observation(&obs)?;
@@ -99,9 +109,10 @@ fn static_poses(path: &Path, sigma: f64, seed: u64) -> Result<(), DatasetError> 
 
 fn random_pose(rng: &mut impl Rng) -> Pose {
     let z = rng.random_range(0.4..1.5);
-    let axis = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
-        .try_normalize(1e-3)
-        .unwrap_or_else(Vector3::z);
+    let axis =
+        Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
+            .try_normalize(1e-3)
+            .unwrap_or_else(Vector3::z);
     let angle = rng.random_range(0.0..40f64.to_radians());
     Pose::from_parts(
         Translation3::new(rng.random_range(-0.1..0.1) * z, rng.random_range(-0.1..0.1) * z, z),
@@ -144,7 +155,11 @@ pub fn generate(dir: &Path) -> Result<(), DatasetError> {
     static_poses(&dir.join(DATASETS[6].0), 1.0, 12)?;
     let mut occluded = exp(1, 0.5, 4);
     occluded.estimator.kind = EstimatorKind::Ekf;
-    record(&occluded, &dir.join(DATASETS[7].0), Some(vec![(40, 50, 3), (50, 60, 2), (60, 70, 1), (70, 80, 0)]))?;
+    record(
+        &occluded,
+        &dir.join(DATASETS[7].0),
+        Some(vec![(40, 50, 3), (50, 60, 2), (60, 70, 1), (70, 80, 0)]),
+    )?;
     let mut unlabeled = exp(1, 0.5, 3);
     unlabeled.sensor.unlabeled = true;
     record(&unlabeled, &dir.join(DATASETS[8].0), None)?;
