@@ -205,3 +205,38 @@ proptest! {
         let _ = read_episode(&bytes);
     }
 }
+
+/// Regression (found by `corrupted_logs_never_panic`): inside a zstd chunk, a record whose length
+/// field is corrupt made the decompressor reserve the claimed 2⁵⁸ bytes and abort the process.
+#[test]
+fn a_corrupt_record_length_inside_a_compressed_chunk_is_an_error_not_an_abort() {
+    // Inner records: a Message record (opcode 0x05) claiming 2⁵⁸ bytes.
+    let mut inner = vec![0x05u8];
+    inner.extend_from_slice(&(1u64 << 58).to_le_bytes());
+    inner.extend_from_slice(&[0u8; 64]);
+    let compressed = zstd::encode_all(&inner[..], 3).unwrap();
+    // Chunk body: start, end, uncompressed size, crc (0 = none), "zstd", records length, records.
+    let mut body = Vec::new();
+    body.extend_from_slice(&0u64.to_le_bytes());
+    body.extend_from_slice(&0u64.to_le_bytes());
+    body.extend_from_slice(&(inner.len() as u64).to_le_bytes());
+    body.extend_from_slice(&0u32.to_le_bytes());
+    body.extend_from_slice(&4u32.to_le_bytes());
+    body.extend_from_slice(b"zstd");
+    body.extend_from_slice(&(compressed.len() as u64).to_le_bytes());
+    body.extend_from_slice(&compressed);
+    // File: magic, header record (profile "", library ""), the chunk, no footer (truncated).
+    let mut bytes = b"\x89MCAP0\r\n".to_vec();
+    bytes.push(0x01);
+    bytes.extend_from_slice(&8u64.to_le_bytes());
+    bytes.extend_from_slice(&0u32.to_le_bytes());
+    bytes.extend_from_slice(&0u32.to_le_bytes());
+    bytes.push(0x06);
+    bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    bytes.extend_from_slice(&body);
+    bytes.push(0x02); // a complete footer record: summary start, summary offset start, crc
+    bytes.extend_from_slice(&20u64.to_le_bytes());
+    bytes.extend_from_slice(&[0u8; 20]);
+    bytes.extend_from_slice(b"\x89MCAP0\r\n");
+    assert!(read_episode(&bytes).is_err(), "a typed error, and no 2⁵⁸-byte allocation");
+}
