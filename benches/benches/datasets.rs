@@ -1,0 +1,99 @@
+//! MCAP logs: replay (decode + POSIT) of a generated 100k-frame log, and what recording adds to a
+//! loop step.
+
+use std::hint::black_box;
+use std::io::Cursor;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use pbvs_benches::{FAR, NEAR, observe};
+use pbvs_control::{NonlinearPbvs, ServoLoop};
+use pbvs_core::{LedTarget, PinholeIntrinsics, PoseEstimator, Timestamp};
+use pbvs_datasets::{EpisodeWriter, read_episode};
+use pbvs_estimators::{Passthrough, Posit};
+use pbvs_plants::SimulatedEyeInHand;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+const FRAMES: u64 = 100_000;
+
+fn log_bytes() -> Vec<u8> {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let target = LedTarget::default();
+    let mut cursor = Cursor::new(Vec::new());
+    let mut w = EpisodeWriter::options().create(&mut cursor).unwrap();
+    w.write_calibration(&PinholeIntrinsics::default(), Timestamp(0)).unwrap();
+    w.write_target(&target, Timestamp(0)).unwrap();
+    let pose = FAR.to_pose();
+    for k in 0..FRAMES {
+        let mut obs = observe(&target, &pose, 0.5, &mut rng);
+        obs.stamp = Timestamp(k * 40_000_000);
+        obs.ground_truth_c_from_o = None;
+        w.write_observation(&obs).unwrap();
+    }
+    w.finish().unwrap();
+    cursor.into_inner()
+}
+
+fn replay(c: &mut Criterion) {
+    let bytes = log_bytes();
+    let mut g = c.benchmark_group("replay");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(FRAMES));
+    g.bench_function("decode", |b| b.iter(|| read_episode(black_box(&bytes)).unwrap().observations.len()));
+    let mut posit = Posit::new(PinholeIntrinsics::default(), LedTarget::default());
+    g.bench_function("decode+posit", |b| {
+        b.iter(|| {
+            let log = read_episode(black_box(&bytes)).unwrap();
+            log.observations.iter().filter(|o| posit.estimate(o).is_ok()).count()
+        })
+    });
+    g.finish();
+}
+
+fn recording(c: &mut Criterion) {
+    let k = PinholeIntrinsics::default();
+    let make = || {
+        let plant =
+            SimulatedEyeInHand::new(k, LedTarget::default(), NEAR.to_pose(), ChaCha8Rng::seed_from_u64(1))
+                .noise_std_px(0.5);
+        let mut servo = ServoLoop::new(
+            plant,
+            Posit::new(k, LedTarget::default()),
+            Passthrough::default(),
+            NonlinearPbvs::new(FAR.to_pose()),
+        );
+        for i in 0..400 {
+            servo.step(i).unwrap();
+        }
+        servo
+    };
+    let mut g = c.benchmark_group("loop_step");
+    let mut plain = make();
+    let mut i = 400;
+    g.bench_function("without-recording", |b| {
+        b.iter(|| {
+            i += 1;
+            plain.step(black_box(i)).unwrap()
+        })
+    });
+    let mut recorded = make();
+    let mut w = EpisodeWriter::options().create(Cursor::new(Vec::with_capacity(1 << 26))).unwrap();
+    let mut j = 400;
+    g.bench_function("with-recording", |b| {
+        b.iter(|| {
+            j += 1;
+            let s = recorded.step(black_box(j)).unwrap();
+            w.write_observation(&s.observation).unwrap();
+            w.write_estimate(s.stamp, "posit", s.estimate.as_ref(), s.estimator_error.as_ref()).unwrap();
+            w.write_twist(s.stamp, &s.twist).unwrap();
+            w.write_state(s.stamp, &s.true_state, false).unwrap();
+            if let Some(e) = &s.estimated_state {
+                w.write_state(s.stamp, e, true).unwrap();
+            }
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, replay, recording);
+criterion_main!(benches);
