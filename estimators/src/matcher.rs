@@ -219,13 +219,7 @@ impl LedMatcher {
         out.stamp = observation.stamp;
         out.ground_truth_c_from_o = observation.ground_truth_c_from_o;
         out.points.clear();
-        out.points.extend(
-            observation
-                .points
-                .iter()
-                .zip(&assignment[..m])
-                .map(|(p, &i)| LedPoint { id: Some(i as u32), uv: p.uv }),
-        );
+        label(&observation.points, &assignment[..m], &mut out.points);
         if m >= 4 {
             report.reprojection_rms_px = match self.posit.estimate(out) {
                 Ok(e) => e.reprojection_rms_px,
@@ -244,13 +238,7 @@ impl LedMatcher {
     fn combined_score(&mut self, observation: &Observation, assignment: &[usize], temporal_px: f64) -> f64 {
         let mut scratch = std::mem::take(&mut self.scratch);
         scratch.points.clear();
-        scratch.points.extend(
-            observation
-                .points
-                .iter()
-                .zip(assignment)
-                .map(|(p, &i)| LedPoint { id: Some(i as u32), uv: p.uv }),
-        );
+        label(&observation.points, assignment, &mut scratch.points);
         let rms = self.posit.estimate(&scratch).map_or(f64::INFINITY, |e| e.reprojection_rms_px);
         self.scratch = scratch;
         temporal_px * temporal_px + rms * rms
@@ -272,13 +260,7 @@ impl LedMatcher {
         let mut scratch = std::mem::take(&mut self.scratch);
         let mut visit = |assignment: &[usize], posit: &mut Posit| {
             scratch.points.clear();
-            scratch.points.extend(
-                observation
-                    .points
-                    .iter()
-                    .zip(assignment)
-                    .map(|(p, &i)| LedPoint { id: Some(i as u32), uv: p.uv }),
-            );
+            label(&observation.points, assignment, &mut scratch.points);
             let Ok(e) = posit.estimate(&scratch) else { return };
             let rms = e.reprojection_rms_px;
             match &best {
@@ -348,6 +330,11 @@ impl LedMatcher {
         self.scratch = scratch;
         best
     }
+}
+
+/// Appends `points` to `out` with point `j` labelled LED `assignment[j]`.
+fn label(points: &[LedPoint], assignment: &[usize], out: &mut Vec<LedPoint>) {
+    out.extend(points.iter().zip(assignment).map(|(p, &i)| LedPoint { id: Some(i as u32), uv: p.uv }));
 }
 
 /// Two poses within 1 mm and 0.1°.

@@ -36,6 +36,15 @@ struct Pass {
     s: f64,
 }
 
+/// The orthonormal pair closest to the unit vectors `(i, j)`, symmetric in both: with
+/// `e = (i + j)/‖i + j‖` and `f = (i − j)/‖i − j‖` (orthogonal when `‖i‖ = ‖j‖`), the pair is
+/// `((e + f)/√2, (e − f)/√2)`. `None` when `i` and `j` are (anti)parallel.
+pub(crate) fn orthonormal_pair(i: &Vector3<f64>, j: &Vector3<f64>) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    let e = (i + j).try_normalize(1e-12)?;
+    let f = (i - j).try_normalize(1e-12)?;
+    Some(((e + f) * std::f64::consts::FRAC_1_SQRT_2, (e - f) * std::f64::consts::FRAC_1_SQRT_2))
+}
+
 /// Per-point constants of the iteration (`i ≥ 1`) and the current `εᵢ`.
 #[derive(Clone, Copy, Debug)]
 struct PointTerms {
@@ -189,11 +198,7 @@ impl Posit {
         if !(s1 > 0.0 && s2 > 0.0 && s1.is_finite() && s2.is_finite()) {
             return None;
         }
-        let (i, j) = (big_i / s1, big_j / s2);
-        let e = (i + j).try_normalize(1e-12)?;
-        let f = (i - j).try_normalize(1e-12)?;
-        let i = (e + f) * std::f64::consts::FRAC_1_SQRT_2;
-        let j = (e - f) * std::f64::consts::FRAC_1_SQRT_2;
+        let (i, j) = orthonormal_pair(&(big_i / s1), &(big_j / s2))?;
         Some(Pass { i, j, k: i.cross(&j), s: (s1 * s2).sqrt() })
     }
 

@@ -20,7 +20,7 @@
 //! apart — the "pose flipping" users of planar markers report. Nothing is guessed: the estimator
 //! returns the better one and keeps both ([`CoplanarPosit::last_solutions`]).
 
-use crate::LmPnp;
+use crate::{LmPnp, posit::orthonormal_pair};
 use pbvs_core::{
     Correspondence, EstimateError, LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimate,
     PoseEstimator, collect_correspondences,
@@ -165,11 +165,7 @@ impl CoplanarPosit {
         if !(s1 > 0.0 && s2 > 0.0 && s1.is_finite() && s2.is_finite()) {
             return None;
         }
-        let (i, j) = (big_i / s1, big_j / s2);
-        let e = (i + j).try_normalize(1e-12)?;
-        let f = (i - j).try_normalize(1e-12)?;
-        let i = (e + f) * std::f64::consts::FRAC_1_SQRT_2;
-        let j = (e - f) * std::f64::consts::FRAC_1_SQRT_2;
+        let (i, j) = orthonormal_pair(&(big_i / s1), &(big_j / s2))?;
         let k = i.cross(&j);
         let s = (s1 * s2).sqrt();
         let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_rows(&[
