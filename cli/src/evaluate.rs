@@ -1,17 +1,24 @@
 //! `pbvs evaluate`: replay recorded LED points through estimator × filter combinations.
 //!
 //! Each log's frames go, in order and with their own timestamps, through a fresh estimator and
-//! filter; the logged commanded twists are the control input. Against ground truth (when the log
-//! has it): translation and rotation error (median, p95, max); always: reprojection RMS, frames
-//! failed and why, compute time per frame (median, p99, wall clock of estimate + filter), and the
-//! estimation lag — the time shift that best aligns the estimated with the true translation.
+//! filter; the logged commanded twists are the control input. Each combination is scored against
+//! a [`Reference`]: the ground truth when the log has it, else the batch smoother's trajectory
+//! (`pbvs_smoother`: every frame's pose from all the log's pixels under a constant-velocity
+//! prior), reporting translation and rotation error (median, p95, max) and the estimation lag —
+//! the time shift that best aligns the estimated with the reference translation. Always:
+//! reprojection RMS, frames failed and why, compute time per frame (median, p99, wall clock of
+//! estimate + filter). The smoother gets a row of its own, scored against the truth when there
+//! is one.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
 
 use pbvs_core::{EstimateError, LedTarget, PinholeIntrinsics, Pose, PoseEstimator, PoseFilter, Twist};
 use pbvs_datasets::Episode;
-use pbvs_estimators::{CvKalman, FeatureEkf, LedMatcher, LmPnp, Matched, Passthrough, Posit, TruthEstimator};
+use pbvs_estimators::{
+    CvKalman, FeatureEkf, LedMatcher, LmPnp, Matched, Passthrough, Posit, ProcessNoise, TruthEstimator,
+};
+use pbvs_smoother::{Smoother, Trajectory};
 use serde::Serialize;
 
 use crate::{EstimatorKind, FilterKind, report::value_name};
@@ -49,13 +56,15 @@ pub struct EvaluationRow {
     pub estimator: String,
     /// Filter.
     pub filter: String,
+    /// What the errors and the lag are measured against: `truth`, `smoother` or `none`.
+    pub reference: String,
     /// Frames in the log.
     pub frames: usize,
     /// Frames with an estimate.
     pub estimated: usize,
-    /// Translation error against ground truth (m).
+    /// Translation error against the reference (m).
     pub translation_error_m: Option<Stats>,
-    /// Rotation error against ground truth (degrees).
+    /// Rotation error against the reference (degrees).
     pub rotation_error_deg: Option<Stats>,
     /// Reprojection RMS of the estimates (px).
     pub reprojection_rms_px: Option<Stats>,
@@ -63,7 +72,7 @@ pub struct EvaluationRow {
     pub failures: BTreeMap<String, usize>,
     /// Compute time of estimate + filter per frame (µs).
     pub time_us: Option<Stats>,
-    /// Shift (ms) that best aligns the estimated translation with the truth (positive: behind).
+    /// Shift (ms) that best aligns the estimated translation with the reference (positive: behind).
     pub lag_ms: Option<f64>,
 }
 
@@ -109,7 +118,132 @@ fn lag_ms(stamps_s: &[f64], estimated: &[Option<Pose>], truth: &[Option<Pose>]) 
     Some((best as f64 + offset) * period * 1e3)
 }
 
-/// Replays one log through one combination.
+/// What a log's estimates are scored against.
+#[derive(Clone, Debug)]
+pub struct Reference {
+    /// `truth`, `smoother` or `none`.
+    pub kind: &'static str,
+    /// ᶜTₒ per frame (`None` where the reference has no pose).
+    pub poses: Vec<Option<Pose>>,
+    /// The batch smoother's trajectory, when it ran and fits the log.
+    pub smoothed: Option<Trajectory>,
+    /// Wall-clock time of the smoother (µs).
+    pub smoother_time_us: f64,
+    /// Why the smoother gives no reference, if it does not.
+    pub warning: Option<String>,
+}
+
+/// Above this prior χ² per interval ([`Trajectory::prior_chi2_per_interval`]) the log is not one
+/// smooth motion and the smoothed trajectory is not a reference. Measured on the shipped logs:
+/// 0.23–0.33 on the servo runs, 107–1962 on the independent static poses.
+pub const MAX_PRIOR_CHI2: f64 = 50.0;
+
+/// Above this pixel χ² per point ([`Trajectory::pixel_chi2_per_point`], with σ estimated from
+/// the per-frame fits) the prior pulls the poses off the pixels: not a reference either.
+/// Measured: 1.6–1.9 on the servo runs, 2.9e3–1.1e5 on the static poses.
+pub const MAX_PIXEL_CHI2: f64 = 10.0;
+
+/// The commanded twist held after each frame (zero where the log has none), or `None` when the
+/// log has no twist topic at all.
+#[must_use]
+pub fn twists_per_frame(log: &Episode) -> Option<Vec<Twist>> {
+    if log.twists.is_empty() {
+        return None;
+    }
+    let by_stamp: BTreeMap<u64, Twist> = log.twists.iter().map(|(t, w)| (t.0, *w)).collect();
+    Some(log.observations.iter().map(|o| by_stamp.get(&o.stamp.0).copied().unwrap_or_default()).collect())
+}
+
+/// Runs the batch smoother over `log` (unless `smoother` is `None`) and picks the reference:
+/// the ground truth if the log has it, else the smoothed trajectory if it fits the log.
+/// With the twist topic the smoother's prior is the filters' (1e-4: the twists are executed);
+/// without it the velocity states must follow the camera, and the prior is looser (1e-2).
+#[must_use]
+pub fn reference(log: &Episode, smoother: Option<Smoother>) -> Reference {
+    let truth: Vec<Option<Pose>> = log.observations.iter().map(|o| o.ground_truth_c_from_o).collect();
+    let mut out =
+        Reference { kind: "none", poses: Vec::new(), smoothed: None, smoother_time_us: 0.0, warning: None };
+    if let Some(smoother) = smoother {
+        let twists = twists_per_frame(log);
+        let q = if twists.is_some() { 1e-4 } else { 1e-2 };
+        let smoother = smoother
+            .process_noise(ProcessNoise { linear_psd: q, angular_psd: q })
+            .label_prior(log.observations.first().and_then(|o| o.ground_truth_c_from_o));
+        let start = Instant::now();
+        let result = smoother.smooth(&log.observations, twists.as_deref());
+        out.smoother_time_us = start.elapsed().as_secs_f64() * 1e6;
+        match result {
+            Ok(t)
+                if t.prior_chi2_per_interval.unwrap_or(0.0) > MAX_PRIOR_CHI2
+                    || t.pixel_chi2_per_point.unwrap_or(0.0) > MAX_PIXEL_CHI2 =>
+            {
+                out.warning = Some(format!(
+                    "the smoother's constant-velocity model does not fit this log (χ² {:.3e} per \
+                     interval, {:.3e} per point at σ = {:.3} px): not one smooth motion, so no \
+                     smoothed reference",
+                    t.prior_chi2_per_interval.unwrap_or(0.0),
+                    t.pixel_chi2_per_point.unwrap_or(0.0),
+                    t.pixel_std_px
+                ));
+            }
+            Ok(t) => out.smoothed = Some(t),
+            Err(e) => out.warning = Some(format!("no smoothed reference: {e}")),
+        }
+    }
+    if log.has_ground_truth() {
+        out.kind = "truth";
+        out.poses = truth;
+    } else if let Some(t) = &out.smoothed {
+        out.kind = "smoother";
+        out.poses = t.frames.iter().map(|f| Some(f.c_from_o)).collect();
+    } else {
+        out.poses = vec![None; log.observations.len()];
+    }
+    out
+}
+
+/// The smoother's own row: its errors against the truth (when the log has it), reprojection RMS
+/// and its time per frame. `None` when it did not run or does not fit the log.
+#[must_use]
+pub fn smoother_row(name: &str, log: &Episode, reference: &Reference) -> Option<EvaluationRow> {
+    let t = reference.smoothed.as_ref()?;
+    let poses: Vec<Option<Pose>> = t.frames.iter().map(|f| Some(f.c_from_o)).collect();
+    let truth: Vec<Option<Pose>> = log.observations.iter().map(|o| o.ground_truth_c_from_o).collect();
+    let (t_err, r_err) = errors(&poses, &truth);
+    let stamps: Vec<f64> = log.observations.iter().map(|o| o.stamp.as_secs()).collect();
+    let per_frame = reference.smoother_time_us / t.frames.len() as f64;
+    Some(EvaluationRow {
+        log: name.to_owned(),
+        estimator: "smoother".into(),
+        filter: "batch".into(),
+        reference: if log.has_ground_truth() { "truth" } else { "none" }.into(),
+        frames: t.frames.len(),
+        estimated: t.frames.len(),
+        translation_error_m: Stats::of(t_err),
+        rotation_error_deg: Stats::of(r_err),
+        reprojection_rms_px: Stats::of(t.frames.iter().filter_map(|f| f.reprojection_rms_px).collect()),
+        failures: BTreeMap::new(),
+        time_us: Stats::of(vec![per_frame]),
+        lag_ms: if log.has_ground_truth() { lag_ms(&stamps, &poses, &truth) } else { None },
+    })
+}
+
+/// Translation (m) and rotation (°) errors of `poses` against `reference`, where both exist.
+fn errors(poses: &[Option<Pose>], reference: &[Option<Pose>]) -> (Vec<f64>, Vec<f64>) {
+    poses
+        .iter()
+        .zip(reference)
+        .filter_map(|(p, r)| {
+            let (p, r) = (p.as_ref()?, r.as_ref()?);
+            Some((
+                (p.translation.vector - r.translation.vector).norm(),
+                p.rotation.angle_to(&r.rotation).to_degrees(),
+            ))
+        })
+        .unzip()
+}
+
+/// Replays one log through one combination, scored against `reference`.
 ///
 /// # Errors
 /// The log has no camera calibration or no target model (both are needed to estimate).
@@ -118,6 +252,7 @@ pub fn evaluate(
     log: &Episode,
     estimator_kind: EstimatorKind,
     filter_kind: FilterKind,
+    reference: &Reference,
 ) -> Result<EvaluationRow, String> {
     let k = log.intrinsics.ok_or("the log has no /camera/calibration")?;
     let target = log.target.clone().ok_or("the log has no /target/model")?;
@@ -138,9 +273,9 @@ pub fn evaluate(
         FilterKind::CvKalman => Box::new(CvKalman::new()),
     };
     let twists: BTreeMap<u64, Twist> = log.twists.iter().map(|(t, w)| (t.0, *w)).collect();
-    let (mut t_err, mut r_err, mut rms, mut times) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut rms, mut times) = (Vec::new(), Vec::new());
     let mut failures = BTreeMap::new();
-    let (mut estimated_poses, mut true_poses, mut stamps) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut estimated_poses, mut stamps) = (Vec::new(), Vec::new());
     for (i, obs) in log.observations.iter().enumerate() {
         let start = Instant::now();
         let result = est
@@ -149,17 +284,10 @@ pub fn evaluate(
             .and_then(|e| filter.update(&e).map_err(|e| format!("Filter{e:?}")));
         times.push(start.elapsed().as_secs_f64() * 1e6);
         match &result {
-            Ok(e) => {
-                rms.push(e.reprojection_rms_px);
-                if let Some(t) = &obs.ground_truth_c_from_o {
-                    t_err.push((e.c_from_o.translation.vector - t.translation.vector).norm());
-                    r_err.push(e.c_from_o.rotation.angle_to(&t.rotation).to_degrees());
-                }
-            }
+            Ok(e) => rms.push(e.reprojection_rms_px),
             Err(kind) => *failures.entry(kind.clone()).or_insert(0) += 1,
         }
         estimated_poses.push(result.ok().map(|e| e.c_from_o));
-        true_poses.push(obs.ground_truth_c_from_o);
         stamps.push(obs.stamp.as_secs());
         if let Some(next) = log.observations.get(i + 1) {
             let u = twists.get(&obs.stamp.0).copied().unwrap_or_default();
@@ -169,10 +297,13 @@ pub fn evaluate(
         }
     }
     let estimated = estimated_poses.iter().filter(|p| p.is_some()).count();
+    let (t_err, r_err) = errors(&estimated_poses, &reference.poses);
+    let has_reference = reference.poses.iter().any(Option::is_some);
     Ok(EvaluationRow {
         log: name.to_owned(),
         estimator: value_name(estimator_kind),
         filter: value_name(filter_kind),
+        reference: reference.kind.into(),
         frames: log.observations.len(),
         estimated,
         translation_error_m: Stats::of(t_err),
@@ -180,7 +311,7 @@ pub fn evaluate(
         reprojection_rms_px: Stats::of(rms),
         failures,
         time_us: Stats::of(times),
-        lag_ms: if log.has_ground_truth() { lag_ms(&stamps, &estimated_poses, &true_poses) } else { None },
+        lag_ms: if has_reference { lag_ms(&stamps, &estimated_poses, &reference.poses) } else { None },
     })
 }
 
@@ -191,10 +322,11 @@ pub fn table(rows: &[EvaluationRow]) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{:<18} {:<6} {:<9} {:>6} {:>6}  {:>22}  {:>20}  {:>7}  {:>13}  {:>7}  failures",
+        "{:<18} {:<8} {:<9} {:<8} {:>6} {:>6}  {:>22}  {:>20}  {:>7}  {:>13}  {:>7}  failures",
         "log",
         "est.",
         "filter",
+        "vs",
         "frames",
         "failed",
         "t error mm (med/p95/max)",
@@ -204,7 +336,7 @@ pub fn table(rows: &[EvaluationRow]) -> String {
         "lag ms"
     );
     for r in rows {
-        let t = r.translation_error_m.map_or("no ground truth".to_owned(), |s| {
+        let t = r.translation_error_m.map_or("no reference".to_owned(), |s| {
             format!("{:.2}/{:.2}/{:.2}", s.median * 1e3, s.p95 * 1e3, s.max * 1e3)
         });
         let a = r
@@ -221,9 +353,10 @@ pub fn table(rows: &[EvaluationRow]) -> String {
         let name: String = r.log.chars().rev().take(18).collect::<Vec<_>>().into_iter().rev().collect();
         let _ = writeln!(
             out,
-            "{name:<18} {:<6} {:<9} {:>6} {:>6}  {t:>22}  {a:>20}  {rms:>7}  {time:>13}  {lag:>7}  {failures}",
+            "{name:<18} {:<8} {:<9} {:<8} {:>6} {:>6}  {t:>22}  {a:>20}  {rms:>7}  {time:>13}  {lag:>7}  {failures}",
             r.estimator,
             r.filter,
+            r.reference,
             r.frames,
             r.frames - r.estimated
         );
@@ -235,7 +368,7 @@ pub fn table(rows: &[EvaluationRow]) -> String {
 #[must_use]
 pub fn csv(rows: &[EvaluationRow]) -> String {
     let mut out = String::from(
-        "log,estimator,filter,frames,estimated,t_err_median_m,t_err_p95_m,t_err_max_m,r_err_median_deg,r_err_p95_deg,r_err_max_deg,rms_median_px,time_median_us,time_p99_us,lag_ms,failures\n",
+        "log,estimator,filter,reference,frames,estimated,t_err_median_m,t_err_p95_m,t_err_max_m,r_err_median_deg,r_err_p95_deg,r_err_max_deg,rms_median_px,time_median_us,time_p99_us,lag_ms,failures\n",
     );
     let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:e}"));
     for r in rows {
@@ -243,10 +376,11 @@ pub fn csv(rows: &[EvaluationRow]) -> String {
         let a = r.rotation_error_deg;
         let failures = r.failures.iter().map(|(k, n)| format!("{k}:{n}")).collect::<Vec<_>>().join(";");
         out += &format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.log.replace(',', "_"),
             r.estimator,
             r.filter,
+            r.reference,
             r.frames,
             r.estimated,
             f(t.map(|s| s.median)),

@@ -96,6 +96,13 @@ struct EvaluateArgs {
     /// Also write the rows to FILE.csv or FILE.json.
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
+    /// Skip the batch smoother (no smoother row; logs without ground truth get no reference).
+    #[arg(long)]
+    no_smoother: bool,
+    /// The pixel noise the smoother assumes (px); by default it is estimated from each log's
+    /// per-frame fits.
+    #[arg(long)]
+    smoother_sigma_px: Option<f64>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -219,14 +226,25 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), Failure> {
         }
         let name =
             path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned());
+        let smoother = match (args.no_smoother, log.intrinsics, &log.target) {
+            (false, Some(k), Some(target)) => {
+                Some(pbvs_smoother::Smoother::new(k, target.clone()).pixel_std_px(args.smoother_sigma_px))
+            }
+            _ => None,
+        };
+        let reference = pbvs_cli::evaluate::reference(&log, smoother);
+        if let Some(w) = &reference.warning {
+            eprintln!("pbvs: warning: {}: {w}", path.display());
+        }
         for &e in &args.estimator {
             for &f in &args.filter {
                 rows.push(
-                    pbvs_cli::evaluate::evaluate(&name, &log, e, f)
+                    pbvs_cli::evaluate::evaluate(&name, &log, e, f, &reference)
                         .map_err(|m| Failure(2, anyhow::anyhow!("{}: {m}", path.display())))?,
                 );
             }
         }
+        rows.extend(pbvs_cli::evaluate::smoother_row(&name, &log, &reference));
     }
     print!("{}", pbvs_cli::evaluate::table(&rows));
     if let Some(out) = &args.out {

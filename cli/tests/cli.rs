@@ -221,18 +221,27 @@ fn evaluate_replays_recorded_logs() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = stdout(&o);
-    assert_eq!(out.lines().count(), 3, "header + 2 rows: {out}");
+    assert_eq!(out.lines().count(), 4, "header + 2 rows + the smoother's: {out}");
     let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    assert_eq!(rows.as_array().unwrap().len(), 2);
-    for row in rows.as_array().unwrap() {
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 3);
+    let median = |row: &serde_json::Value| row["translation_error_m"]["median"].as_f64().unwrap();
+    for row in rows {
         assert_eq!(row["frames"], 60);
         assert_eq!(row["estimated"], 60);
-        let median = row["translation_error_m"]["median"].as_f64().unwrap();
-        assert!(median > 0.0 && median < 0.02, "{row}");
+        assert_eq!(row["reference"], "truth");
+        assert!(median(row) > 0.0 && median(row) < 0.02, "{row}");
     }
+    // The smoother's row: scored against the truth too, and better than the causal estimators.
+    assert_eq!(rows[2]["estimator"], "smoother");
+    assert!(median(&rows[2]) < median(&rows[0]) && median(&rows[2]) < median(&rows[1]), "{rows:?}");
     let csv = temp("eval.csv");
     assert!(pbvs(&["evaluate", path.to_str().unwrap(), "--out", csv.to_str().unwrap()]).status.success());
-    assert_eq!(std::fs::read_to_string(&csv).unwrap().lines().count(), 1 + 6, "3 estimators × 2 filters");
+    assert_eq!(
+        std::fs::read_to_string(&csv).unwrap().lines().count(),
+        1 + 6 + 1,
+        "3 estimators × 2 filters + the smoother"
+    );
     assert_usage_error(&pbvs(&["evaluate", path.to_str().unwrap(), "--out", "x.txt"]), "csv or .json");
     assert_usage_error(&pbvs(&["evaluate", "/nonexistent.mcap"]), "/nonexistent.mcap");
 }

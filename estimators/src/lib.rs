@@ -8,6 +8,7 @@
 //! * [`TruthEstimator`]: returns the ground truth an observation carries (ideal-sensor runs).
 //! * [`Passthrough`]: the identity [`PoseFilter`](pbvs_core::PoseFilter).
 //! * [`CvKalman`]: a constant-velocity Kalman filter on SE(3) over pose estimates.
+//! * [`project_with_jacobian`]: a pixel and its Jacobian for a left SE(3) perturbation.
 //!
 //! Frames: `c` camera, `o` object (the LED target). Estimates are ᶜTₒ (`c_from_o`).
 //!
@@ -35,6 +36,7 @@ mod matcher;
 mod posit;
 mod posit_coplanar;
 mod projection;
+pub use projection::project_with_jacobian;
 mod se3_cv;
 mod small_linalg;
 mod truth;

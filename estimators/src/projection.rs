@@ -13,7 +13,7 @@ use pbvs_core::{
 /// ```
 /// `None` when the point is not in front of the camera.
 #[inline]
-pub(crate) fn project_with_jacobian(
+pub fn project_with_jacobian(
     k: &PinholeIntrinsics,
     p: &Point3<f64>,
 ) -> Option<(Vector2<f64>, Matrix2x6<f64>)> {

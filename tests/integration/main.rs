@@ -9,4 +9,5 @@ mod dependency_direction;
 mod estimators;
 mod loop_errors;
 mod plant;
+mod smoother;
 mod support;

@@ -1,0 +1,744 @@
+//! # pbvs_smoother — the best trajectory the pixels allow
+//!
+//! A fixed-interval (batch) smoother over a whole log of LED image points: Gauss–Newton with
+//! Levenberg damping over every frame's pose ᶜTₒ and velocity at once, under the same
+//! constant-velocity model as the causal filters (`pbvs_estimators`' EKF and CV Kalman filter).
+//! It sees the future as well as the past, so on a log without ground truth (a real robot's) it is
+//! the reference the causal estimators are scored against.
+//!
+//! ```text
+//! state     x_k = (T_k, w_k)    T_k = ᶜTₒ at frame k,  w_k = the target's own camera-frame twist
+//! pixels    r_kj = (π(T_k·p_j) − u_kj) / σ                         robust: Huber at `huber_k`·σ
+//! prior     e_k = | log(exp(U_k·Δ)·T_{k+1}·T_k⁻¹) − Δ·w_k |        U_k: commanded camera twist
+//!                 | w_{k+1} − w_k                        |        held from frame k to k+1
+//!           Q_k = q ⊗ | Δ³/3  Δ²/2 |   (white acceleration, per axis; the EKF's Q)
+//!                     | Δ²/2   Δ   |
+//! cost      F = Σ ρ(r_kj) + ½ Σ e_kᵀ Q_k⁻¹ e_k
+//! step      T_k ← exp(δ_k)·T_k,  w_k ← w_k + δw_k    (left perturbation, δ = [ρ; φ])
+//! ```
+//!
+//! The normal equations are block-tridiagonal (12 × 12 blocks, one block row per frame); they are
+//! factorised with faer's sparse Cholesky, whose symbolic analysis is done once per log. A log of
+//! N frames costs O(N) per iteration.
+//!
+//! Frames with fewer than 4 LEDs (occlusion) keep the points they have; frames with none are
+//! bridged by the motion prior. Unusable points (a NaN pixel, an id the target lacks, a repeated
+//! id) are left out and counted in [`Trajectory::skipped_points`]; unlabeled points are labelled
+//! by a [`LedMatcher`] first ([`Smoother::label_prior`] seeds it).
+//!
+//! ```
+//! use pbvs_core::{LedPoint, LedTarget, Observation, PinholeIntrinsics, Situation, Timestamp, Twist};
+//! use pbvs_core::nalgebra::Vector3;
+//! use pbvs_smoother::Smoother;
+//!
+//! let (k, target) = (PinholeIntrinsics::default(), LedTarget::tetrahedron(0.1));
+//! let u = Twist::new(Vector3::new(0.0, 0.0, 0.05), Vector3::zeros()); // camera moves forward
+//! let mut c_from_o = Situation::new(0.02, -0.01, 0.8, 5.0, -10.0, 20.0).to_pose();
+//! let mut frames = Vec::new();
+//! for i in 0..20u64 {
+//!     let points = target.points_in_object().iter().enumerate().map(|(id, p)| LedPoint {
+//!         id: Some(id as u32),
+//!         uv: k.project(&(c_from_o * p)).unwrap(),
+//!     });
+//!     frames.push(Observation { stamp: Timestamp(i * 80_000_000), points: points.collect(), ..Default::default() });
+//!     c_from_o = u.scaled(-1.0).exp(0.08) * c_from_o;
+//! }
+//! let twists = vec![u; frames.len()];
+//! let trajectory = Smoother::new(k, target).smooth(&frames, Some(&twists))?;
+//! let last = u.scaled(-1.0).exp(-0.08) * c_from_o; // the last frame's pose
+//! assert!((trajectory.frames[19].c_from_o.translation.vector - last.translation.vector).norm() < 1e-9);
+//! # Ok::<(), pbvs_smoother::SmootherError>(())
+//! ```
+
+use faer::{
+    Mat, Side,
+    linalg::solvers::Solve,
+    sparse::{
+        SparseColMat, Triplet,
+        linalg::solvers::{Llt, SymbolicLlt},
+    },
+};
+use pbvs_core::{
+    LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimator, Timestamp, Twist, adjoint,
+    nalgebra::{Matrix6, Point2, Point3, SMatrix, SVector, Vector6},
+    skew, twist_from_vector,
+};
+use pbvs_estimators::{LedMatcher, LmPnp, ProcessNoise, project_with_jacobian};
+
+/// The floor of the estimated pixel noise (px).
+pub const MIN_ESTIMATED_PIXEL_STD: f64 = 1e-3;
+
+type Matrix12 = SMatrix<f64, 12, 12>;
+type Vector12 = SVector<f64, 12>;
+
+/// Why a log could not be smoothed.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SmootherError {
+    /// No frames.
+    #[error("the log has no frames")]
+    Empty,
+    /// Frame timestamps must increase strictly (the prior divides by the interval).
+    #[error("frame {frame}: its timestamp is not after the previous frame's")]
+    NonIncreasingStamp {
+        /// Index of the offending frame.
+        frame: usize,
+    },
+    /// The camera twists must be one per frame.
+    #[error("{twists} camera twists for {frames} frames (one per frame is needed)")]
+    TwistCount {
+        /// Frames.
+        frames: usize,
+        /// Twists given.
+        twists: usize,
+    },
+    /// A camera twist with a NaN or infinite component.
+    #[error("frame {frame}: the camera twist is not finite")]
+    NonFiniteTwist {
+        /// Index of the frame whose twist is bad.
+        frame: usize,
+    },
+    /// No frame has 4 usable points, so there is no pose to start from.
+    #[error("no frame has 4 usable LED points: there is no pose to start from")]
+    NoInitialPose,
+    /// The damped normal equations stayed indefinite (an unobservable trajectory).
+    #[error("the normal equations are not positive definite at iteration {iteration}")]
+    Singular {
+        /// Gauss–Newton iteration.
+        iteration: usize,
+    },
+    /// A setting out of its domain.
+    #[error("invalid smoother setting: {0}")]
+    InvalidSetting(&'static str),
+}
+
+/// One frame of the smoothed trajectory.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SmoothedFrame {
+    /// The frame's timestamp.
+    pub stamp: Timestamp,
+    /// ᶜTₒ.
+    pub c_from_o: Pose,
+    /// The target's own velocity, camera frame (zero for a static target when the commanded
+    /// twists are given; the relative rate of ᶜTₒ is this minus the camera twist).
+    pub velocity: Twist,
+    /// LED points that entered the fit at this frame.
+    pub points_used: usize,
+    /// Reprojection RMS of those points at the solution (px); `None` with no points.
+    pub reprojection_rms_px: Option<f64>,
+}
+
+/// The smoother's output.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trajectory {
+    /// One per input frame, in order.
+    pub frames: Vec<SmoothedFrame>,
+    /// Gauss–Newton iterations taken.
+    pub iterations: usize,
+    /// Cost `F` at the start (per-frame LM PnP poses) and at the solution.
+    pub initial_cost: f64,
+    /// Cost `F` at the solution.
+    pub final_cost: f64,
+    /// Whether the relative cost decrease fell below the tolerance within the iteration limit.
+    pub converged: bool,
+    /// Points left out: NaN pixels, unknown or repeated ids.
+    pub skipped_points: usize,
+    /// Frames whose unlabeled points the matcher could not label (their points are left out).
+    pub unlabelled_frames: usize,
+    /// Mean `eᵀQ⁻¹e` of the motion prior per interval at the solution. A log the model fits
+    /// gives well under 12 (the fit absorbs most of it: 0.2–0.3 on the shipped servo runs);
+    /// hundreds or more mean the log is not one smooth motion (independent poses, a jump, a
+    /// wrong twist topic) and the trajectory is not a reference.
+    pub prior_chi2_per_interval: Option<f64>,
+    /// Mean `‖π(T p) − u‖² / σ²` per point at the solution: below 2 when σ is right and the
+    /// motion model fits; far above when the prior pulls the poses off the pixels.
+    pub pixel_chi2_per_point: Option<f64>,
+    /// The pixel noise σ the fit used (px): the one set, or the estimated one.
+    pub pixel_std_px: f64,
+}
+
+/// The batch smoother's settings.
+#[derive(Clone, Debug)]
+pub struct Smoother {
+    intrinsics: PinholeIntrinsics,
+    target: LedTarget,
+    pixel_std_px: Option<f64>,
+    process_noise: ProcessNoise,
+    huber_k: Option<f64>,
+    max_iterations: usize,
+    label_prior: Option<Pose>,
+}
+
+struct Frame {
+    stamp: Timestamp,
+    secs: f64,
+    /// Usable points with their model points.
+    points: Vec<(Point3<f64>, Point2<f64>)>,
+    /// Per-frame LM PnP on those points (4 at least), the starting pose, and its RMS (px).
+    initial: Option<(Pose, f64)>,
+    /// Camera twist held from this frame to the next, `[v; ω]`.
+    u: Vector6<f64>,
+}
+
+#[derive(Clone)]
+struct State {
+    poses: Vec<Pose>,
+    velocities: Vec<Vector6<f64>>,
+}
+
+/// The normal equations, block-wise: `diag[k]` is block (k, k), `below[k]` is block (k+1, k).
+struct Normal {
+    cost: f64,
+    diag: Vec<Matrix12>,
+    below: Vec<Matrix12>,
+    g: Vec<Vector12>,
+}
+
+impl Smoother {
+    /// Defaults: σ estimated from the log, the filters' process noise (1e-4), Huber at 3σ,
+    /// 50 iterations.
+    #[must_use]
+    pub fn new(intrinsics: PinholeIntrinsics, target: LedTarget) -> Self {
+        Self {
+            intrinsics,
+            target,
+            pixel_std_px: None,
+            process_noise: ProcessNoise::default(),
+            huber_k: Some(3.0),
+            max_iterations: 50,
+            label_prior: None,
+        }
+    }
+
+    /// Standard deviation of the LED centroids (px), which weighs the pixels against the prior;
+    /// `None` (the default) estimates it from the per-frame LM fits' residuals,
+    /// `σ̂² = Σ‖r‖² / Σ(2m − 6)` over the frames with m ≥ 4 points, floored at
+    /// [`MIN_ESTIMATED_PIXEL_STD`] (a noise-free log would otherwise give σ = 0).
+    #[must_use]
+    pub fn pixel_std_px(mut self, sigma: Option<f64>) -> Self {
+        self.pixel_std_px = sigma;
+        self
+    }
+
+    /// White-acceleration power spectral densities of the motion prior. With the commanded
+    /// twists given, the prior is on the target's own motion (a static target: small `q`);
+    /// without them it must carry the camera's accelerations too (raise it).
+    #[must_use]
+    pub fn process_noise(mut self, q: ProcessNoise) -> Self {
+        self.process_noise = q;
+        self
+    }
+
+    /// Huber threshold in units of σ (`None`: plain least squares).
+    #[must_use]
+    pub fn huber(mut self, k: Option<f64>) -> Self {
+        self.huber_k = k;
+        self
+    }
+
+    /// Iteration limit.
+    #[must_use]
+    pub fn max_iterations(mut self, n: usize) -> Self {
+        self.max_iterations = n;
+        self
+    }
+
+    /// ᶜTₒ at the first frame, to seed the matcher on logs of unlabeled LEDs (a symmetric
+    /// target is ambiguous without one).
+    #[must_use]
+    pub fn label_prior(mut self, c_from_o: Option<Pose>) -> Self {
+        self.label_prior = c_from_o;
+        self
+    }
+
+    /// Smooths a whole log. `camera_twists[k]` is the camera twist commanded at frame `k` and
+    /// held until frame `k + 1` (the log's `/control/twist`); `None` when the log has none, in
+    /// which case the velocity states carry the camera's motion.
+    ///
+    /// # Errors
+    /// [`SmootherError`]: empty log, stamps not increasing, twists missing or not finite, no frame
+    /// with 4 usable points, or normal equations that stay singular.
+    pub fn smooth(
+        &self,
+        observations: &[Observation],
+        camera_twists: Option<&[Twist]>,
+    ) -> Result<Trajectory, SmootherError> {
+        self.check_settings()?;
+        if observations.is_empty() {
+            return Err(SmootherError::Empty);
+        }
+        if let Some(t) = camera_twists
+            && t.len() != observations.len()
+        {
+            return Err(SmootherError::TwistCount { frames: observations.len(), twists: t.len() });
+        }
+        let (frames, skipped_points, unlabelled_frames) = self.prepare(observations, camera_twists)?;
+        let mut state = self.initial_state(&frames)?;
+        let sigma = self.pixel_std_px.unwrap_or_else(|| estimated_pixel_std(&frames));
+        let mut current = self.linearise(&frames, &state, sigma).ok_or(SmootherError::NoInitialPose)?;
+        let initial_cost = current.cost;
+        let mut solver = BlockTridiagonal::new(frames.len());
+        let (mut lambda, mut iterations, mut converged) = (1e-6, 0, false);
+        'outer: while iterations < self.max_iterations {
+            iterations += 1;
+            loop {
+                let step =
+                    solver.solve(&current, lambda).ok_or(SmootherError::Singular { iteration: iterations });
+                let step = match step {
+                    Ok(s) => s,
+                    Err(e) if lambda > 1e8 => return Err(e),
+                    Err(_) => {
+                        lambda *= 10.0;
+                        continue;
+                    }
+                };
+                let candidate = apply(&state, &step);
+                match self.linearise(&frames, &candidate, sigma) {
+                    Some(next) if next.cost <= current.cost => {
+                        let decrease = (current.cost - next.cost) / current.cost.max(f64::MIN_POSITIVE);
+                        let step_max = step.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                        state = candidate;
+                        current = next;
+                        lambda = (lambda * 0.1).max(1e-12);
+                        if decrease < 1e-12 || step_max < 1e-12 {
+                            converged = true;
+                            break 'outer;
+                        }
+                        break;
+                    }
+                    _ if lambda > 1e8 => {
+                        // No damped step lowers the cost: a minimum to working precision.
+                        converged = true;
+                        break 'outer;
+                    }
+                    _ => lambda *= 10.0,
+                }
+            }
+        }
+        let frames_out = frames
+            .iter()
+            .zip(state.poses.iter().zip(&state.velocities))
+            .map(|(f, (t, w))| {
+                let sq: f64 = f
+                    .points
+                    .iter()
+                    .filter_map(|(p, uv)| self.intrinsics.project(&(t * p)).map(|q| (q - uv).norm_squared()))
+                    .sum();
+                SmoothedFrame {
+                    stamp: f.stamp,
+                    c_from_o: *t,
+                    velocity: twist_from_vector(w),
+                    points_used: f.points.len(),
+                    reprojection_rms_px: (!f.points.is_empty()).then(|| (sq / f.points.len() as f64).sqrt()),
+                }
+            })
+            .collect();
+        let (prior, pixels) = self.chi2(&frames, &state, sigma);
+        Ok(Trajectory {
+            pixel_std_px: sigma,
+            prior_chi2_per_interval: prior,
+            pixel_chi2_per_point: pixels,
+            frames: frames_out,
+            iterations,
+            initial_cost,
+            final_cost: current.cost,
+            converged,
+            skipped_points,
+            unlabelled_frames,
+        })
+    }
+
+    /// `(prior χ² per interval, pixel χ² per point)` at `state`.
+    fn chi2(&self, frames: &[Frame], state: &State, sigma: f64) -> (Option<f64>, Option<f64>) {
+        let (mut prior, mut pixels, mut points) = (0.0, 0.0, 0usize);
+        for k in 0..frames.len().saturating_sub(1) {
+            let dt = frames[k + 1].secs - frames[k].secs;
+            let (t0, t1) = (&state.poses[k], &state.poses[k + 1]);
+            let e = prior_residual(t0, &state.velocities[k], t1, &state.velocities[k + 1], &frames[k].u, dt);
+            prior += e.dot(&(prior_information(&self.process_noise, dt) * e));
+        }
+        for (f, t) in frames.iter().zip(&state.poses) {
+            for (p, uv) in &f.points {
+                if let Some(q) = self.intrinsics.project(&(t * p)) {
+                    pixels += (q - uv).norm_squared() / (sigma * sigma);
+                    points += 1;
+                }
+            }
+        }
+        let intervals = frames.len().saturating_sub(1);
+        ((intervals > 0).then(|| prior / intervals as f64), (points > 0).then(|| pixels / points as f64))
+    }
+
+    fn check_settings(&self) -> Result<(), SmootherError> {
+        let q = &self.process_noise;
+        if self.pixel_std_px.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
+            return Err(SmootherError::InvalidSetting("pixel_std_px must be positive and finite"));
+        }
+        if !(q.linear_psd > 0.0
+            && q.angular_psd > 0.0
+            && q.linear_psd.is_finite()
+            && q.angular_psd.is_finite())
+        {
+            return Err(SmootherError::InvalidSetting("process noise densities must be positive and finite"));
+        }
+        if self.huber_k.is_some_and(|k| !(k > 0.0 && k.is_finite())) {
+            return Err(SmootherError::InvalidSetting("the Huber threshold must be positive and finite"));
+        }
+        if !self.intrinsics.is_valid() {
+            return Err(SmootherError::InvalidSetting("camera intrinsics are not valid"));
+        }
+        Ok(())
+    }
+
+    /// Checks stamps and twists, labels unlabeled frames, pairs points with the model and runs
+    /// LM PnP on each frame with 4 usable points.
+    fn prepare(
+        &self,
+        observations: &[Observation],
+        camera_twists: Option<&[Twist]>,
+    ) -> Result<(Vec<Frame>, usize, usize), SmootherError> {
+        let mut matcher = LedMatcher::new(self.intrinsics, self.target.clone()).report_mirror(false);
+        matcher.set_prior(self.label_prior);
+        let mut lm = LmPnp::new(self.intrinsics, self.target.clone());
+        let (mut labelled, mut clean) = (Observation::default(), Observation::default());
+        let (mut skipped, mut unlabelled) = (0, 0);
+        let mut frames = Vec::with_capacity(observations.len());
+        for (i, obs) in observations.iter().enumerate() {
+            if i > 0 && obs.stamp <= observations[i - 1].stamp {
+                return Err(SmootherError::NonIncreasingStamp { frame: i });
+            }
+            let u = camera_twists.map_or(Twist::zero(), |t| t[i]);
+            if !u.is_finite() {
+                return Err(SmootherError::NonFiniteTwist { frame: i });
+            }
+            let source = if obs.points.iter().any(|p| p.id.is_none()) {
+                match matcher.assign(obs, &mut labelled) {
+                    Ok(_) => Some(&labelled),
+                    Err(_) => {
+                        unlabelled += 1;
+                        None
+                    }
+                }
+            } else {
+                Some(obs)
+            };
+            let (mut points, mut initial) = (Vec::with_capacity(obs.points.len()), None);
+            if let Some(source) = source {
+                clean.points.clear();
+                clean.stamp = obs.stamp;
+                for (index, p) in source.points.iter().enumerate() {
+                    let repeated = source.points[..index]
+                        .iter()
+                        .chain(&source.points[index + 1..])
+                        .any(|q| q.id == p.id);
+                    match p.id.and_then(|id| self.target.point(id)) {
+                        Some(m) if p.uv.x.is_finite() && p.uv.y.is_finite() && !repeated => {
+                            points.push((*m, p.uv));
+                            clean.points.push(*p);
+                        }
+                        _ => skipped += 1,
+                    }
+                }
+                if let Ok(e) = lm.estimate(&clean) {
+                    matcher.set_prior(Some(e.c_from_o));
+                    initial = Some((e.c_from_o, e.reprojection_rms_px));
+                }
+            }
+            if let Some(next) = observations.get(i + 1) {
+                matcher.predict(&u, next.stamp.as_secs() - obs.stamp.as_secs());
+            }
+            frames.push(Frame {
+                stamp: obs.stamp,
+                secs: obs.stamp.as_secs(),
+                points,
+                initial,
+                u: u.to_vector(),
+            });
+        }
+        Ok((frames, skipped, unlabelled))
+    }
+
+    /// The per-frame LM PnP poses, gaps filled by the commanded motion, velocities by finite
+    /// differences.
+    fn initial_state(&self, frames: &[Frame]) -> Result<State, SmootherError> {
+        let mut poses: Vec<Option<Pose>> = frames.iter().map(|f| f.initial.map(|(p, _)| p)).collect();
+        let first = poses.iter().position(Option::is_some).ok_or(SmootherError::NoInitialPose)?;
+        let motion = |k: usize| twist_from_vector(&frames[k].u).exp(frames[k + 1].secs - frames[k].secs);
+        for k in first + 1..frames.len() {
+            if poses[k].is_none() {
+                poses[k] = poses[k - 1].map(|t| motion(k - 1).inverse() * t);
+            }
+        }
+        for k in (0..first).rev() {
+            poses[k] = poses[k + 1].map(|t| motion(k) * t);
+        }
+        let poses: Vec<Pose> = poses.into_iter().map(|p| p.unwrap_or_else(Pose::identity)).collect();
+        let mut velocities: Vec<Vector6<f64>> = (0..frames.len().saturating_sub(1))
+            .map(|k| {
+                let dt = frames[k + 1].secs - frames[k].secs;
+                Twist::log(&(motion(k) * poses[k + 1] * poses[k].inverse())).to_vector() / dt
+            })
+            .collect();
+        velocities.push(velocities.last().copied().unwrap_or_else(Vector6::zeros));
+        Ok(State { poses, velocities })
+    }
+
+    /// Cost, gradient and Gauss–Newton Hessian at `state`; `None` when an LED falls behind the
+    /// camera (infinite cost).
+    fn linearise(&self, frames: &[Frame], state: &State, sigma: f64) -> Option<Normal> {
+        let n = frames.len();
+        let mut normal = Normal {
+            cost: 0.0,
+            diag: vec![Matrix12::zeros(); n],
+            below: vec![Matrix12::zeros(); n.saturating_sub(1)],
+            g: vec![Vector12::zeros(); n],
+        };
+        for (k, f) in frames.iter().enumerate() {
+            let t = &state.poses[k];
+            let (mut h, mut g) = (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros());
+            for (p, uv) in &f.points {
+                let (uv_hat, j) = project_with_jacobian(&self.intrinsics, &(t * p))?;
+                let r = (uv_hat - uv.coords) / sigma;
+                let s = r.norm();
+                let (rho, weight) = match self.huber_k {
+                    Some(kh) if s > kh => (kh * s - 0.5 * kh * kh, kh / s),
+                    _ => (0.5 * s * s, 1.0),
+                };
+                normal.cost += rho;
+                let jw = j / sigma;
+                h += jw.transpose() * jw * weight;
+                g += jw.transpose() * r * weight;
+            }
+            let mut d = normal.diag[k].fixed_view_mut::<6, 6>(0, 0);
+            d += h;
+            let mut gk = normal.g[k].fixed_rows_mut::<6>(0);
+            gk += g;
+        }
+        for k in 0..n.saturating_sub(1) {
+            let dt = frames[k + 1].secs - frames[k].secs;
+            let (t0, t1) = (&state.poses[k], &state.poses[k + 1]);
+            let (w0, w1) = (&state.velocities[k], &state.velocities[k + 1]);
+            let e = prior_residual(t0, w0, t1, w1, &frames[k].u, dt);
+            let (j0, j1) = prior_jacobians(t0, t1, &frames[k].u, dt);
+            let w = prior_information(&self.process_noise, dt);
+            let we = w * e;
+            normal.cost += 0.5 * e.dot(&we);
+            let (wj0, wj1) = (w * j0, w * j1);
+            normal.diag[k] += j0.transpose() * wj0;
+            normal.diag[k + 1] += j1.transpose() * wj1;
+            normal.below[k] += j1.transpose() * wj0;
+            normal.g[k] += j0.transpose() * we;
+            normal.g[k + 1] += j1.transpose() * we;
+        }
+        normal.cost.is_finite().then_some(normal)
+    }
+}
+
+/// `σ̂ = √(Σ m·rms² / Σ(2m − 6))` over the per-frame LM fits with more than 3 points.
+fn estimated_pixel_std(frames: &[Frame]) -> f64 {
+    let (mut sq, mut dof) = (0.0, 0.0);
+    for f in frames {
+        if let Some((_, rms)) = f.initial {
+            let m = f.points.len() as f64;
+            sq += m * rms * rms;
+            dof += 2.0 * m - 6.0;
+        }
+    }
+    if dof > 0.0 { (sq / dof).sqrt().max(MIN_ESTIMATED_PIXEL_STD) } else { 0.5 }
+}
+
+/// `T_k ← exp(δ_k)·T_k`, `w_k ← w_k + δw_k`.
+fn apply(state: &State, step: &[f64]) -> State {
+    let mut next = state.clone();
+    for (k, (t, w)) in next.poses.iter_mut().zip(next.velocities.iter_mut()).enumerate() {
+        let s = &step[12 * k..12 * k + 12];
+        let d = Vector6::from_column_slice(&s[..6]);
+        *t = twist_from_vector(&d).exp(1.0) * *t;
+        t.rotation.renormalize();
+        *w += Vector6::from_column_slice(&s[6..]);
+    }
+    next
+}
+
+/// The prior's residual `[log(exp(UΔ)·T₁·T₀⁻¹) − Δ·w₀; w₁ − w₀]`.
+fn prior_residual(
+    t0: &Pose,
+    w0: &Vector6<f64>,
+    t1: &Pose,
+    w1: &Vector6<f64>,
+    u: &Vector6<f64>,
+    dt: f64,
+) -> Vector12 {
+    let m = twist_from_vector(u).exp(dt) * t1 * t0.inverse();
+    let d = Twist::log(&m).to_vector();
+    let mut e = Vector12::zeros();
+    e.fixed_rows_mut::<6>(0).copy_from(&(d - w0 * dt));
+    e.fixed_rows_mut::<6>(6).copy_from(&(w1 - w0));
+    e
+}
+
+/// `∂e/∂x₀` and `∂e/∂x₁` (12 × 12 each, columns `[δ; δw]`). With `E = exp(UΔ)`,
+/// `M = E·T₁·T₀⁻¹`, `d = log M`: perturbing gives `exp(Ad_E δ₁)·M·exp(−δ₀)`, so
+/// `∂d/∂δ₁ = J_l⁻¹(d)·Ad_E` and `∂d/∂δ₀ = −J_l⁻¹(d)·Ad_M`.
+fn prior_jacobians(t0: &Pose, t1: &Pose, u: &Vector6<f64>, dt: f64) -> (Matrix12, Matrix12) {
+    let e = twist_from_vector(u).exp(dt);
+    let m = e * t1 * t0.inverse();
+    let jl_inv = left_jacobian_inverse(&Twist::log(&m).to_vector());
+    let mut j0 = Matrix12::zeros();
+    let mut j1 = Matrix12::zeros();
+    j0.fixed_view_mut::<6, 6>(0, 0).copy_from(&(-jl_inv * adjoint(&m)));
+    j0.fixed_view_mut::<6, 6>(0, 6).copy_from(&(Matrix6::identity() * -dt));
+    j0.fixed_view_mut::<6, 6>(6, 6).copy_from(&-Matrix6::identity());
+    j1.fixed_view_mut::<6, 6>(0, 0).copy_from(&(jl_inv * adjoint(&e)));
+    j1.fixed_view_mut::<6, 6>(6, 6).copy_from(&Matrix6::identity());
+    (j0, j1)
+}
+
+/// SE(3)'s inverse left Jacobian by its Bernoulli series `Σ Bₙ/n! adⁿ`, through `ad⁶`. Between
+/// two frames `d` is one period's motion (‖d‖ ≲ 0.1), where the truncation is below 1e-12.
+fn left_jacobian_inverse(d: &Vector6<f64>) -> Matrix6<f64> {
+    let mut ad = Matrix6::zeros();
+    let phi = skew(&d.fixed_rows::<3>(3).into_owned());
+    let rho = skew(&d.fixed_rows::<3>(0).into_owned());
+    ad.fixed_view_mut::<3, 3>(0, 0).copy_from(&phi);
+    ad.fixed_view_mut::<3, 3>(0, 3).copy_from(&rho);
+    ad.fixed_view_mut::<3, 3>(3, 3).copy_from(&phi);
+    let ad2 = ad * ad;
+    let ad4 = ad2 * ad2;
+    Matrix6::identity() - ad * 0.5 + ad2 * (1.0 / 12.0) - ad4 * (1.0 / 720.0) + ad4 * ad2 * (1.0 / 30240.0)
+}
+
+/// `Q⁻¹` of one interval: per axis `(1/q)·[[12/Δ³, −6/Δ²], [−6/Δ², 4/Δ]]`.
+fn prior_information(q: &ProcessNoise, dt: f64) -> Matrix12 {
+    let mut w = Matrix12::zeros();
+    for i in 0..6 {
+        let qi = if i < 3 { q.linear_psd } else { q.angular_psd };
+        w[(i, i)] = 12.0 / (qi * dt * dt * dt);
+        w[(i, i + 6)] = -6.0 / (qi * dt * dt);
+        w[(i + 6, i)] = -6.0 / (qi * dt * dt);
+        w[(i + 6, i + 6)] = 4.0 / (qi * dt);
+    }
+    w
+}
+
+/// The damped normal equations as a faer sparse matrix (lower triangle), with the symbolic
+/// Cholesky analysed on the first solve and reused: the pattern never changes.
+struct BlockTridiagonal {
+    n: usize,
+    triplets: Vec<Triplet<usize, usize, f64>>,
+    symbolic: Option<SymbolicLlt<usize>>,
+}
+
+impl BlockTridiagonal {
+    fn new(frames: usize) -> Self {
+        Self { n: frames, triplets: Vec::with_capacity(frames * (78 + 144)), symbolic: None }
+    }
+
+    /// Solves `(H + λ·diag H) δ = −g`; `None` when the factorisation fails.
+    fn solve(&mut self, normal: &Normal, lambda: f64) -> Option<Vec<f64>> {
+        let dim = 12 * self.n;
+        self.triplets.clear();
+        for (k, d) in normal.diag.iter().enumerate() {
+            for c in 0..12 {
+                for r in c..12 {
+                    let mut v = d[(r, c)];
+                    if r == c {
+                        v += lambda * v.max(1e-9);
+                    }
+                    self.triplets.push(Triplet::new(12 * k + r, 12 * k + c, v));
+                }
+            }
+        }
+        for (k, b) in normal.below.iter().enumerate() {
+            for c in 0..12 {
+                for r in 0..12 {
+                    self.triplets.push(Triplet::new(12 * (k + 1) + r, 12 * k + c, b[(r, c)]));
+                }
+            }
+        }
+        let h = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, &self.triplets).ok()?;
+        if self.symbolic.is_none() {
+            self.symbolic = Some(SymbolicLlt::try_new(h.symbolic(), Side::Lower).ok()?);
+        }
+        let llt = Llt::try_new_with_symbolic(self.symbolic.clone()?, h.as_ref(), Side::Lower).ok()?;
+        let mut rhs = Mat::<f64>::from_fn(dim, 1, |i, _| -normal.g[i / 12][i % 12]);
+        llt.solve_in_place(rhs.as_mut());
+        let step: Vec<f64> = (0..dim).map(|i| rhs[(i, 0)]).collect();
+        step.iter().all(|v| v.is_finite()).then_some(step)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pbvs_core::{Situation, nalgebra::Vector3};
+
+    fn perturbed(t: &Pose, w: &Vector6<f64>, axis: usize, h: f64) -> (Pose, Vector6<f64>) {
+        let mut d = Vector12::zeros();
+        d[axis] = h;
+        let dp = Vector6::from_column_slice(&d.as_slice()[..6]);
+        (twist_from_vector(&dp).exp(1.0) * t, w + Vector6::from_column_slice(&d.as_slice()[6..]))
+    }
+
+    #[test]
+    fn prior_jacobians_match_finite_differences() {
+        let t0 = Situation::new(0.1, -0.05, 0.9, 10.0, -20.0, 30.0).to_pose();
+        let u = Vector6::new(0.03, -0.02, 0.1, 0.2, -0.1, 0.3);
+        let w0 = Vector6::new(0.01, 0.0, -0.02, 0.05, 0.02, -0.01);
+        let w1 = w0 * 1.1;
+        let dt = 0.08;
+        // T₁ near the model's prediction, plus a residual
+        let t1 = twist_from_vector(&Vector6::new(1e-3, -2e-3, 5e-4, 2e-3, 1e-3, -3e-3)).exp(1.0)
+            * twist_from_vector(&u).exp(dt).inverse()
+            * twist_from_vector(&w0).exp(dt)
+            * t0;
+        let (j0, j1) = prior_jacobians(&t0, &t1, &u, dt);
+        let h = 1e-6;
+        for axis in 0..12 {
+            let (a, wa) = perturbed(&t0, &w0, axis, h);
+            let (b, wb) = perturbed(&t0, &w0, axis, -h);
+            let fd = (prior_residual(&a, &wa, &t1, &w1, &u, dt) - prior_residual(&b, &wb, &t1, &w1, &u, dt))
+                / (2.0 * h);
+            assert!((fd - j0.column(axis)).norm() < 1e-7, "x0 axis {axis}: {fd} vs {}", j0.column(axis));
+            let (a, wa) = perturbed(&t1, &w1, axis, h);
+            let (b, wb) = perturbed(&t1, &w1, axis, -h);
+            let fd = (prior_residual(&t0, &w0, &a, &wa, &u, dt) - prior_residual(&t0, &w0, &b, &wb, &u, dt))
+                / (2.0 * h);
+            assert!((fd - j1.column(axis)).norm() < 1e-7, "x1 axis {axis}: {fd} vs {}", j1.column(axis));
+        }
+    }
+
+    #[test]
+    fn left_jacobian_inverse_inverts_the_exponential_map_locally() {
+        // log(exp(ε)·exp(d)) ≈ d + J_l⁻¹(d)·ε
+        let d = Vector6::new(0.02, -0.01, 0.03, 0.05, -0.04, 0.02);
+        let eps = 1e-7;
+        let jl_inv = left_jacobian_inverse(&d);
+        for axis in 0..6 {
+            let mut e = Vector6::zeros();
+            e[axis] = eps;
+            let plus =
+                Twist::log(&(twist_from_vector(&e).exp(1.0) * twist_from_vector(&d).exp(1.0))).to_vector();
+            let minus =
+                Twist::log(&(twist_from_vector(&-e).exp(1.0) * twist_from_vector(&d).exp(1.0))).to_vector();
+            let fd = (plus - minus) / (2.0 * eps);
+            assert!((fd - jl_inv.column(axis)).norm() < 1e-8, "axis {axis}");
+        }
+        let _ = Vector3::<f64>::zeros();
+    }
+
+    #[test]
+    fn information_inverts_the_white_acceleration_covariance() {
+        let (q, dt) = (ProcessNoise { linear_psd: 2e-3, angular_psd: 5e-4 }, 0.08);
+        let w = prior_information(&q, dt);
+        let mut cov = Matrix12::zeros();
+        for i in 0..6 {
+            let qi = if i < 3 { q.linear_psd } else { q.angular_psd };
+            cov[(i, i)] = qi * dt.powi(3) / 3.0;
+            cov[(i, i + 6)] = qi * dt * dt / 2.0;
+            cov[(i + 6, i)] = qi * dt * dt / 2.0;
+            cov[(i + 6, i + 6)] = qi * dt;
+        }
+        assert!((w * cov - Matrix12::identity()).norm() < 1e-9);
+    }
+}

@@ -1,0 +1,241 @@
+//! The batch smoother: exactness without noise, accuracy beyond the causal estimators with it,
+//! occlusion, outliers, unlabeled LEDs and every input error.
+
+use pbvs_cli::Scenario;
+use pbvs_core::{
+    LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimator, Timestamp, Twist, nalgebra::Point2,
+};
+use pbvs_estimators::{FeatureEkf, LmPnp, ProcessNoise};
+use pbvs_smoother::{Smoother, SmootherError, Trajectory};
+
+use crate::support::pose_error;
+
+/// A closed-loop run of experiment `n` (POSIT + the non-linear law): the frames it saw, with
+/// their ground truth, and the twists it commanded.
+fn run(n: u8, noise_px: f64, seed: u64, iterations: usize) -> (Vec<Observation>, Vec<Twist>) {
+    let mut scenario = Scenario::experiment(n).unwrap();
+    scenario.sensor.noise_px = noise_px;
+    scenario.sensor.seed = seed;
+    scenario.iterations = iterations;
+    let episode = scenario.build().run(scenario.stop_rule());
+    episode.steps.iter().map(|s| (s.observation.clone(), s.twist)).unzip()
+}
+
+fn smoother() -> Smoother {
+    Smoother::new(PinholeIntrinsics::default(), LedTarget::tetrahedron(0.1))
+}
+
+/// RMS translation (m) and rotation (rad) error of `poses` against the frames' ground truth.
+fn rms_error(frames: &[Observation], poses: &[Option<Pose>]) -> (f64, f64) {
+    let (mut t, mut r, mut n) = (0.0, 0.0, 0.0);
+    for (f, p) in frames.iter().zip(poses) {
+        if let (Some(p), Some(truth)) = (p, f.ground_truth_c_from_o) {
+            let (dt, dr) = pose_error(p, &truth);
+            t += dt * dt;
+            r += dr * dr;
+            n += 1.0;
+        }
+    }
+    ((t / n).sqrt(), (r / n).sqrt())
+}
+
+fn smoothed(t: &Trajectory) -> Vec<Option<Pose>> {
+    t.frames.iter().map(|f| Some(f.c_from_o)).collect()
+}
+
+fn per_frame_lm(frames: &[Observation]) -> Vec<Option<Pose>> {
+    let mut lm = LmPnp::new(PinholeIntrinsics::default(), LedTarget::tetrahedron(0.1));
+    frames.iter().map(|f| lm.estimate(f).ok().map(|e| e.c_from_o)).collect()
+}
+
+fn causal_ekf(frames: &[Observation], twists: &[Twist]) -> Vec<Option<Pose>> {
+    let mut ekf =
+        FeatureEkf::new(PinholeIntrinsics::default(), LedTarget::tetrahedron(0.1)).pixel_std_px(0.5);
+    let mut out = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        out.push(ekf.estimate(f).ok().map(|e| e.c_from_o));
+        if let Some(next) = frames.get(i + 1) {
+            ekf.apply_camera_motion(&twists[i], next.stamp.as_secs() - f.stamp.as_secs());
+        }
+    }
+    out
+}
+
+#[test]
+fn noise_free_log_is_reproduced_exactly() {
+    let (frames, twists) = run(1, 0.0, 0, 200);
+    let t = smoother().smooth(&frames, Some(&twists)).unwrap();
+    assert_eq!(t.frames.len(), frames.len());
+    for (f, s) in frames.iter().zip(&t.frames) {
+        let (dt, dr) = pose_error(&s.c_from_o, &f.ground_truth_c_from_o.unwrap());
+        assert!(dt < 1e-9 && dr < 1e-9, "frame at {:?}: {dt} m, {dr} rad", f.stamp);
+        assert!(s.velocity.to_vector().norm() < 1e-7, "a static target has no velocity: {:?}", s.velocity);
+        assert!(s.reprojection_rms_px.unwrap() < 1e-6);
+    }
+    assert!(t.converged);
+}
+
+#[test]
+fn smoother_beats_every_causal_estimator_on_noisy_logs() {
+    for (n, seed) in [(1, 1), (2, 2), (1, 7)] {
+        let (frames, twists) = run(n, 0.5, seed, 200);
+        let t = smoother().smooth(&frames, Some(&twists)).unwrap();
+        assert!(t.converged && t.final_cost < t.initial_cost);
+        let (st, sr) = rms_error(&frames, &smoothed(&t));
+        let (lt, lr) = rms_error(&frames, &per_frame_lm(&frames));
+        let (et, er) = rms_error(&frames, &causal_ekf(&frames, &twists));
+        // Same motion model and noise as the EKF, but every frame's pose is fixed by the pixels
+        // of the past and the future: below the EKF (which sees the past only) and well below
+        // single-frame LM (the ML pose of one frame). Measured: 0.21–0.34 × LM, 0.4–0.6 × EKF.
+        assert!(
+            st < 0.5 * lt && sr < 0.5 * lr,
+            "exp {n}: smoother {st:.2e} m {sr:.2e} rad, LM {lt:.2e} m {lr:.2e} rad"
+        );
+        assert!(st < et && sr < er, "exp {n}: smoother {st:.2e} m {sr:.2e} rad, EKF {et:.2e} m {er:.2e} rad");
+        // The target is static, so a tighter motion prior is a truer one: the error falls with q.
+        let with_q = |q: f64| {
+            let t = smoother().process_noise(ProcessNoise { linear_psd: q, angular_psd: q });
+            rms_error(&frames, &smoothed(&t.smooth(&frames, Some(&twists)).unwrap()))
+        };
+        let (loose, tight) = (with_q(1e-2), with_q(1e-8));
+        assert!(loose.0 > st && st > tight.0, "exp {n}: {loose:?} {st} {tight:?}");
+        assert!(loose.1 > sr && sr > tight.1, "exp {n}: {loose:?} {sr} {tight:?}");
+    }
+}
+
+#[test]
+fn without_the_commanded_twists_the_velocity_states_carry_the_camera_motion() {
+    let (frames, twists) = run(1, 0.5, 1, 200);
+    let q = ProcessNoise { linear_psd: 1e-2, angular_psd: 1e-2 };
+    let t = smoother().process_noise(q).smooth(&frames, None).unwrap();
+    let (st, sr) = rms_error(&frames, &smoothed(&t));
+    let (lt, lr) = rms_error(&frames, &per_frame_lm(&frames));
+    assert!(st < 0.5 * lt && sr < 0.5 * lr, "smoother {st:.2e} m {sr:.2e} rad, LM {lt:.2e} m {lr:.2e} rad");
+    // The velocity states are then the target's motion relative to the camera: −U.
+    let k = 20;
+    let rate = t.frames[k].velocity.to_vector() + twists[k].to_vector();
+    assert!(rate.norm() < 0.1 * twists[k].to_vector().norm(), "w + U = {rate}");
+}
+
+#[test]
+fn occluded_frames_are_bridged_by_the_motion_prior() {
+    let (mut frames, twists) = run(1, 0.5, 1, 200);
+    for (i, f) in frames.iter_mut().enumerate() {
+        match i {
+            40..60 => f.points.truncate(2),
+            60..70 => f.points.clear(),
+            _ => {}
+        }
+    }
+    let t = smoother().smooth(&frames, Some(&twists)).unwrap();
+    assert_eq!(t.frames[45].points_used, 2);
+    assert_eq!(t.frames[65].points_used, 0);
+    assert_eq!(t.frames[65].reprojection_rms_px, None);
+    let occluded: Vec<Option<Pose>> =
+        t.frames.iter().enumerate().map(|(i, f)| (40..70).contains(&i).then_some(f.c_from_o)).collect();
+    let (ot, or) = rms_error(&frames, &occluded);
+    // Bridged from both sides on the executed twists, the 30 frames where LM cannot even run are
+    // known better than LM knows a frame with all 4 LEDs (measured: 0.29 and 0.21 ×).
+    let (lt, lr) = rms_error(&frames, &per_frame_lm(&frames));
+    assert!(
+        ot < 0.5 * lt && or < 0.5 * lr,
+        "occluded {ot:.2e} m {or:.2e} rad, LM on full frames {lt:.2e} m {lr:.2e} rad"
+    );
+}
+
+#[test]
+fn huber_loss_keeps_an_outlier_from_bending_the_trajectory() {
+    let (frames, twists) = run(1, 0.5, 1, 120);
+    let clean = smoother().smooth(&frames, Some(&twists)).unwrap();
+    let mut corrupted = frames.clone();
+    corrupted[50].points[0].uv.x += 60.0;
+    let robust = smoother().smooth(&corrupted, Some(&twists)).unwrap();
+    let plain = smoother().huber(None).smooth(&corrupted, Some(&twists)).unwrap();
+    let shift = |t: &Trajectory| pose_error(&t.frames[50].c_from_o, &clean.frames[50].c_from_o).0;
+    assert!(
+        shift(&robust) < 0.25 * shift(&plain),
+        "robust {:.2e} m, plain {:.2e} m",
+        shift(&robust),
+        shift(&plain)
+    );
+}
+
+#[test]
+fn unlabeled_leds_are_labelled_and_give_the_same_trajectory() {
+    let (frames, twists) = run(1, 0.5, 1, 80);
+    let labelled = smoother().smooth(&frames, Some(&twists)).unwrap();
+    let stripped: Vec<Observation> = frames
+        .iter()
+        .map(|f| {
+            let mut f = f.clone();
+            f.points.reverse();
+            f.points.iter_mut().for_each(|p| p.id = None);
+            f
+        })
+        .collect();
+    let prior = frames[0].ground_truth_c_from_o;
+    let t = smoother().label_prior(prior).smooth(&stripped, Some(&twists)).unwrap();
+    assert_eq!(t.unlabelled_frames, 0);
+    for (a, b) in t.frames.iter().zip(&labelled.frames) {
+        let (dt, dr) = pose_error(&a.c_from_o, &b.c_from_o);
+        assert!(dt < 1e-9 && dr < 1e-9);
+    }
+}
+
+#[test]
+fn unusable_points_are_left_out_and_counted() {
+    let (mut frames, twists) = run(1, 0.5, 1, 40);
+    frames[3].points[1].uv = Point2::new(f64::NAN, 10.0);
+    frames[5].points[2].id = Some(17);
+    let dup = frames[7].points[0];
+    frames[7].points.push(dup);
+    let t = smoother().smooth(&frames, Some(&twists)).unwrap();
+    // NaN: 1; unknown id: 1; a repeated id: both copies.
+    assert_eq!(t.skipped_points, 4);
+    assert_eq!(t.frames[3].points_used, 3);
+    assert_eq!(t.frames[7].points_used, 3);
+    // Exactly the fit of the same frames with those points removed by hand.
+    let mut by_hand = frames.clone();
+    by_hand[3].points.remove(1);
+    by_hand[5].points.remove(2);
+    by_hand[7].points.retain(|p| p.id != Some(dup.id.unwrap()));
+    let reference = smoother().smooth(&by_hand, Some(&twists)).unwrap();
+    assert_eq!(reference.skipped_points, 0);
+    for (a, b) in t.frames.iter().zip(&reference.frames) {
+        assert_eq!(a.c_from_o, b.c_from_o);
+    }
+}
+
+#[test]
+fn bad_input_gives_typed_errors() {
+    let (frames, twists) = run(1, 0.5, 1, 10);
+    let s = smoother();
+    assert_eq!(s.smooth(&[], None), Err(SmootherError::Empty));
+    assert_eq!(
+        s.smooth(&frames, Some(&twists[..5])),
+        Err(SmootherError::TwistCount { frames: 10, twists: 5 })
+    );
+    let mut bad = twists.clone();
+    bad[4].linear.x = f64::INFINITY;
+    assert_eq!(s.smooth(&frames, Some(&bad)), Err(SmootherError::NonFiniteTwist { frame: 4 }));
+    let mut repeated = frames.clone();
+    repeated[6].stamp = repeated[5].stamp;
+    assert_eq!(s.smooth(&repeated, Some(&twists)), Err(SmootherError::NonIncreasingStamp { frame: 6 }));
+    let mut few = frames.clone();
+    few.iter_mut().for_each(|f| f.points.truncate(3));
+    assert_eq!(s.smooth(&few, Some(&twists)), Err(SmootherError::NoInitialPose));
+    assert!(matches!(
+        smoother().pixel_std_px(Some(0.0)).smooth(&frames, None),
+        Err(SmootherError::InvalidSetting(_))
+    ));
+    let q = ProcessNoise { linear_psd: f64::NAN, angular_psd: 1.0 };
+    assert!(matches!(
+        smoother().process_noise(q).smooth(&frames, None),
+        Err(SmootherError::InvalidSetting(_))
+    ));
+    // One frame: no prior, just that frame's ML pose.
+    let one = smoother().smooth(&frames[..1], None).unwrap();
+    let (dt, _) = pose_error(&one.frames[0].c_from_o, &frames[0].ground_truth_c_from_o.unwrap());
+    assert!(dt < 5e-3);
+    let _ = Timestamp(0);
+}
