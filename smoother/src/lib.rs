@@ -51,11 +51,17 @@
 //! ```
 
 use faer::{
-    Mat, Side,
-    linalg::solvers::Solve,
+    Conj, Mat, Par, Side,
+    dyn_stack::{MemBuffer, MemStack},
+    linalg::cholesky::llt::factor::LltRegularization,
     sparse::{
-        SparseColMat, Triplet,
-        linalg::solvers::{Llt, SymbolicLlt},
+        SparseColMatRef, SymbolicSparseColMatRef,
+        linalg::{
+            SupernodalThreshold,
+            cholesky::{
+                CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
+            },
+        },
     },
 };
 use pbvs_core::{
@@ -277,7 +283,8 @@ impl Smoother {
         let sigma = self.pixel_std_px.unwrap_or_else(|| estimated_pixel_std(&frames));
         let mut current = self.linearise(&frames, &state, sigma).ok_or(SmootherError::NoInitialPose)?;
         let initial_cost = current.cost;
-        let mut solver = BlockTridiagonal::new(frames.len());
+        let mut solver =
+            BlockTridiagonal::new(frames.len()).ok_or(SmootherError::Singular { iteration: 0 })?;
         let (mut lambda, mut iterations, mut converged) = (1e-6, 0, false);
         'outer: while iterations < self.max_iterations {
             iterations += 1;
@@ -621,48 +628,94 @@ fn prior_information(q: &ProcessNoise, dt: f64) -> Matrix12 {
     w
 }
 
-/// The damped normal equations as a faer sparse matrix (lower triangle), with the symbolic
-/// Cholesky analysed on the first solve and reused: the pattern never changes.
+/// The damped normal equations as a faer sparse matrix: the upper triangle in CSC form, with
+/// its pattern (block-tridiagonal, already banded: no fill-reducing reordering needed) and
+/// symbolic Cholesky built once per log, the values rewritten in place every iteration.
 struct BlockTridiagonal {
-    n: usize,
-    triplets: Vec<Triplet<usize, usize, f64>>,
-    symbolic: Option<SymbolicLlt<usize>>,
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    values: Vec<f64>,
+    symbolic: SymbolicCholesky<usize>,
+    l_values: Vec<f64>,
+    scratch: MemBuffer,
 }
 
 impl BlockTridiagonal {
-    fn new(frames: usize) -> Self {
-        Self { n: frames, triplets: Vec::with_capacity(frames * (78 + 144)), symbolic: None }
+    fn new(frames: usize) -> Option<Self> {
+        let dim = 12 * frames;
+        let (mut col_ptr, mut row_idx) = (Vec::with_capacity(dim + 1), Vec::new());
+        col_ptr.push(0);
+        for k in 0..frames {
+            for c in 0..12 {
+                if k > 0 {
+                    row_idx.extend((0..12).map(|r| 12 * (k - 1) + r));
+                }
+                row_idx.extend((0..=c).map(|r| 12 * k + r));
+                col_ptr.push(row_idx.len());
+            }
+        }
+        let pattern = SymbolicSparseColMatRef::new_checked(dim, dim, &col_ptr, None, &row_idx);
+        let symbolic = factorize_symbolic_cholesky(
+            pattern,
+            Side::Upper,
+            SymmetricOrdering::Identity,
+            CholeskySymbolicParams {
+                // 12 × 12 blocks: dense enough that the supernodal (BLAS-3) factorisation wins.
+                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+                ..Default::default()
+            },
+        )
+        .ok()?;
+        let scratch = MemBuffer::try_new(
+            symbolic
+                .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
+                .or(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq)),
+        )
+        .ok()?;
+        let l_values = vec![0.0; symbolic.len_val()];
+        let values = vec![0.0; row_idx.len()];
+        Some(Self { col_ptr, row_idx, values, symbolic, l_values, scratch })
     }
 
     /// Solves `(H + λ·diag H) δ = −g`; `None` when the factorisation fails.
     fn solve(&mut self, normal: &Normal, lambda: f64) -> Option<Vec<f64>> {
-        let dim = 12 * self.n;
-        self.triplets.clear();
+        let frames = normal.diag.len();
+        let dim = 12 * frames;
+        let mut i = 0;
         for (k, d) in normal.diag.iter().enumerate() {
             for c in 0..12 {
-                for r in c..12 {
-                    let mut v = d[(r, c)];
-                    if r == c {
-                        v += lambda * v.max(1e-9);
+                if k > 0 {
+                    // block (k−1, k) = below[k−1]ᵀ
+                    let b = &normal.below[k - 1];
+                    for r in 0..12 {
+                        self.values[i] = b[(c, r)];
+                        i += 1;
                     }
-                    self.triplets.push(Triplet::new(12 * k + r, 12 * k + c, v));
+                }
+                for r in 0..=c {
+                    let v = d[(r, c)];
+                    self.values[i] = if r == c { v + lambda * v.max(1e-9) } else { v };
+                    i += 1;
                 }
             }
         }
-        for (k, b) in normal.below.iter().enumerate() {
-            for c in 0..12 {
-                for r in 0..12 {
-                    self.triplets.push(Triplet::new(12 * (k + 1) + r, 12 * k + c, b[(r, c)]));
-                }
-            }
-        }
-        let h = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, &self.triplets).ok()?;
-        if self.symbolic.is_none() {
-            self.symbolic = Some(SymbolicLlt::try_new(h.symbolic(), Side::Lower).ok()?);
-        }
-        let llt = Llt::try_new_with_symbolic(self.symbolic.clone()?, h.as_ref(), Side::Lower).ok()?;
+        let pattern = SymbolicSparseColMatRef::new_checked(dim, dim, &self.col_ptr, None, &self.row_idx);
+        let h = SparseColMatRef::new(pattern, &self.values);
+        let stack = MemStack::new(&mut self.scratch);
+        let llt = self
+            .symbolic
+            .factorize_numeric_llt::<f64>(
+                &mut self.l_values,
+                h,
+                Side::Upper,
+                LltRegularization::default(),
+                Par::Seq,
+                stack,
+                Default::default(),
+            )
+            .ok()?;
         let mut rhs = Mat::<f64>::from_fn(dim, 1, |i, _| -normal.g[i / 12][i % 12]);
-        llt.solve_in_place(rhs.as_mut());
+        llt.solve_in_place_with_conj(Conj::No, rhs.as_mut(), Par::Seq, MemStack::new(&mut self.scratch));
         let step: Vec<f64> = (0..dim).map(|i| rhs[(i, 0)]).collect();
         step.iter().all(|v| v.is_finite()).then_some(step)
     }
