@@ -14,6 +14,7 @@
 
 pub mod evaluate;
 pub mod generate;
+pub mod import;
 pub mod record;
 pub mod report;
 mod scenario;

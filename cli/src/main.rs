@@ -7,6 +7,7 @@ use anyhow::Context as _;
 use clap::{Parser, Subcommand};
 use pbvs_cli::{ControllerKind, EstimatorKind, FilterKind, Scenario, record::Recorder, report};
 use pbvs_control::StopReason;
+use pbvs_core::{LedTarget, PinholeIntrinsics};
 
 /// Position-based visual servoing: simulate, estimate, control.
 #[derive(Parser, Debug)]
@@ -80,6 +81,43 @@ enum DatasetCommand {
         #[arg(long, default_value = "datasets/data")]
         out: PathBuf,
     },
+    /// Convert LED pixel tracks (CSV: stamp_ns,led_id,u_px,v_px; docs/log-format.md) to a log.
+    ImportCsv(ImportArgs),
+}
+
+#[derive(clap::Args, Debug)]
+#[command(allow_negative_numbers = true)]
+struct ImportArgs {
+    /// The tracks.
+    #[arg(value_name = "TRACKS.csv")]
+    csv: PathBuf,
+    /// The log to write.
+    #[arg(long, value_name = "LOG.mcap")]
+    out: PathBuf,
+    /// Focal length along u (px).
+    #[arg(long, default_value_t = 800.0)]
+    fx: f64,
+    /// Focal length along v (px); default: fx.
+    #[arg(long)]
+    fy: Option<f64>,
+    /// Principal point u (px); default: the image centre.
+    #[arg(long)]
+    cx: Option<f64>,
+    /// Principal point v (px); default: the image centre.
+    #[arg(long)]
+    cy: Option<f64>,
+    /// Image width (px).
+    #[arg(long, default_value_t = 768)]
+    width: u32,
+    /// Image height (px).
+    #[arg(long, default_value_t = 576)]
+    height: u32,
+    /// The target: a regular tetrahedron of this edge (m), centred, LED ids as pbvs numbers them.
+    #[arg(long, default_value_t = 0.1, conflicts_with = "target_points")]
+    target_edge_m: f64,
+    /// The target's LEDs instead, one per row (CSV header x_m,y_m,z_m; id = row index).
+    #[arg(long, value_name = "FILE.csv")]
+    target_points: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -262,12 +300,44 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+fn import_csv(args: &ImportArgs) -> Result<(), Failure> {
+    let read = |p: &PathBuf| {
+        std::fs::read_to_string(p)
+            .with_context(|| format!("reading {}", p.display()))
+            .map_err(|e| Failure(2, e))
+    };
+    let mut k = PinholeIntrinsics::centred(args.fx, args.width, args.height);
+    k.fy = args.fy.unwrap_or(args.fx);
+    k.cx = args.cx.unwrap_or(k.cx);
+    k.cy = args.cy.unwrap_or(k.cy);
+    if !k.is_valid() {
+        return Err(Failure(2, anyhow::anyhow!("invalid camera: {k:?}")));
+    }
+    let target = match &args.target_points {
+        Some(p) => pbvs_cli::import::parse_target_points(&read(p)?)
+            .with_context(|| format!("{}", p.display()))
+            .map_err(|e| Failure(2, e))?,
+        None if args.target_edge_m > 0.0 && args.target_edge_m.is_finite() => {
+            LedTarget::tetrahedron(args.target_edge_m)
+        }
+        None => return Err(Failure(2, anyhow::anyhow!("--target-edge-m must be positive"))),
+    };
+    let csv = read(&args.csv)?;
+    let source = args.csv.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let frames = pbvs_cli::import::import_csv(&csv, &source, &k, &target, &args.out)
+        .with_context(|| format!("{} → {}", args.csv.display(), args.out.display()))
+        .map_err(|e| Failure(2, e))?;
+    println!("{}: {frames} images from {}", args.out.display(), args.csv.display());
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse(); // clap prints usage errors and exits with code 2
     let result = match &cli.command {
         Command::Run(args) => run(args),
         Command::Inspect(args) => inspect(args),
         Command::Evaluate(args) => evaluate(args),
+        Command::Dataset { command: DatasetCommand::ImportCsv(args) } => import_csv(args),
         Command::Dataset { command: DatasetCommand::Generate { out } } => pbvs_cli::generate::generate(out)
             .with_context(|| format!("writing datasets to {}", out.display()))
             .map_err(|e| Failure(2, e))

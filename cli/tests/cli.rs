@@ -245,3 +245,105 @@ fn evaluate_replays_recorded_logs() {
     assert_usage_error(&pbvs(&["evaluate", path.to_str().unwrap(), "--out", "x.txt"]), "csv or .json");
     assert_usage_error(&pbvs(&["evaluate", "/nonexistent.mcap"]), "/nonexistent.mcap");
 }
+
+/// A tracks CSV of a camera approaching the default target (σ = 0 px), LED 3 hidden in frames
+/// 10–14, no LED in frame 20.
+fn tracks_csv() -> String {
+    use pbvs_core::{LedTarget, PinholeIntrinsics, Situation};
+    let (k, target) = (PinholeIntrinsics::default(), LedTarget::default());
+    let mut csv = String::from("# test tracks\nstamp_ns,led_id,u_px,v_px\n");
+    for f in 0..40u64 {
+        let s = (-0.04 * f as f64).exp();
+        let c_from_o =
+            Situation::new(0.03 * s, -0.02 * s, 0.5 + 0.6 * s, 8.0 * s, -6.0 * s, 12.0 * s).to_pose();
+        let stamp = f * 80_000_000;
+        if f == 20 {
+            csv += &format!("{stamp},,,\n");
+            continue;
+        }
+        for (id, p) in target.points_in_object().iter().enumerate() {
+            if id == 3 && (10..15).contains(&f) {
+                continue;
+            }
+            let uv = k.project(&(c_from_o * p)).unwrap();
+            csv += &format!("{stamp},{id},{},{}\n", uv.x, uv.y);
+        }
+    }
+    csv
+}
+
+#[test]
+fn import_csv_then_evaluate_against_the_smoother() {
+    let csv = temp("tracks.csv");
+    std::fs::write(&csv, tracks_csv()).unwrap();
+    let log = temp("tracks.mcap");
+    let o = pbvs(&["dataset", "import-csv", csv.to_str().unwrap(), "--out", log.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("40 images"), "{}", stdout(&o));
+    let o = pbvs(&["inspect", log.to_str().unwrap()]);
+    assert!(stdout(&o).contains("ground truth: no"), "{}", stdout(&o));
+    let json = temp("tracks.json");
+    let o = pbvs(&["evaluate", log.to_str().unwrap(), "--filter", "none", "--out", json.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 4, "3 estimators + the smoother");
+    for row in &rows[..2] {
+        // POSIT and LM: exact on noise-free pixels, so they agree with the smoother's reference
+        // wherever they have a pose; 6 frames have fewer than 4 LEDs.
+        assert_eq!(row["reference"], "smoother", "{row}");
+        assert_eq!(row["failures"]["TooFewPoints"], 6, "{row}");
+        assert!(row["translation_error_m"]["max"].as_f64().unwrap() < 1e-6, "{row}");
+    }
+    assert_eq!(rows[3]["estimator"], "smoother");
+    assert_eq!(rows[3]["reference"], "none");
+
+    // A target given as points (the default tetrahedron's, written out) imports the same frames.
+    let target = temp("target.csv");
+    let mut points = String::from("x_m,y_m,z_m\n");
+    for p in pbvs_core::LedTarget::default().points_in_object() {
+        points += &format!("{},{},{}\n", p.x, p.y, p.z);
+    }
+    std::fs::write(&target, points).unwrap();
+    let log2 = temp("tracks2.mcap");
+    let o = pbvs(&[
+        "dataset",
+        "import-csv",
+        csv.to_str().unwrap(),
+        "--out",
+        log2.to_str().unwrap(),
+        "--target-points",
+        target.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn import_csv_errors_name_the_line_and_exit_2() {
+    let csv = temp("bad.csv");
+    std::fs::write(&csv, "stamp_ns,led_id,u_px,v_px\n0,0,1,2\n0,0,nan,2\n").unwrap();
+    let out = temp("bad.mcap");
+    assert_usage_error(
+        &pbvs(&["dataset", "import-csv", csv.to_str().unwrap(), "--out", out.to_str().unwrap()]),
+        "line 3",
+    );
+    let target = temp("bad-target.csv");
+    std::fs::write(&target, "x_m,y_m,z_m\n0,0,0\n1,0,0\n").unwrap();
+    std::fs::write(&csv, tracks_csv()).unwrap();
+    assert_usage_error(
+        &pbvs(&[
+            "dataset",
+            "import-csv",
+            csv.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--target-points",
+            target.to_str().unwrap(),
+        ]),
+        "4 at least",
+    );
+    assert_usage_error(
+        &pbvs(&["dataset", "import-csv", "/nonexistent.csv", "--out", out.to_str().unwrap()]),
+        "/nonexistent.csv",
+    );
+}

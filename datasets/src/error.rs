@@ -33,6 +33,14 @@ pub enum DatasetError {
         /// The bound it broke.
         limit: u64,
     },
+    /// A tracks CSV that does not follow its format ([`crate::parse_led_tracks`]).
+    #[error("line {line}: {message}")]
+    Csv {
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
     /// Serialising a message failed.
     #[error("json: {0}")]
     Json(#[from] serde_json::Error),

@@ -10,6 +10,8 @@
 //!   file (no summary-section reads), keeps every complete message of a truncated file with a
 //!   warning saying where it ended, tolerates unknown topics, and names the topic and message
 //!   index of a message that breaks its schema.
+//! * [`parse_led_tracks`]: LED pixel tracks from a CSV (`stamp_ns,led_id,u_px,v_px`), to bring
+//!   data from another tracker.
 //!
 //! ```
 //! use pbvs_core::{LedPoint, Observation, Timestamp, nalgebra::Point2};
@@ -30,11 +32,13 @@
 //! ```
 
 mod convert;
+mod csv;
 mod error;
 mod reader;
 pub mod schema;
 mod writer;
 
+pub use csv::{CSV_COLUMNS, parse_led_tracks};
 pub use error::DatasetError;
 pub use reader::{Episode, MAX_CHUNK_EXPANSION, TopicInfo, Truncation, read_episode};
 pub use writer::{EpisodeWriter, EpisodeWriterOptions};
