@@ -74,6 +74,10 @@ pub struct EvaluationRow {
     pub time_us: Option<Stats>,
     /// Shift (ms) that best aligns the estimated translation with the reference (positive: behind).
     pub lag_ms: Option<f64>,
+    /// `(time since the first frame (s), translation error (m), rotation error (°))` of every
+    /// frame with a reference pose (NaN errors where the estimate failed), for `--plot`.
+    #[serde(skip)]
+    pub errors_over_time: Vec<(f64, f64, f64)>,
 }
 
 fn error_kind(e: &EstimateError) -> String {
@@ -209,8 +213,8 @@ pub fn smoother_row(name: &str, log: &Episode, reference: &Reference) -> Option<
     let t = reference.smoothed.as_ref()?;
     let poses: Vec<Option<Pose>> = t.frames.iter().map(|f| Some(f.c_from_o)).collect();
     let truth: Vec<Option<Pose>> = log.observations.iter().map(|o| o.ground_truth_c_from_o).collect();
-    let (t_err, r_err) = errors(&poses, &truth);
     let stamps: Vec<f64> = log.observations.iter().map(|o| o.stamp.as_secs()).collect();
+    let over_time = errors(&stamps, &poses, &truth);
     let per_frame = reference.smoother_time_us / t.frames.len() as f64;
     Some(EvaluationRow {
         log: name.to_owned(),
@@ -219,28 +223,32 @@ pub fn smoother_row(name: &str, log: &Episode, reference: &Reference) -> Option<
         reference: if log.has_ground_truth() { "truth" } else { "none" }.into(),
         frames: t.frames.len(),
         estimated: t.frames.len(),
-        translation_error_m: Stats::of(t_err),
-        rotation_error_deg: Stats::of(r_err),
+        translation_error_m: Stats::of(over_time.iter().map(|e| e.1).filter(|v| v.is_finite()).collect()),
+        rotation_error_deg: Stats::of(over_time.iter().map(|e| e.2).filter(|v| v.is_finite()).collect()),
         reprojection_rms_px: Stats::of(t.frames.iter().filter_map(|f| f.reprojection_rms_px).collect()),
         failures: BTreeMap::new(),
         time_us: Stats::of(vec![per_frame]),
         lag_ms: if log.has_ground_truth() { lag_ms(&stamps, &poses, &truth) } else { None },
+        errors_over_time: over_time,
     })
 }
 
-/// Translation (m) and rotation (°) errors of `poses` against `reference`, where both exist.
-fn errors(poses: &[Option<Pose>], reference: &[Option<Pose>]) -> (Vec<f64>, Vec<f64>) {
-    poses
+/// `(t, translation error (m), rotation error (°))` of `poses` against `reference` wherever the
+/// reference has a pose, `t` in seconds since the first stamp; NaN errors where `poses` has
+/// none (a gap in the plot).
+fn errors(stamps_s: &[f64], poses: &[Option<Pose>], reference: &[Option<Pose>]) -> Vec<(f64, f64, f64)> {
+    let t0 = stamps_s.first().copied().unwrap_or(0.0);
+    stamps_s
         .iter()
-        .zip(reference)
-        .filter_map(|(p, r)| {
-            let (p, r) = (p.as_ref()?, r.as_ref()?);
-            Some((
-                (p.translation.vector - r.translation.vector).norm(),
-                p.rotation.angle_to(&r.rotation).to_degrees(),
-            ))
+        .zip(poses.iter().zip(reference))
+        .filter_map(|(t, (p, r))| {
+            let r = r.as_ref()?;
+            Some(p.as_ref().map_or((t - t0, f64::NAN, f64::NAN), |p| {
+                let dt = (p.translation.vector - r.translation.vector).norm();
+                (t - t0, dt, p.rotation.angle_to(&r.rotation).to_degrees())
+            }))
         })
-        .unzip()
+        .collect()
 }
 
 /// Replays one log through one combination, scored against `reference`.
@@ -297,7 +305,7 @@ pub fn evaluate(
         }
     }
     let estimated = estimated_poses.iter().filter(|p| p.is_some()).count();
-    let (t_err, r_err) = errors(&estimated_poses, &reference.poses);
+    let over_time = errors(&stamps, &estimated_poses, &reference.poses);
     let has_reference = reference.poses.iter().any(Option::is_some);
     Ok(EvaluationRow {
         log: name.to_owned(),
@@ -306,13 +314,47 @@ pub fn evaluate(
         reference: reference.kind.into(),
         frames: log.observations.len(),
         estimated,
-        translation_error_m: Stats::of(t_err),
-        rotation_error_deg: Stats::of(r_err),
+        translation_error_m: Stats::of(over_time.iter().map(|e| e.1).filter(|v| v.is_finite()).collect()),
+        rotation_error_deg: Stats::of(over_time.iter().map(|e| e.2).filter(|v| v.is_finite()).collect()),
         reprojection_rms_px: Stats::of(rms),
         failures,
         time_us: Stats::of(times),
         lag_ms: if has_reference { lag_ms(&stamps, &estimated_poses, &reference.poses) } else { None },
+        errors_over_time: over_time,
     })
+}
+
+/// The `--plot` figure of one log's rows: translation and rotation error against time, one line
+/// per estimator × filter.
+#[must_use]
+pub fn panels(rows: &[&EvaluationRow]) -> Vec<crate::plot::Panel> {
+    use crate::plot::{Panel, Series};
+    let reference = rows.iter().find(|r| r.estimator != "smoother").map_or("truth", |r| r.reference.as_str());
+    let series = |f: fn(&(f64, f64, f64)) -> f64| {
+        rows.iter()
+            .filter(|r| !r.errors_over_time.is_empty())
+            .map(|r| Series {
+                label: format!("{} + {}", r.estimator, r.filter),
+                points: r.errors_over_time.iter().map(|e| (e.0, f(e))).collect(),
+            })
+            .collect()
+    };
+    vec![
+        Panel {
+            title: format!("translation error against the {reference}"),
+            x_label: "time (s)".into(),
+            y_label: "error (mm)".into(),
+            series: series(|e| e.1 * 1e3),
+            equal_axes: false,
+        },
+        Panel {
+            title: format!("rotation error against the {reference}"),
+            x_label: "time (s)".into(),
+            y_label: "error (°)".into(),
+            series: series(|e| e.2),
+            equal_axes: false,
+        },
+    ]
 }
 
 /// The table `pbvs evaluate` prints.

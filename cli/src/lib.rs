@@ -15,6 +15,7 @@
 pub mod evaluate;
 pub mod generate;
 pub mod import;
+pub mod plot;
 pub mod record;
 pub mod report;
 mod scenario;

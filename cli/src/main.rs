@@ -134,6 +134,10 @@ struct EvaluateArgs {
     /// Also write the rows to FILE.csv or FILE.json.
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
+    /// Draw each log's errors over time to FILE.png or FILE.svg (with several logs:
+    /// FILE-<log>.png, one per log).
+    #[arg(long, value_name = "FILE.png")]
+    plot: Option<PathBuf>,
     /// Skip the batch smoother (no smoother row; logs without ground truth get no reference).
     #[arg(long)]
     no_smoother: bool,
@@ -246,6 +250,11 @@ fn inspect(args: &InspectArgs) -> Result<(), Failure> {
 }
 
 fn evaluate(args: &EvaluateArgs) -> Result<(), Failure> {
+    if let Some(plot) = &args.plot
+        && !matches!(plot.extension().and_then(|e| e.to_str()), Some("png" | "svg"))
+    {
+        return Err(Failure(2, anyhow::anyhow!("--plot {}: figures are .png or .svg files", plot.display())));
+    }
     let mut rows = Vec::new();
     for path in &args.logs {
         let bytes = std::fs::read(path)
@@ -274,6 +283,7 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), Failure> {
         if let Some(w) = &reference.warning {
             eprintln!("pbvs: warning: {}: {w}", path.display());
         }
+        let first = rows.len();
         for &e in &args.estimator {
             for &f in &args.filter {
                 rows.push(
@@ -283,6 +293,26 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), Failure> {
             }
         }
         rows.extend(pbvs_cli::evaluate::smoother_row(&name, &log, &reference));
+        if let Some(plot) = &args.plot {
+            let file = if args.logs.len() == 1 {
+                plot.clone()
+            } else {
+                let stem = plot.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+                let log_stem =
+                    path.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+                let ext = plot.extension().map_or_else(String::new, |e| e.to_string_lossy().into_owned());
+                plot.with_file_name(format!("{stem}-{log_stem}.{ext}"))
+            };
+            let these: Vec<_> = rows[first..].iter().collect();
+            let panels = pbvs_cli::evaluate::panels(&these);
+            if panels.iter().all(|p| p.series.is_empty()) {
+                eprintln!("pbvs: warning: {}: no reference to plot errors against", path.display());
+            } else {
+                pbvs_cli::plot::draw(&file, &format!("pbvs evaluate: {name}"), &panels)
+                    .map_err(|e| Failure(2, e.into()))?;
+                eprintln!("pbvs: wrote {}", file.display());
+            }
+        }
     }
     print!("{}", pbvs_cli::evaluate::table(&rows));
     if let Some(out) = &args.out {

@@ -243,6 +243,31 @@ fn evaluate_replays_recorded_logs() {
         "3 estimators × 2 filters + the smoother"
     );
     assert_usage_error(&pbvs(&["evaluate", path.to_str().unwrap(), "--out", "x.txt"]), "csv or .json");
+    // --plot: one figure per log (FILE-<log>.png with several), PNG or SVG by extension.
+    let png = temp("errors.png");
+    let o = pbvs(&["evaluate", path.to_str().unwrap(), "--filter", "none", "--plot", png.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
+    let copy = temp("eval2.mcap");
+    std::fs::copy(&path, &copy).unwrap();
+    let svg = temp("errors.svg");
+    let o = pbvs(&[
+        "evaluate",
+        path.to_str().unwrap(),
+        copy.to_str().unwrap(),
+        "--estimator",
+        "posit",
+        "--filter",
+        "none",
+        "--plot",
+        svg.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for name in ["errors-eval.svg", "errors-eval2.svg"] {
+        let text = std::fs::read_to_string(temp(name)).unwrap();
+        assert!(text.contains("translation error against the truth") && text.contains("posit + none"));
+    }
+    assert_usage_error(&pbvs(&["evaluate", path.to_str().unwrap(), "--plot", "x.jpg"]), ".png or .svg");
     assert_usage_error(&pbvs(&["evaluate", "/nonexistent.mcap"]), "/nonexistent.mcap");
 }
 
