@@ -34,6 +34,7 @@
 mod convert;
 mod csv;
 mod error;
+mod fast_json;
 mod reader;
 pub mod schema;
 mod writer;

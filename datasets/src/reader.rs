@@ -11,7 +11,6 @@ use std::collections::{BTreeMap, HashMap};
 use pbvs_core::{
     LedPoint, LedTarget, Observation, PinholeIntrinsics, Pose, Timestamp, Twist, nalgebra::Point2,
 };
-use serde::de::DeserializeOwned;
 
 use crate::{DatasetError, convert, schema, topics};
 
@@ -133,7 +132,46 @@ struct ChannelInfo {
     encoding: String,
 }
 
-fn decode<T: DeserializeOwned>(topic: &str, index: usize, data: &[u8]) -> Result<T, DatasetError> {
+/// `pbvs.LedObservation` decoded straight into core points: the checks of
+/// [`schema::LedObservation`] (the same fields, required and typed alike) without its
+/// intermediate vector and its `frame_id` string. Replay is dominated by this message.
+#[derive(serde::Deserialize)]
+struct LedObservationIn<'a> {
+    #[allow(dead_code)]
+    timestamp: schema::Time,
+    #[allow(dead_code)]
+    #[serde(borrow)]
+    frame_id: std::borrow::Cow<'a, str>,
+    points: PointsIn,
+}
+
+struct PointsIn(Vec<LedPoint>);
+
+impl<'de> serde::Deserialize<'de> for PointsIn {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visitor;
+        impl<'de> serde::de::Visitor<'de> for Visitor {
+            type Value = PointsIn;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("an array of LED points")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<PointsIn, A::Error> {
+                let mut points = Vec::with_capacity(seq.size_hint().unwrap_or(4).min(64));
+                while let Some(p) = seq.next_element::<schema::LedPoint>()? {
+                    points.push(LedPoint { id: p.id, uv: Point2::new(p.u, p.v) });
+                }
+                Ok(PointsIn(points))
+            }
+        }
+        d.deserialize_seq(Visitor)
+    }
+}
+
+fn decode<'a, T: serde::Deserialize<'a>>(
+    topic: &str,
+    index: usize,
+    data: &'a [u8],
+) -> Result<T, DatasetError> {
     serde_json::from_slice(data).map_err(|e| DatasetError::Schema {
         topic: topic.to_owned(),
         index,
@@ -207,12 +245,10 @@ pub fn read_episode(bytes: &[u8]) -> Result<Episode, DatasetError> {
                 let topic = channel.topic.as_str();
                 match topic {
                     topics::LEDS => {
-                        let m: schema::LedObservation = decode(topic, index, &data)?;
-                        let points = m
-                            .points
-                            .iter()
-                            .map(|p| LedPoint { id: p.id, uv: Point2::new(p.u, p.v) })
-                            .collect();
+                        let points = match crate::fast_json::led_points(&data) {
+                            Some(points) => points,
+                            None => decode::<LedObservationIn<'_>>(topic, index, &data)?.points.0,
+                        };
                         episode.observations.push(Observation {
                             stamp: Timestamp(header.log_time),
                             points,
@@ -249,9 +285,12 @@ pub fn read_episode(bytes: &[u8]) -> Result<Episode, DatasetError> {
                         ));
                     }
                     topics::ESTIMATE => episode.estimates.push(decode(topic, index, &data)?),
-                    topics::ESTIMATE_POSE | topics::STATE_TRUE | topics::STATE_ESTIMATED => {
-                        // checked against its schema, kept only as a count
-                        let _: serde_json::Value = decode(topic, index, &data)?;
+                    // checked against their schemas, kept only as counts
+                    topics::ESTIMATE_POSE => {
+                        let _: schema::PoseInFrame = decode(topic, index, &data)?;
+                    }
+                    topics::STATE_TRUE | topics::STATE_ESTIMATED => {
+                        let _: schema::State = decode(topic, index, &data)?;
                     }
                     _ => {} // unknown topic: counted, not decoded
                 }
