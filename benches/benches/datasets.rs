@@ -1,14 +1,15 @@
 //! MCAP logs: replay (decode + POSIT) of a generated 100k-frame log, and what recording adds to a
-//! loop step.
+//! loop step: on the loop thread, and with the background writer (the loop thread's share).
 
 use std::hint::black_box;
 use std::io::Cursor;
+use std::time::{Duration, Instant};
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use pbvs_benches::{FAR, NEAR, observe};
 use pbvs_control::{NonlinearPbvs, ServoLoop};
 use pbvs_core::{LedTarget, PinholeIntrinsics, PoseEstimator, Timestamp};
-use pbvs_datasets::{EpisodeWriter, read_episode};
+use pbvs_datasets::{BackgroundWriter, EpisodeWriter, StepMessages, read_episode};
 use pbvs_estimators::{Passthrough, Posit};
 use pbvs_plants::SimulatedEyeInHand;
 use rand::SeedableRng;
@@ -92,7 +93,44 @@ fn recording(c: &mut Criterion) {
             }
         })
     });
+    // The background recorder: what the loop thread pays per step (copy + send) while the writer
+    // thread keeps up, as it does at the real 80 ms period. Only the send is timed; between
+    // steps the bench waits (untimed) until the writer has drained its queue.
+    let mut background = make();
+    let bw = BackgroundWriter::spawn(
+        EpisodeWriter::options().create(Cursor::new(Vec::with_capacity(1 << 26))).unwrap(),
+        "posit".into(),
+        256,
+    )
+    .unwrap();
+    let mut m = 400;
+    g.bench_function("recording-send-to-background-writer", |b| {
+        b.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            for _ in 0..iters {
+                m += 1;
+                let s = background.step(m).unwrap();
+                let start = Instant::now();
+                bw.send(StepMessages {
+                    stamp: s.stamp,
+                    observation: s.observation.clone(),
+                    estimate: s.estimate.clone(),
+                    error: s.estimator_error.clone(),
+                    twist: s.twist,
+                    true_state: s.true_state,
+                    estimated_state: s.estimated_state,
+                })
+                .unwrap();
+                total += start.elapsed();
+                while bw.backlog() > 0 {
+                    std::thread::yield_now();
+                }
+            }
+            total
+        })
+    });
     g.finish();
+    bw.finish().unwrap();
 }
 
 criterion_group!(benches, replay, recording);

@@ -5,14 +5,14 @@ use std::path::Path;
 
 use pbvs_control::StepRecord;
 use pbvs_core::{LedTarget, Timestamp};
-use pbvs_datasets::{DatasetError, EpisodeWriter};
+use pbvs_datasets::{BackgroundWriter, DatasetError, EpisodeWriter, StepMessages};
 
 use crate::Scenario;
 
-/// Writes a run to an MCAP log, step by step (flushed every 25 frames).
+/// Writes a run to an MCAP log, step by step (flushed every 25 frames), on a background thread
+/// at most 32 steps behind the loop (a killed run loses those and the open chunk, ≤ 25 frames).
 pub struct Recorder {
-    writer: EpisodeWriter<std::fs::File>,
-    estimator: String,
+    writer: BackgroundWriter,
     error: Option<DatasetError>,
 }
 
@@ -33,7 +33,7 @@ impl Recorder {
         writer.write_calibration(&scenario.intrinsics(), Timestamp(0))?;
         writer.write_target(&LedTarget::tetrahedron(scenario.target.edge_m), Timestamp(0))?;
         let estimator = crate::report::value_name(scenario.estimator.kind);
-        Ok(Self { writer, estimator, error: None })
+        Ok(Self { writer: BackgroundWriter::spawn(writer, estimator, 32)?, error: None })
     }
 
     /// Records one step; the first error is kept and returned by [`Recorder::finish`].
@@ -41,16 +41,16 @@ impl Recorder {
         if self.error.is_some() {
             return;
         }
-        let w = &mut self.writer;
-        let result = w
-            .write_observation(&s.observation)
-            .and_then(|()| {
-                w.write_estimate(s.stamp, &self.estimator, s.estimate.as_ref(), s.estimator_error.as_ref())
-            })
-            .and_then(|()| w.write_twist(s.stamp, &s.twist))
-            .and_then(|()| w.write_state(s.stamp, &s.true_state, false))
-            .and_then(|()| s.estimated_state.as_ref().map_or(Ok(()), |e| w.write_state(s.stamp, e, true)));
-        if let Err(e) = result {
+        let step = StepMessages {
+            stamp: s.stamp,
+            observation: s.observation.clone(),
+            estimate: s.estimate.clone(),
+            error: s.estimator_error.clone(),
+            twist: s.twist,
+            true_state: s.true_state,
+            estimated_state: s.estimated_state,
+        };
+        if let Err(e) = self.writer.send(step) {
             self.error = Some(e);
         }
     }
@@ -60,9 +60,11 @@ impl Recorder {
     /// # Errors
     /// The first write error of the run, or the summary's.
     pub fn finish(self) -> Result<(), DatasetError> {
-        if let Some(e) = self.error {
-            return Err(e);
+        // The thread's own error explains a failed send better than the send does.
+        let result = self.writer.finish();
+        match (result, self.error) {
+            (Err(e), _) | (Ok(()), Some(e)) => Err(e),
+            (Ok(()), None) => Ok(()),
         }
-        self.writer.finish()
     }
 }

@@ -6,6 +6,8 @@
 //!
 //! * [`EpisodeWriter`]: chunked, zstd-compressed, flushed every `flush_every` frames so a run
 //!   killed half way leaves a file whose complete chunks all read back.
+//! * [`BackgroundWriter`]: the same writer on its own thread, so recording costs the control
+//!   loop a copy and a send.
 //! * [`read_episode`]: a linear reader that never trusts a length it has not checked against the
 //!   file (no summary-section reads), keeps every complete message of a truncated file with a
 //!   warning saying where it ended, tolerates unknown topics, and names the topic and message
@@ -31,6 +33,7 @@
 //! # Ok::<(), pbvs_datasets::DatasetError>(())
 //! ```
 
+mod background;
 mod convert;
 mod csv;
 mod error;
@@ -39,6 +42,7 @@ mod reader;
 pub mod schema;
 mod writer;
 
+pub use background::{BackgroundWriter, StepMessages};
 pub use csv::{CSV_COLUMNS, parse_led_tracks};
 pub use error::DatasetError;
 pub use reader::{Episode, MAX_CHUNK_EXPANSION, TopicInfo, Truncation, read_episode};

@@ -52,6 +52,9 @@ impl EpisodeWriterOptions {
     pub fn create<W: Write + Seek>(self, w: W) -> Result<EpisodeWriter<W>, DatasetError> {
         let inner = mcap::WriteOptions::new()
             .compression(self.compressed.then_some(mcap::Compression::Zstd))
+            // Single-threaded zstd: the same bytes on any machine (the shipped datasets are
+            // compared byte for byte), and no worker hand-off per chunk.
+            .compression_threads(0)
             .chunk_size(Some(self.chunk_size))
             .profile("")
             .library(concat!("pbvs ", env!("CARGO_PKG_VERSION")))

@@ -240,3 +240,136 @@ fn a_corrupt_record_length_inside_a_compressed_chunk_is_an_error_not_an_abort() 
     bytes.extend_from_slice(b"\x89MCAP0\r\n");
     assert!(read_episode(&bytes).is_err(), "a typed error, and no 2⁵⁸-byte allocation");
 }
+
+mod background {
+    use std::io::{Cursor, Seek, SeekFrom, Write};
+
+    use pbvs_core::{LedPoint, Observation, PbvsState, PoseEstimate, Timestamp, Twist, nalgebra::Point2};
+    use pbvs_datasets::{BackgroundWriter, DatasetError, EpisodeWriter, StepMessages, read_episode};
+
+    fn step(k: u64) -> StepMessages {
+        let stamp = Timestamp(k * 80_000_000);
+        let points =
+            (0..4).map(|i| LedPoint { id: Some(i), uv: Point2::new(100.0 + k as f64, 50.0 * f64::from(i)) });
+        StepMessages {
+            stamp,
+            observation: Observation { stamp, points: points.collect(), ground_truth_c_from_o: None },
+            estimate: Some(PoseEstimate::from_pose(stamp, pbvs_core::Pose::identity())),
+            error: None,
+            twist: Twist::zero(),
+            true_state: PbvsState::from_cd_from_c(&pbvs_core::Pose::identity()),
+            estimated_state: Some(PbvsState::from_cd_from_c(&pbvs_core::Pose::identity())),
+        }
+    }
+
+    fn direct(n: u64) -> Vec<u8> {
+        let mut bytes = Cursor::new(Vec::new());
+        let mut w = EpisodeWriter::options().create(&mut bytes).unwrap();
+        for k in 0..n {
+            let s = step(k);
+            w.write_observation(&s.observation).unwrap();
+            w.write_estimate(s.stamp, "posit", s.estimate.as_ref(), None).unwrap();
+            w.write_twist(s.stamp, &s.twist).unwrap();
+            w.write_state(s.stamp, &s.true_state, false).unwrap();
+            w.write_state(s.stamp, s.estimated_state.as_ref().unwrap(), true).unwrap();
+        }
+        w.finish().unwrap();
+        bytes.into_inner()
+    }
+
+    /// A `Write + Seek` sink shared with the test, to read what the thread wrote.
+    #[derive(Clone, Default)]
+    struct Shared(std::sync::Arc<std::sync::Mutex<Cursor<Vec<u8>>>>);
+    impl Write for Shared {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().unwrap().write(b)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    impl Seek for Shared {
+        fn seek(&mut self, p: SeekFrom) -> std::io::Result<u64> {
+            self.0.lock().unwrap().seek(p)
+        }
+    }
+
+    #[test]
+    fn writes_the_same_bytes_as_the_direct_writer() {
+        let sink = Shared::default();
+        let bw = BackgroundWriter::spawn(
+            EpisodeWriter::options().create(sink.clone()).unwrap(),
+            "posit".into(),
+            4,
+        )
+        .unwrap();
+        for k in 0..300 {
+            bw.send(step(k)).unwrap();
+        }
+        bw.finish().unwrap();
+        let bytes = sink.0.lock().unwrap().get_ref().clone();
+        assert_eq!(bytes, direct(300));
+        assert_eq!(read_episode(&bytes).unwrap().observations.len(), 300);
+    }
+
+    #[test]
+    fn dropping_without_finish_still_closes_the_log() {
+        let sink = Shared::default();
+        {
+            let bw = BackgroundWriter::spawn(
+                EpisodeWriter::options().create(sink.clone()).unwrap(),
+                "x".into(),
+                8,
+            )
+            .unwrap();
+            for k in 0..10 {
+                bw.send(step(k)).unwrap();
+            }
+        }
+        let bytes = sink.0.lock().unwrap().get_ref().clone();
+        let log = read_episode(&bytes).unwrap();
+        assert!(log.truncated.is_none());
+        assert_eq!(log.observations.len(), 10);
+    }
+
+    /// Fails every write after `budget` bytes.
+    struct Failing {
+        inner: Cursor<Vec<u8>>,
+        budget: usize,
+    }
+    impl Write for Failing {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            if self.inner.get_ref().len() + b.len() > self.budget {
+                return Err(std::io::Error::other("disk full"));
+            }
+            self.inner.write(b)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    impl Seek for Failing {
+        fn seek(&mut self, p: SeekFrom) -> std::io::Result<u64> {
+            self.inner.seek(p)
+        }
+    }
+
+    #[test]
+    fn a_write_error_reaches_the_sender_and_finish() {
+        let sink = Failing { inner: Cursor::new(Vec::new()), budget: 20_000 };
+        let bw =
+            BackgroundWriter::spawn(EpisodeWriter::options().create(sink).unwrap(), "x".into(), 2).unwrap();
+        let sent = (0..10_000).take_while(|&k| bw.send(step(k)).is_ok()).count();
+        assert!(sent < 10_000, "the sender must learn that the writer stopped");
+        let err = bw.finish().unwrap_err();
+        assert!(matches!(&err, DatasetError::Mcap(_) | DatasetError::Io(_)), "{err:?}");
+        // The cause is in the error's source chain (what `pbvs` prints).
+        let mut chain = err.to_string();
+        let mut source = std::error::Error::source(&err);
+        while let Some(e) = source {
+            chain += &format!(": {e}");
+            source = e.source();
+        }
+        assert!(chain.contains("disk full"), "{chain}");
+    }
+}
