@@ -15,10 +15,12 @@ REQUIRED = {
     "/truth/c_from_o": "foxglove.PoseInFrame",
     "/control/twist": "pbvs.Twist",
     "/estimate": "pbvs.PoseEstimate",
+    "/camera/leds/annotations": "foxglove.ImageAnnotations",
 }
 
 path, frames = sys.argv[1], int(sys.argv[2])
 counts = {}
+last_leds = {}
 with open(path, "rb") as f:
     reader = make_reader(f)
     for schema, channel, message in reader.iter_messages():
@@ -33,10 +35,16 @@ with open(path, "rb") as f:
             t = m["timestamp"]["sec"] * 1_000_000_000 + m["timestamp"]["nsec"]
             assert t == message.log_time, (channel.topic, t, message.log_time)
         if channel.topic == "/camera/leds":
+            last_leds[message.log_time] = m["points"]
             assert m["frame_id"] == "camera"
             for p in m["points"]:
                 assert p["id"] is None or 0 <= p["id"] < 4, p
                 assert 0 <= p["u"] < 768 and 0 <= p["v"] < 576, p
+        if channel.topic == "/camera/leds/annotations":
+            leds = last_leds[message.log_time]
+            assert len(m["circles"]) == len(leds), (m, leds)
+            for c, p in zip(m["circles"], leds):
+                assert (c["position"]["x"], c["position"]["y"]) == (p["u"], p["v"]), (c, p)
         if channel.topic == "/truth/c_from_o":
             q = m["pose"]["orientation"]
             norm = (q["x"] ** 2 + q["y"] ** 2 + q["z"] ** 2 + q["w"] ** 2) ** 0.5

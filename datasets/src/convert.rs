@@ -87,3 +87,41 @@ pub(crate) fn twist(t: &Twist, stamp: Timestamp) -> schema::Twist {
         angular: vec3(&t.angular),
     }
 }
+
+/// The LED points as Foxglove circles (green: labelled, orange: unlabeled) with their ids.
+pub(crate) fn annotations(obs: &pbvs_core::Observation) -> schema::ImageAnnotations {
+    let timestamp = time(obs.stamp);
+    let colour = |r, g, b, a| schema::Color { r, g, b, a };
+    let (clear, white) = (colour(0.0, 0.0, 0.0, 0.0), colour(1.0, 1.0, 1.0, 1.0));
+    let circles = obs
+        .points
+        .iter()
+        .map(|p| schema::CircleAnnotation {
+            timestamp,
+            position: schema::Point2 { x: p.uv.x, y: p.uv.y },
+            diameter: 14.0,
+            thickness: 2.0,
+            fill_color: clear,
+            outline_color: if p.id.is_some() {
+                colour(0.2, 0.9, 0.3, 1.0)
+            } else {
+                colour(1.0, 0.6, 0.1, 1.0)
+            },
+        })
+        .collect();
+    let texts = obs
+        .points
+        .iter()
+        .filter_map(|p| {
+            Some(schema::TextAnnotation {
+                timestamp,
+                position: schema::Point2 { x: p.uv.x + 9.0, y: p.uv.y - 9.0 },
+                text: p.id?.to_string(),
+                font_size: 14.0,
+                text_color: white,
+                background_color: colour(0.0, 0.0, 0.0, 0.5),
+            })
+        })
+        .collect();
+    schema::ImageAnnotations { circles, points: Vec::new(), texts }
+}

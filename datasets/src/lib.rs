@@ -56,6 +56,9 @@ pub mod topics {
     pub const TARGET: &str = "/target/model";
     /// `pbvs.LedObservation`, one per image: the only required topic.
     pub const LEDS: &str = "/camera/leds";
+    /// `foxglove.ImageAnnotations`, the LED points drawn for Foxglove's Image panel (viewing
+    /// only; optional, not read back).
+    pub const ANNOTATIONS: &str = "/camera/leds/annotations";
     /// `foxglove.PoseInFrame`, the true ᶜTₒ (optional: a real robot has none).
     pub const TRUTH: &str = "/truth/c_from_o";
     /// `pbvs.PoseEstimate`, what the loop's estimator (after its filter) returned.
@@ -70,10 +73,11 @@ pub mod topics {
     pub const STATE_ESTIMATED: &str = "/state/estimated";
 
     /// `(topic, schema name)` for every topic pbvs writes.
-    pub const ALL: [(&str, &str); 9] = [
+    pub const ALL: [(&str, &str); 10] = [
         (CALIBRATION, "foxglove.CameraCalibration"),
         (TARGET, "pbvs.LedTarget"),
         (LEDS, "pbvs.LedObservation"),
+        (ANNOTATIONS, "foxglove.ImageAnnotations"),
         (TRUTH, "foxglove.PoseInFrame"),
         (ESTIMATE, "pbvs.PoseEstimate"),
         (ESTIMATE_POSE, "foxglove.PoseInFrame"),

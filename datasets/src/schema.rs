@@ -145,6 +145,59 @@ pub struct PoseEstimate {
     pub error: Option<String>,
 }
 
+/// `{x, y}` in pixels (Foxglove's `Point2`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct Point2 {
+    pub x: f64,
+    pub y: f64,
+}
+
+/// RGBA in `[0, 1]` (Foxglove's `Color`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct Color {
+    pub r: f64,
+    pub g: f64,
+    pub b: f64,
+    pub a: f64,
+}
+
+/// Foxglove's `CircleAnnotation`: a circle on the image, pixels.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct CircleAnnotation {
+    pub timestamp: Time,
+    pub position: Point2,
+    pub diameter: f64,
+    pub thickness: f64,
+    pub fill_color: Color,
+    pub outline_color: Color,
+}
+
+/// Foxglove's `TextAnnotation`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct TextAnnotation {
+    pub timestamp: Time,
+    pub position: Point2,
+    pub text: String,
+    pub font_size: f64,
+    pub text_color: Color,
+    pub background_color: Color,
+}
+
+/// `foxglove.ImageAnnotations`: the LED centroids as circles and their ids as text, drawn over
+/// the camera image in Foxglove's Image panel. For viewing only: pbvs does not read it back.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct ImageAnnotations {
+    pub circles: Vec<CircleAnnotation>,
+    /// Foxglove's `PointsAnnotation`s (none written).
+    pub points: Vec<serde_json::Value>,
+    pub texts: Vec<TextAnnotation>,
+}
+
 const TIME: &str = r#"{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}},"required":["sec","nsec"]}"#;
 const VEC3: &str = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}},"required":["x","y","z"]}"#;
 
@@ -180,6 +233,13 @@ pub fn json_schema(name: &str) -> Option<String> {
         "pbvs.PoseEstimate" => format!(
             r#"{{"title":"pbvs.PoseEstimate","type":"object","properties":{{"timestamp":{TIME},"estimator":{{"type":"string"}},"c_from_o":{{"oneOf":[{pose},{{"type":"null"}}]}},"covariance":{{"type":["array","null"],"items":{{"type":"number"}}}},"reprojection_rms_px":{{"type":["number","null"]}},"iterations":{{"type":["integer","null"]}},"error":{{"type":["string","null"]}}}},"required":["timestamp","estimator"]}}"#
         ),
+        "foxglove.ImageAnnotations" => {
+            let p2 = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"}},"required":["x","y"]}"#;
+            let color = r#"{"type":"object","properties":{"r":{"type":"number"},"g":{"type":"number"},"b":{"type":"number"},"a":{"type":"number"}},"required":["r","g","b","a"]}"#;
+            format!(
+                r#"{{"title":"foxglove.ImageAnnotations","type":"object","properties":{{"circles":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{TIME},"position":{p2},"diameter":{{"type":"number"}},"thickness":{{"type":"number"}},"fill_color":{color},"outline_color":{color}}}}}}},"points":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{TIME},"type":{{"type":"integer"}},"points":{{"type":"array","items":{p2}}},"outline_color":{color},"outline_colors":{{"type":"array","items":{color}}},"fill_color":{color},"thickness":{{"type":"number"}}}}}}}},"texts":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{TIME},"position":{p2},"text":{{"type":"string"}},"font_size":{{"type":"number"}},"text_color":{color},"background_color":{color}}}}}}}}},"required":["circles","points","texts"]}}"#
+            )
+        }
         _ => return None,
     })
 }

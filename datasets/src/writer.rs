@@ -17,11 +17,12 @@ pub struct EpisodeWriterOptions {
     chunk_size: u64,
     flush_every: u32,
     compressed: bool,
+    annotations: bool,
 }
 
 impl Default for EpisodeWriterOptions {
     fn default() -> Self {
-        Self { chunk_size: 256 * 1024, flush_every: 25, compressed: true }
+        Self { chunk_size: 256 * 1024, flush_every: 25, compressed: true, annotations: true }
     }
 }
 
@@ -42,6 +43,13 @@ impl EpisodeWriterOptions {
     /// zstd compression of chunks. Default: on.
     pub fn compressed(mut self, on: bool) -> Self {
         self.compressed = on;
+        self
+    }
+
+    /// Also write each image's LED points as `foxglove.ImageAnnotations` on
+    /// `/camera/leds/annotations` (circles and ids, for Foxglove's Image panel). Default: on.
+    pub fn annotations(mut self, on: bool) -> Self {
+        self.annotations = on;
         self
     }
 
@@ -159,6 +167,9 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             points: obs.points.iter().map(|p| schema::LedPoint { id: p.id, u: p.uv.x, v: p.uv.y }).collect(),
         };
         self.write_json(topics::LEDS, obs.stamp, &message)?;
+        if self.options.annotations {
+            self.write_json(topics::ANNOTATIONS, obs.stamp, &convert::annotations(obs))?;
+        }
         if let Some(truth) = &obs.ground_truth_c_from_o {
             let pose = schema::PoseInFrame {
                 timestamp: convert::time(obs.stamp),
