@@ -33,6 +33,17 @@ pub enum DatasetError {
         /// The bound it broke.
         limit: u64,
     },
+    /// A length prefix inside a record (a string, a map, a byte array) claims more bytes than
+    /// the record holds. Refused before anything is allocated for it.
+    #[error("a record (opcode {opcode:#04x}) holds a field claiming {claimed} bytes with {available} left")]
+    CorruptRecord {
+        /// The record's MCAP opcode.
+        opcode: u8,
+        /// The field's declared length.
+        claimed: u64,
+        /// Bytes left in the record.
+        available: u64,
+    },
     /// A tracks CSV that does not follow its format ([`crate::parse_led_tracks`]).
     #[error("line {line}: {message}")]
     Csv {

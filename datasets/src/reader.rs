@@ -179,6 +179,67 @@ fn decode<'a, T: serde::Deserialize<'a>>(
     })
 }
 
+/// Checks the length prefixes inside a Schema, Channel, Message or Metadata record against the
+/// record's size; `Err((claimed, available))` for the first that does not fit.
+fn inner_lengths_fit(opcode: u8, data: &[u8]) -> Result<(), (u64, u64)> {
+    use mcap::records::op;
+    struct Walk<'a>(&'a [u8]);
+    impl Walk<'_> {
+        fn skip(&mut self, n: u64) -> Result<(), (u64, u64)> {
+            let available = self.0.len() as u64;
+            if n > available {
+                return Err((n, available));
+            }
+            self.0 = &self.0[n as usize..];
+            Ok(())
+        }
+        fn len_prefixed(&mut self) -> Result<(), (u64, u64)> {
+            let available = self.0.len() as u64;
+            let Some(prefix) = self.0.get(..4) else { return Err((4, available)) };
+            let n = u64::from(u32::from_le_bytes(prefix.try_into().expect("4 bytes")));
+            self.skip(4)?;
+            self.skip(n)
+        }
+        /// `Map<String, String>`: a byte length, then key/value strings within it.
+        fn string_map(&mut self) -> Result<(), (u64, u64)> {
+            let available = self.0.len() as u64;
+            let Some(prefix) = self.0.get(..4) else { return Err((4, available)) };
+            let n = u64::from(u32::from_le_bytes(prefix.try_into().expect("4 bytes")));
+            self.skip(4)?;
+            let Some(body) = self.0.get(..n as usize).filter(|_| n <= self.0.len() as u64) else {
+                return Err((n, self.0.len() as u64));
+            };
+            let mut inner = Walk(body);
+            while !inner.0.is_empty() {
+                inner.len_prefixed()?;
+                inner.len_prefixed()?;
+            }
+            self.skip(n)
+        }
+    }
+    let mut w = Walk(data);
+    match opcode {
+        op::SCHEMA => {
+            w.skip(2)?;
+            w.len_prefixed()?;
+            w.len_prefixed()?;
+            w.len_prefixed()
+        }
+        op::CHANNEL => {
+            w.skip(4)?;
+            w.len_prefixed()?;
+            w.len_prefixed()?;
+            w.string_map()
+        }
+        op::MESSAGE => w.skip(2 + 4 + 8 + 8),
+        op::METADATA => {
+            w.len_prefixed()?;
+            w.string_map()
+        }
+        _ => Ok(()),
+    }
+}
+
 /// Reads a whole log held in memory.
 ///
 /// # Errors
@@ -309,7 +370,16 @@ pub fn read_episode(bytes: &[u8]) -> Result<Episode, DatasetError> {
             None => break,
             Some(Ok(mcap::sans_io::LinearReadEvent::ReadRequest(need))) => need,
             Some(Ok(mcap::sans_io::LinearReadEvent::Record { data, opcode })) => {
-                handle(mcap::parse_record(opcode, data)?, &mut episode)?;
+                use mcap::records::op;
+                // Only the records the reader uses are parsed, and only once every length prefix
+                // inside them fits the record: mcap reserves a string's declared length before
+                // reading it (a fuzzed 1.4 kB file made it ask for 4 GB).
+                if matches!(opcode, op::SCHEMA | op::CHANNEL | op::MESSAGE | op::METADATA) {
+                    if let Err((claimed, available)) = inner_lengths_fit(opcode, data) {
+                        return Err(DatasetError::CorruptRecord { opcode, claimed, available });
+                    }
+                    handle(mcap::parse_record(opcode, data)?, &mut episode)?;
+                }
                 continue;
             }
             // The checked prefix of a truncated file ends at a record boundary, without a footer:

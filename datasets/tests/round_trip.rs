@@ -373,3 +373,28 @@ mod background {
         assert!(chain.contains("disk full"), "{chain}");
     }
 }
+
+/// Found by `cargo fuzz` (datasets/fuzz): a metadata record whose string claims ~4 GB made mcap
+/// reserve that much before reading. Now the lengths inside a record are checked first.
+#[test]
+fn lengths_inside_a_record_are_checked_before_allocating() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz/regressions/read_episode/metadata-string-4gb.mcap");
+    let bytes = std::fs::read(path).unwrap();
+    match read_episode(&bytes) {
+        Err(DatasetError::CorruptRecord { claimed, available, .. }) => assert!(claimed > available),
+        other => panic!("expected CorruptRecord, got {other:?}"),
+    }
+    // The same by construction: a valid log whose metadata name claims 0xFFFF_FFF0 bytes.
+    let mut cursor = std::io::Cursor::new(Vec::new());
+    let mut w = EpisodeWriter::options().create(&mut cursor).unwrap();
+    w.write_metadata("pbvs", [("k".to_owned(), "v".to_owned())].into()).unwrap();
+    w.write_observation(&Observation::default()).unwrap();
+    w.finish().unwrap();
+    let mut bytes = cursor.into_inner();
+    // Metadata record: opcode 0x0C, u64 length, then the name's u32 length "4" and "pbvs".
+    let at = bytes.windows(8).position(|w| w == [4, 0, 0, 0, b'p', b'b', b'v', b's']).unwrap();
+    assert_eq!(bytes[at - 9], 0x0C);
+    bytes[at..at + 4].copy_from_slice(&0xFFFF_FFF0u32.to_le_bytes());
+    assert!(matches!(read_episode(&bytes), Err(DatasetError::CorruptRecord { opcode: 0x0C, .. })));
+}
