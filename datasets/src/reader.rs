@@ -118,12 +118,53 @@ fn check_framing(bytes: &[u8]) -> Result<(usize, Option<Truncation>), DatasetErr
             if uncompressed > limit {
                 return Err(DatasetError::TooLarge { offset: offset as u64, claimed: uncompressed, limit });
             }
+            check_chunk_records(body)?;
         }
         offset += 9 + length as usize;
         if opcode == OP_FOOTER {
             return Ok((offset, None));
         }
     }
+}
+
+/// A chunk's header fits it, and, for an uncompressed chunk, so does every record inside (mcap's
+/// linear reader subtracts an inner record's length from the chunk's remaining bytes unchecked:
+/// an overflow panic in debug builds, found by `cargo fuzz`).
+fn check_chunk_records(body: &[u8]) -> Result<(), DatasetError> {
+    let corrupt = |claimed: u64, available: usize| DatasetError::CorruptRecord {
+        opcode: OP_CHUNK,
+        claimed,
+        available: available as u64,
+    };
+    let u32_at = |at: usize| body.get(at..at + 4).map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")));
+    let u64_at = |at: usize| body.get(at..at + 8).map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")));
+    // start, end, uncompressed size (8 each), crc (4), then the compression name
+    let name_len = u64::from(u32_at(28).ok_or_else(|| corrupt(32, body.len()))?);
+    let after_name = 32u64.saturating_add(name_len);
+    if after_name.saturating_add(8) > body.len() as u64 {
+        return Err(corrupt(after_name.saturating_add(8), body.len()));
+    }
+    let after_name = after_name as usize;
+    let compression_is_none = name_len == 0;
+    let records_len = u64_at(after_name).expect("checked above");
+    let records = &body[after_name + 8..];
+    if records_len > records.len() as u64 {
+        return Err(corrupt(records_len, records.len()));
+    }
+    if compression_is_none {
+        let mut rest = &records[..records_len as usize];
+        while !rest.is_empty() {
+            if rest.len() < 9 {
+                return Err(corrupt(9, rest.len()));
+            }
+            let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes"));
+            if len > (rest.len() - 9) as u64 {
+                return Err(corrupt(len, rest.len() - 9));
+            }
+            rest = &rest[9 + len as usize..];
+        }
+    }
+    Ok(())
 }
 
 struct ChannelInfo {
