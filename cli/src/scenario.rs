@@ -3,9 +3,12 @@
 use pbvs_control::{
     NonlinearPbvs, PdBaseline, ServoLoop, SingularityPolicy, StopRule, ThetaUPbvs, VelocityLimits,
 };
-use pbvs_core::{Controller, LedTarget, PinholeIntrinsics, Plant, PoseEstimator, PoseFilter, Situation};
+use pbvs_core::{
+    Controller, LedTarget, PinholeIntrinsics, Plant, Pose, PoseEstimator, PoseFilter, Situation,
+    nalgebra::Translation3,
+};
 use pbvs_estimators::{CvKalman, FeatureEkf, LedMatcher, LmPnp, Matched, Passthrough, Posit, TruthEstimator};
-use pbvs_plants::{SimulatedEyeInHand, TwistHold};
+use pbvs_plants::{RobotModel, SensorModel, SimulatedEyeInHand, TwistHold};
 use rand_chacha::{ChaCha8Rng, rand_core::SeedableRng};
 use serde::{Deserialize, Serialize};
 
@@ -114,16 +117,27 @@ pub enum TwistHoldConfig {
     BaseFrame,
 }
 
-/// `[robot]`: the velocity-controlled Cartesian robot.
+/// `[robot]`: the velocity-controlled Cartesian robot and its imperfections (all off by
+/// default).
 #[derive(Clone, Copy, Debug, PartialEq, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobotConfig {
     /// `camera-frame` or `base-frame`. Default: `camera-frame`.
     pub twist_hold: TwistHoldConfig,
+    /// Hand-eye calibration error, translation of `c_from_c′` (mm). Default: 0.
+    pub hand_eye_translation_mm: [f64; 3],
+    /// Hand-eye calibration error, rotation of `c_from_c′` as roll, pitch, yaw (°). Default: 0.
+    pub hand_eye_rotation_deg: [f64; 3],
+    /// The robot's own linear speed limit (m/s), common factor. Default: none.
+    pub max_linear_m_per_s: Option<f64>,
+    /// The robot's own angular speed limit (°/s), common factor. Default: none.
+    pub max_angular_deg_per_s: Option<f64>,
+    /// First-order actuator lag, time constant (ms). Default: 0.
+    pub actuator_lag_ms: f64,
 }
 
-/// `[sensor]`: pixel noise.
-#[derive(Clone, Copy, Debug, PartialEq, Default, Deserialize, Serialize)]
+/// `[sensor]`: the camera and LED detector, ideal by default.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorConfig {
     /// Gaussian pixel noise, standard deviation per coordinate (px). Default: 0.
@@ -133,6 +147,90 @@ pub struct SensorConfig {
     /// Identical LEDs (the paper's): points come without ids, in random order, and a matcher
     /// labels them, seeded with the initial situation as its prior. Default: false.
     pub unlabeled: bool,
+    /// Centroids rounded to multiples of this (px). Default: 0 (off).
+    pub quantisation_px: f64,
+    /// End of exposure to control instant (ms). Default: 0. The paper: 40.
+    pub latency_ms: f64,
+    /// Extra delay, uniform in `[0, jitter_ms]` per image (ms). Default: 0.
+    pub jitter_ms: f64,
+    /// Exposure time (ms): the LED image is the barycentre of its path. Default: 0.
+    pub exposure_ms: f64,
+    /// κ: centroid noise `√(σ₀² + (κ b)²)` for a smear of `b` px. Default: 0.
+    pub smear_noise_per_px: f64,
+    /// Interlaced fields, mixed per LED with a random weight. Default: false.
+    pub interlaced: bool,
+    /// Time between the fields (ms). Default: 20.
+    pub field_offset_ms: f64,
+    /// Fraction of the smear lost at each end, at most (0–0.5). Default: 0.
+    pub threshold_clip: f64,
+    /// True LED positions = model + N(0, σ²) per coordinate (mm). Default: 0.
+    pub led_model_error_mm: f64,
+    /// True focal lengths = model × (1 + this). Default: 0.
+    pub focal_error: f64,
+    /// True principal point = model + this (px). Default: [0, 0].
+    pub principal_point_error_px: [f64; 2],
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        Self {
+            noise_px: 0.0,
+            seed: 0,
+            unlabeled: false,
+            quantisation_px: 0.0,
+            latency_ms: 0.0,
+            jitter_ms: 0.0,
+            exposure_ms: 0.0,
+            smear_noise_per_px: 0.0,
+            interlaced: false,
+            field_offset_ms: 20.0,
+            threshold_clip: 0.0,
+            led_model_error_mm: 0.0,
+            focal_error: 0.0,
+            principal_point_error_px: [0.0, 0.0],
+        }
+    }
+}
+
+impl SensorConfig {
+    /// The plant's sensor model (SI units).
+    #[must_use]
+    pub fn model(&self) -> SensorModel {
+        SensorModel {
+            noise_std_px: self.noise_px,
+            quantisation_px: self.quantisation_px,
+            latency_s: self.latency_ms * 1e-3,
+            jitter_s: self.jitter_ms * 1e-3,
+            exposure_s: self.exposure_ms * 1e-3,
+            smear_noise_per_px: self.smear_noise_per_px,
+            interlaced: self.interlaced,
+            field_offset_s: self.field_offset_ms * 1e-3,
+            threshold_clip: self.threshold_clip,
+            led_model_error_m: self.led_model_error_mm * 1e-3,
+            focal_scale_error: self.focal_error,
+            principal_point_error_px: (self.principal_point_error_px[0], self.principal_point_error_px[1]),
+        }
+    }
+}
+
+impl RobotConfig {
+    /// The plant's robot model (SI units).
+    #[must_use]
+    pub fn model(&self) -> RobotModel {
+        let [x, y, z] = self.hand_eye_translation_mm.map(|v| v * 1e-3);
+        let [r, p, w] = self.hand_eye_rotation_deg.map(f64::to_radians);
+        RobotModel {
+            hand_eye_error: Pose::from_parts(
+                Translation3::new(x, y, z),
+                pbvs_core::rotation_from_rpy(r, p, w),
+            ),
+            limits: match (self.max_linear_m_per_s, self.max_angular_deg_per_s) {
+                (None, None) => None,
+                (v, w) => Some((v.unwrap_or(f64::INFINITY), w.map_or(f64::INFINITY, f64::to_radians))),
+            },
+            actuator_lag_s: self.actuator_lag_ms * 1e-3,
+        }
+    }
 }
 
 /// Which estimator a scenario uses.
@@ -410,6 +508,37 @@ impl Scenario {
         }
         positive("target.edge_m", self.target.edge_m)?;
         non_negative("sensor.noise_px", self.sensor.noise_px)?;
+        if let Some(field) = self.sensor.model().invalid_field() {
+            let key = match field {
+                "quantisation_px" => "sensor.quantisation_px",
+                "latency_s" => "sensor.latency_ms",
+                "jitter_s" => "sensor.jitter_ms",
+                "exposure_s" => "sensor.exposure_ms",
+                "smear_noise_per_px" => "sensor.smear_noise_per_px",
+                "field_offset_s" => "sensor.field_offset_ms",
+                "threshold_clip" => "sensor.threshold_clip",
+                "led_model_error_m" => "sensor.led_model_error_mm",
+                "focal_scale_error" => "sensor.focal_error",
+                "principal_point_error_px" => "sensor.principal_point_error_px",
+                _ => "sensor",
+            };
+            return Err(bad(
+                key,
+                "out of its domain (times, noises and errors are finite and ≥ 0; threshold_clip ≤ 0.5; focal_error > −0.5)",
+            ));
+        }
+        for (key, v) in [
+            ("robot.max_linear_m_per_s", self.robot.max_linear_m_per_s),
+            ("robot.max_angular_deg_per_s", self.robot.max_angular_deg_per_s),
+        ] {
+            if let Some(v) = v {
+                positive(key, v)?;
+            }
+        }
+        non_negative("robot.actuator_lag_ms", self.robot.actuator_lag_ms)?;
+        if self.robot.model().invalid_field().is_some() {
+            return Err(bad("robot.hand_eye_translation_mm", "hand-eye error components must be finite"));
+        }
         if self.estimator.max_iterations == 0 {
             return Err(bad("estimator.max_iterations", "must be ≥ 1"));
         }
@@ -461,7 +590,8 @@ impl Scenario {
             self.initial.situation().to_pose(),
             ChaCha8Rng::seed_from_u64(self.sensor.seed),
         )
-        .noise_std_px(self.sensor.noise_px)
+        .sensor(self.sensor.model())
+        .robot(self.robot.model())
         .unlabeled(self.sensor.unlabeled)
         .twist_hold(match self.robot.twist_hold {
             TwistHoldConfig::CameraFrame => TwistHold::CameraFrame,

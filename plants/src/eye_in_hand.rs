@@ -1,12 +1,30 @@
 //! The simulated eye-in-hand plant.
 
+use std::collections::VecDeque;
+
 use pbvs_core::{
     GroundTruth, LedPoint, LedTarget, Observation, PinholeIntrinsics, Plant, PlantError, Pose, Timestamp,
     Twist,
-    nalgebra::{Point2, Vector3},
+    nalgebra::{Point2, Point3, Vector3},
 };
 use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
+
+use crate::{RobotModel, SensorModel};
+
+/// Samples of an LED's path during an exposure (midpoint rule).
+const EXPOSURE_SAMPLES: usize = 8;
+/// Sub-steps of a period when the actuator lags (the executed twist changes within it).
+const LAG_SUBSTEPS: usize = 8;
+
+/// A stretch of the camera's motion with one executed twist.
+#[derive(Clone, Copy, Debug)]
+struct Segment {
+    t0: f64,
+    start: Pose,
+    twist: Twist,
+    dt: f64,
+}
 
 /// How the robot holds a commanded twist during one period.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -31,12 +49,18 @@ pub enum TwistHold {
 pub struct SimulatedEyeInHand<R> {
     intrinsics: PinholeIntrinsics,
     target: LedTarget,
+    true_intrinsics: PinholeIntrinsics,
+    true_target: LedTarget,
     w_from_c: Pose,
     w_from_o: Pose,
     time_ns: u64,
-    noise_std_px: f64,
     hold: TwistHold,
     unlabeled: bool,
+    sensor: SensorModel,
+    robot: RobotModel,
+    /// The twist the robot is executing (it lags the command with an actuator lag).
+    executed: Twist,
+    history: VecDeque<Segment>,
     rng: R,
 }
 
@@ -46,14 +70,19 @@ impl<R: Rng> SimulatedEyeInHand<R> {
     #[must_use]
     pub fn new(intrinsics: PinholeIntrinsics, target: LedTarget, c_from_o: Pose, rng: R) -> Self {
         Self {
+            true_intrinsics: intrinsics,
+            true_target: target.clone(),
             intrinsics,
             target,
             w_from_c: Pose::identity(),
             w_from_o: c_from_o,
             time_ns: 0,
-            noise_std_px: 0.0,
             hold: TwistHold::CameraFrame,
             unlabeled: false,
+            sensor: SensorModel::default(),
+            robot: RobotModel::default(),
+            executed: Twist::zero(),
+            history: VecDeque::new(),
             rng,
         }
     }
@@ -62,8 +91,62 @@ impl<R: Rng> SimulatedEyeInHand<R> {
     /// Default: 0 (ideal sensor). Negative or non-finite values are treated as 0.
     #[must_use]
     pub fn noise_std_px(mut self, noise_std_px: f64) -> Self {
-        self.noise_std_px = if noise_std_px.is_finite() { noise_std_px.max(0.0) } else { 0.0 };
+        self.sensor.noise_std_px = if noise_std_px.is_finite() { noise_std_px.max(0.0) } else { 0.0 };
         self
+    }
+
+    /// The sensor's imperfections ([`SensorModel`]; its `noise_std_px` replaces the one set
+    /// before). The LED model error is drawn here, once, from the plant's RNG; the intrinsics
+    /// error makes the true camera differ from [`SimulatedEyeInHand::intrinsics`], the model.
+    /// The plant's clock starts [`SensorModel::lookback_s`] late, so that every image, even the
+    /// first, has a non-negative stamp (the robot is at rest before that).
+    ///
+    /// # Panics
+    /// A parameter out of its domain ([`SensorModel::invalid_field`]): validate first.
+    #[must_use]
+    pub fn sensor(mut self, sensor: SensorModel) -> Self {
+        if let Some(field) = sensor.invalid_field() {
+            panic!("SensorModel::{field} is out of its domain");
+        }
+        self.sensor = sensor;
+        let mut truth = self.intrinsics;
+        truth.fx *= 1.0 + sensor.focal_scale_error;
+        truth.fy *= 1.0 + sensor.focal_scale_error;
+        truth.cx += sensor.principal_point_error_px.0;
+        truth.cy += sensor.principal_point_error_px.1;
+        self.true_intrinsics = truth;
+        self.true_target = self.target.clone();
+        if sensor.led_model_error_m > 0.0 {
+            let mut points = self.target.points_in_object().to_vec();
+            for p in &mut points {
+                for i in 0..3 {
+                    let n: f64 = StandardNormal.sample(&mut self.rng);
+                    p[i] += n * sensor.led_model_error_m;
+                }
+            }
+            self.true_target = LedTarget::from_points(points);
+        }
+        self.time_ns = self.time_ns.max(Timestamp::from_secs(sensor.lookback_s()).0);
+        self
+    }
+
+    /// The robot's imperfections ([`RobotModel`]).
+    ///
+    /// # Panics
+    /// A parameter out of its domain ([`RobotModel::invalid_field`]): validate first.
+    #[must_use]
+    pub fn robot(mut self, robot: RobotModel) -> Self {
+        if let Some(field) = robot.invalid_field() {
+            panic!("RobotModel::{field} is out of its domain");
+        }
+        self.robot = robot;
+        self
+    }
+
+    /// The true LED positions (the model plus the LED model error).
+    #[must_use]
+    pub fn true_target(&self) -> &LedTarget {
+        &self.true_target
     }
 
     /// How a twist is held during a period. Default: [`TwistHold::CameraFrame`].
@@ -93,13 +176,107 @@ impl<R: Rng> SimulatedEyeInHand<R> {
         &self.target
     }
 
-    fn noise(&mut self) -> f64 {
-        if self.noise_std_px > 0.0 {
+    fn noise(&mut self, sigma: f64) -> f64 {
+        if sigma > 0.0 {
             let n: f64 = StandardNormal.sample(&mut self.rng);
-            n * self.noise_std_px
+            n * sigma
         } else {
             0.0
         }
+    }
+
+    fn uniform(&mut self, max: f64) -> f64 {
+        if max > 0.0 { self.rng.random_range(0.0..max) } else { 0.0 }
+    }
+
+    fn advance(&self, start: &Pose, twist: &Twist, dt: f64) -> Pose {
+        let mut pose = *start;
+        match self.hold {
+            TwistHold::CameraFrame => pose *= twist.exp(dt),
+            TwistHold::BaseFrame => {
+                let linear_in_w = pose.rotation * twist.linear;
+                let turn = Twist::new(Vector3::zeros(), twist.angular).exp(dt);
+                pose.rotation *= turn.rotation;
+                pose.translation.vector += linear_in_w * dt;
+            }
+        }
+        pose.rotation.renormalize_fast();
+        pose
+    }
+
+    /// `w_from_c` at time `t` (s), from the motion history (at rest before it).
+    fn w_from_c_at(&self, t: f64) -> Pose {
+        for seg in self.history.iter().rev() {
+            if t >= seg.t0 {
+                return self.advance(&seg.start, &seg.twist, (t - seg.t0).min(seg.dt));
+            }
+        }
+        self.history.front().map_or(self.w_from_c, |s| s.start)
+    }
+
+    /// The image of LED `i` over `[t0, t1]` with the true camera: the barycentre of its path and
+    /// the path's length (px), or `None` if it is ever behind the camera.
+    fn smeared(&self, i: usize, t0: f64, t1: f64) -> Option<(Point2<f64>, f64)> {
+        let p_o: Point3<f64> = self.true_target.points_in_object()[i];
+        let at = |t: f64| self.true_intrinsics.project(&(self.w_from_c_at(t).inv_mul(&self.w_from_o) * p_o));
+        if t1 - t0 <= 0.0 {
+            return at(t1).map(|p| (p, 0.0));
+        }
+        let h = (t1 - t0) / EXPOSURE_SAMPLES as f64;
+        let (mut sum, mut length) = (pbvs_core::nalgebra::Vector2::zeros(), 0.0);
+        let mut previous = at(t0)?;
+        for k in 0..EXPOSURE_SAMPLES {
+            let p = at(t0 + (k as f64 + 0.5) * h)?;
+            sum += p.coords;
+            length += (p - previous).norm();
+            previous = p;
+        }
+        length += (at(t1)? - previous).norm();
+        Some((Point2::from(sum / EXPOSURE_SAMPLES as f64), length))
+    }
+
+    /// One image with the full sensor model: latency, jitter, exposure smear, interlace,
+    /// threshold clipping, smear noise, quantisation, model errors.
+    fn observe_realistic(&mut self) -> Observation {
+        let s = self.sensor;
+        let now = self.time_ns as f64 * 1e-9;
+        let t_end = now - s.latency_s - self.uniform(s.jitter_s);
+        let t_start = t_end - s.exposure_s;
+        let stamp = 0.5 * (t_start + t_end);
+        let mut points = Vec::with_capacity(self.true_target.len());
+        for id in 0..self.true_target.len() {
+            let (c1, c2) = (self.uniform(s.threshold_clip), self.uniform(s.threshold_clip));
+            let window =
+                |shift: f64| (t_start + c1 * s.exposure_s - shift, t_end - c2 * s.exposure_s - shift);
+            let (a0, a1) = window(0.0);
+            let Some((mut uv, mut smear)) = self.smeared(id, a0, a1) else { continue };
+            if s.interlaced {
+                let (b0, b1) = window(s.field_offset_s);
+                let Some((other, smear2)) = self.smeared(id, b0, b1) else { continue };
+                let w = 0.25 + self.uniform(0.5);
+                uv = Point2::from(uv.coords * w + other.coords * (1.0 - w));
+                smear = smear.max(smear2);
+            }
+            if !self.true_intrinsics.contains(&uv) {
+                continue;
+            }
+            let sigma = (s.noise_std_px.powi(2) + (s.smear_noise_per_px * smear).powi(2)).sqrt();
+            let mut noisy = Point2::new(uv.x + self.noise(sigma), uv.y + self.noise(sigma));
+            if s.quantisation_px > 0.0 {
+                noisy = noisy.map(|v| (v / s.quantisation_px).round() * s.quantisation_px);
+            }
+            points.push(LedPoint { id: Some(id as u32), uv: noisy });
+        }
+        let truth = self.w_from_c_at(stamp).inv_mul(&self.w_from_o);
+        Observation {
+            stamp: Timestamp::from_secs(stamp.max(0.0)),
+            points,
+            ground_truth_c_from_o: Some(truth),
+        }
+    }
+
+    fn timing_is_ideal(&self) -> bool {
+        self.sensor.lookback_s() == 0.0
     }
 }
 
@@ -113,43 +290,74 @@ impl<R: Rng> Plant for SimulatedEyeInHand<R> {
         if !camera_twist.is_finite() {
             return Err(PlantError::NonFiniteCommand);
         }
-        match self.hold {
-            TwistHold::CameraFrame => self.w_from_c *= camera_twist.exp(dt_secs),
-            TwistHold::BaseFrame => {
-                let linear_in_w = self.w_from_c.rotation * camera_twist.linear;
-                let turn = Twist::new(Vector3::zeros(), camera_twist.angular).exp(dt_secs);
-                self.w_from_c.rotation *= turn.rotation;
-                self.w_from_c.translation.vector += linear_in_w * dt_secs;
+        let target = self.robot.executed(camera_twist);
+        let t0 = self.time_ns as f64 * 1e-9;
+        let tau = self.robot.actuator_lag_s;
+        let pieces = if tau > 0.0 { LAG_SUBSTEPS } else { 1 };
+        let h = dt_secs / pieces as f64;
+        for k in 0..pieces {
+            // The executed twist relaxes towards the command: U(t) = U* + (U₀ − U*) e^(−t/τ);
+            // each piece holds its average over the piece.
+            let twist = if tau > 0.0 {
+                let decay = (-h / tau).exp();
+                let delta = (self.executed.to_vector() - target.to_vector()) * (tau / h * (1.0 - decay));
+                let average = pbvs_core::twist_from_vector(&(target.to_vector() + delta));
+                self.executed = pbvs_core::twist_from_vector(
+                    &(target.to_vector() + (self.executed.to_vector() - target.to_vector()) * decay),
+                );
+                average
+            } else {
+                self.executed = target;
+                target
+            };
+            let start = self.w_from_c;
+            self.w_from_c = self.advance(&start, &twist, h);
+            if !self.timing_is_ideal() {
+                self.history.push_back(Segment { t0: t0 + k as f64 * h, start, twist, dt: h });
             }
         }
-        self.w_from_c.rotation.renormalize_fast();
+        let keep_after = t0 + dt_secs - self.sensor.lookback_s() - 2.0 * dt_secs;
+        while self.history.len() > 1 && self.history.get(1).is_some_and(|s| s.t0 < keep_after) {
+            self.history.pop_front();
+        }
         self.time_ns += Timestamp::from_secs(dt_secs).0;
         Ok(())
     }
 
     fn observe(&mut self) -> Result<Observation, PlantError> {
-        let c_from_o = self.w_from_c.inv_mul(&self.w_from_o);
-        let mut points = Vec::with_capacity(self.target.len());
-        for id in 0..self.target.len() {
-            let p = c_from_o * self.target.points_in_object()[id];
-            let Some(uv) = self.intrinsics.project(&p) else { continue };
-            if !self.intrinsics.contains(&uv) {
-                continue;
+        let mut obs = if self.timing_is_ideal() {
+            let c_from_o = self.w_from_c.inv_mul(&self.w_from_o);
+            let s = self.sensor;
+            let mut points = Vec::with_capacity(self.true_target.len());
+            for id in 0..self.true_target.len() {
+                let p = c_from_o * self.true_target.points_in_object()[id];
+                let Some(uv) = self.true_intrinsics.project(&p) else { continue };
+                if !self.true_intrinsics.contains(&uv) {
+                    continue;
+                }
+                let mut noisy =
+                    Point2::new(uv.x + self.noise(s.noise_std_px), uv.y + self.noise(s.noise_std_px));
+                if s.quantisation_px > 0.0 {
+                    noisy = noisy.map(|v| (v / s.quantisation_px).round() * s.quantisation_px);
+                }
+                points.push(LedPoint { id: Some(id as u32), uv: noisy });
             }
-            let noisy = Point2::new(uv.x + self.noise(), uv.y + self.noise());
-            points.push(LedPoint { id: Some(id as u32), uv: noisy });
-        }
+            Observation { stamp: Timestamp(self.time_ns), points, ground_truth_c_from_o: Some(c_from_o) }
+        } else {
+            self.observe_realistic()
+        };
         if self.unlabeled {
             // Fisher–Yates with the plant's own RNG, then drop the ids.
+            let points = &mut obs.points;
             for i in (1..points.len()).rev() {
                 let j = self.rng.random_range(0..=i);
                 points.swap(i, j);
             }
-            for p in &mut points {
+            for p in points.iter_mut() {
                 p.id = None;
             }
         }
-        Ok(Observation { stamp: Timestamp(self.time_ns), points, ground_truth_c_from_o: Some(c_from_o) })
+        Ok(obs)
     }
 
     fn ground_truth(&self) -> GroundTruth {

@@ -29,5 +29,7 @@
 //! ```
 
 mod eye_in_hand;
+mod realism;
 
 pub use eye_in_hand::{SimulatedEyeInHand, TwistHold};
+pub use realism::{RobotModel, SensorModel};

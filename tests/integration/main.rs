@@ -9,5 +9,6 @@ mod dependency_direction;
 mod estimators;
 mod loop_errors;
 mod plant;
+mod realism;
 mod smoother;
 mod support;
