@@ -71,6 +71,9 @@ struct RunArgs {
     /// Record the run as an MCAP log (docs/log-format.md), streamed as it runs.
     #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
+    /// Draw the paper's figures for the run into DIR (trajectory, state, control; PNG and SVG).
+    #[arg(long, value_name = "DIR")]
+    plot: Option<PathBuf>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -223,6 +226,14 @@ fn run(args: &RunArgs) -> Result<(), Failure> {
         r.finish().with_context(|| format!("writing {}", path.display())).map_err(|e| Failure(2, e))?;
     }
     print!("{}", report::table(&scenario, &episode));
+    if let Some(dir) = &args.plot {
+        let files = pbvs_cli::figures::write_run_figures(&episode, &scenario.name, dir)
+            .with_context(|| format!("drawing into {}", dir.display()))
+            .map_err(|e| Failure(2, e))?;
+        for f in files {
+            eprintln!("pbvs: wrote {}", f.display());
+        }
+    }
     if let Some((path, file)) = &mut csv {
         let mut w = std::io::BufWriter::new(file);
         report::write_csv(&episode, &mut w)

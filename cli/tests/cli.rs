@@ -372,3 +372,18 @@ fn import_csv_errors_name_the_line_and_exit_2() {
         "/nonexistent.csv",
     );
 }
+
+#[test]
+fn run_plot_draws_the_papers_figures() {
+    let dir = temp("figures");
+    let o = pbvs(&["run", "--iterations", "80", "--noise-px", "0.3", "--plot", dir.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for stem in ["trajectory", "state", "control"] {
+        assert_eq!(&std::fs::read(dir.join(format!("{stem}.png"))).unwrap()[1..4], b"PNG");
+        let svg = std::fs::read_to_string(dir.join(format!("{stem}.svg"))).unwrap();
+        assert!(svg.contains("experiment 1") && svg.contains("iteration") || stem == "trajectory", "{stem}");
+    }
+    let svg = std::fs::read_to_string(dir.join("control.svg")).unwrap();
+    assert!(svg.contains("V (m/s)") && svg.contains("Ω (°/s)"));
+    assert_usage_error(&pbvs(&["run", "--iterations", "5", "--plot", "/proc/nonexistent/x"]), "drawing into");
+}
