@@ -13,6 +13,7 @@
 //! ```
 
 pub mod evaluate;
+pub mod experiments;
 pub mod figures;
 pub mod generate;
 pub mod import;

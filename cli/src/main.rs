@@ -25,6 +25,11 @@ enum Command {
     Inspect(InspectArgs),
     /// Replay logs' LED points through every chosen estimator × filter and compare them.
     Evaluate(EvaluateArgs),
+    /// Studies made of many runs.
+    Experiment {
+        #[command(subcommand)]
+        command: ExperimentCommand,
+    },
     /// Shipped datasets.
     Dataset {
         #[command(subcommand)]
@@ -74,6 +79,32 @@ struct RunArgs {
     /// Draw the paper's figures for the run into DIR (trajectory, state, control; PNG and SVG).
     #[arg(long, value_name = "DIR")]
     plot: Option<PathBuf>,
+}
+
+#[derive(Subcommand, Debug)]
+enum ExperimentCommand {
+    /// Is the 3-D sensor noisier moving towards the target (exp 2) than away (exp 1)? Which
+    /// mechanism makes it so? Writes a markdown report, a CSV and the overlay figure.
+    ForwardMotion(ForwardMotionArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct ForwardMotionArgs {
+    /// Runs per experiment and configuration.
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(2..=100_000))]
+    seeds: u64,
+    /// Base seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Iterations per run (the noise window is iterations 4–28).
+    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(33..=100_000))]
+    iterations: u64,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Output directory.
+    #[arg(long, default_value = "forward-motion")]
+    out: PathBuf,
 }
 
 #[derive(Subcommand, Debug)]
@@ -341,6 +372,44 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+fn forward_motion(args: &ForwardMotionArgs) -> Result<(), Failure> {
+    use pbvs_cli::experiments::forward_motion as fm;
+    let options = fm::Options {
+        seeds: args.seeds as usize,
+        base_seed: args.seed,
+        iterations: args.iterations as usize,
+        threads: args.threads.unwrap_or_else(pbvs_cli::experiments::available_threads).max(1),
+    };
+    let last = std::sync::atomic::AtomicUsize::new(0);
+    let study = fm::run(&options, |done, total| {
+        let decile = done * 10 / total;
+        if last.fetch_max(decile, std::sync::atomic::Ordering::Relaxed) < decile {
+            eprint!("\rpbvs: {done}/{total} runs");
+        }
+    });
+    eprintln!();
+    print!("{}", fm::table(&study));
+    println!();
+    print!("{}", study.verdict);
+    println!(
+        "({} runs in {:.1} s on {} threads)",
+        2 * fm::mechanisms().len() * options.seeds,
+        study.seconds,
+        options.threads
+    );
+    let command = format!(
+        "pbvs experiment forward-motion --seeds {} --seed {} --iterations {}",
+        args.seeds, args.seed, args.iterations
+    );
+    let files = fm::write(&study, &args.out, &command)
+        .with_context(|| format!("writing {}", args.out.display()))
+        .map_err(|e| Failure(2, e))?;
+    for f in files {
+        eprintln!("pbvs: wrote {}", f.display());
+    }
+    Ok(())
+}
+
 fn import_csv(args: &ImportArgs) -> Result<(), Failure> {
     let read = |p: &PathBuf| {
         std::fs::read_to_string(p)
@@ -379,6 +448,7 @@ fn main() -> ExitCode {
         Command::Inspect(args) => inspect(args),
         Command::Evaluate(args) => evaluate(args),
         Command::Dataset { command: DatasetCommand::ImportCsv(args) } => import_csv(args),
+        Command::Experiment { command: ExperimentCommand::ForwardMotion(args) } => forward_motion(args),
         Command::Dataset { command: DatasetCommand::Generate { out } } => pbvs_cli::generate::generate(out)
             .with_context(|| format!("writing datasets to {}", out.display()))
             .map_err(|e| Failure(2, e))

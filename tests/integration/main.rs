@@ -7,6 +7,7 @@ mod coplanar;
 mod correspondence;
 mod dependency_direction;
 mod estimators;
+mod forward_motion;
 mod loop_errors;
 mod plant;
 mod realism;
