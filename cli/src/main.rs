@@ -86,6 +86,38 @@ enum ExperimentCommand {
     /// Is the 3-D sensor noisier moving towards the target (exp 2) than away (exp 1)? Which
     /// mechanism makes it so? Writes a markdown report, a CSV and the overlay figure.
     ForwardMotion(ForwardMotionArgs),
+    /// Monte Carlo sweeps (pixel noise, LED model error, hand-eye error, latency) for every
+    /// estimator × filter × controller: success rate, iterations to 1 %, final error, path
+    /// straightness, peak twist; CSV and plots. Parallel, deterministic, shardable.
+    Robustness(RobustnessArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct RobustnessArgs {
+    /// Runs per cell (axis level × estimator × filter × controller).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    seeds: u64,
+    /// Base seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Iterations per run.
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    iterations: u64,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Run only shard i of n (`i/n`, 0-based) and write its runs to OUT/runs-i-of-n.csv.
+    #[arg(long, value_name = "i/n", conflicts_with = "merge")]
+    shard: Option<String>,
+    /// Merge shards' runs-*.csv files into the full tables and plots.
+    #[arg(long, value_name = "RUNS.csv", num_args = 1..)]
+    merge: Vec<PathBuf>,
+    /// Instead of the sweep: time 10,000 episodes of 200 steps (POSIT + non-linear law, 0.5 px).
+    #[arg(long, conflicts_with_all = ["merge", "shard"])]
+    bench: bool,
+    /// Output directory.
+    #[arg(long, default_value = "robustness")]
+    out: PathBuf,
 }
 
 #[derive(clap::Args, Debug)]
@@ -410,6 +442,113 @@ fn forward_motion(args: &ForwardMotionArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+fn progress_bar(total: usize) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(total as u64);
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {per_sec}, eta {eta}")
+    {
+        bar.set_style(style);
+    }
+    bar
+}
+
+fn robustness(args: &RobustnessArgs) -> Result<(), Failure> {
+    use pbvs_cli::experiments::robustness as rb;
+    let usage = |m: String| Failure(2, anyhow::anyhow!(m));
+    let threads = args.threads.unwrap_or_else(pbvs_cli::experiments::available_threads).max(1);
+    let io = |p: &std::path::Path, e: std::io::Error| Failure(2, anyhow::anyhow!("{}: {e}", p.display()));
+    std::fs::create_dir_all(&args.out).map_err(|e| io(&args.out, e))?;
+    if args.bench {
+        let start = std::time::Instant::now();
+        let episodes: Vec<u64> = (0..10_000).collect();
+        let bar = progress_bar(episodes.len());
+        let steps: Vec<usize> = pbvs_cli::experiments::parallel_map(
+            &episodes,
+            threads,
+            |&i| {
+                let mut s = Scenario::experiment(1 + (i % 2) as u8).expect("built in");
+                s.sensor.noise_px = 0.5;
+                s.sensor.seed = i;
+                s.iterations = 200;
+                s.build().run(pbvs_control::StopRule::iterations(200)).steps.len()
+            },
+            |_| bar.inc(1),
+        );
+        bar.finish_and_clear();
+        let seconds = start.elapsed().as_secs_f64();
+        let total: usize = steps.iter().sum();
+        println!(
+            "{} episodes, {total} steps (POSIT + non-linear law, 0.5 px) in {seconds:.2} s on {threads} threads: \
+             {:.0} episodes/s, {:.2} µs per step per thread",
+            episodes.len(),
+            episodes.len() as f64 / seconds,
+            seconds * 1e6 * threads as f64 / total as f64
+        );
+        return Ok(());
+    }
+    let results = if args.merge.is_empty() {
+        let shard = match &args.shard {
+            None => (0, 1),
+            Some(text) => {
+                let parsed = text.split_once('/').and_then(|(a, b)| Some((a.parse().ok()?, b.parse().ok()?)));
+                match parsed {
+                    Some((i, n)) if n > 0 && i < n => (i, n),
+                    _ => return Err(usage(format!("--shard {text}: expected i/n with 0 ≤ i < n"))),
+                }
+            }
+        };
+        let options = rb::Options {
+            seeds: args.seeds as usize,
+            base_seed: args.seed,
+            iterations: args.iterations as usize,
+            threads,
+            shard,
+        };
+        let total = rb::jobs(options.seeds).len().div_ceil(shard.1);
+        let bar = progress_bar(total);
+        let start = std::time::Instant::now();
+        let results = rb::run(&options, |_, _| bar.inc(1));
+        bar.finish_and_clear();
+        eprintln!(
+            "pbvs: {} runs of {} iterations in {:.1} s on {threads} threads",
+            results.len(),
+            options.iterations,
+            start.elapsed().as_secs_f64()
+        );
+        if args.shard.is_some() {
+            let path = args.out.join(format!("runs-{}-of-{}.csv", shard.0, shard.1));
+            std::fs::write(&path, rb::runs_csv(&results)).map_err(|e| io(&path, e))?;
+            println!(
+                "{}: shard {}/{}, {} runs; merge every shard with --merge",
+                path.display(),
+                shard.0,
+                shard.1,
+                results.len()
+            );
+            return Ok(());
+        }
+        let path = args.out.join("runs.csv");
+        std::fs::write(&path, rb::runs_csv(&results)).map_err(|e| io(&path, e))?;
+        results
+    } else {
+        let mut texts = Vec::new();
+        for p in &args.merge {
+            texts.push((p.display().to_string(), std::fs::read_to_string(p).map_err(|e| io(p, e))?));
+        }
+        let results = rb::merge(&texts).map_err(usage)?;
+        let path = args.out.join("runs.csv");
+        std::fs::write(&path, rb::runs_csv(&results)).map_err(|e| io(&path, e))?;
+        results
+    };
+    let cells = rb::cells(&results);
+    print!("{}", rb::table(&cells));
+    let files = rb::write(&cells, &args.out).map_err(|e| Failure(2, e.into()))?;
+    for f in files {
+        eprintln!("pbvs: wrote {}", f.display());
+    }
+    Ok(())
+}
+
 fn import_csv(args: &ImportArgs) -> Result<(), Failure> {
     let read = |p: &PathBuf| {
         std::fs::read_to_string(p)
@@ -449,6 +588,7 @@ fn main() -> ExitCode {
         Command::Evaluate(args) => evaluate(args),
         Command::Dataset { command: DatasetCommand::ImportCsv(args) } => import_csv(args),
         Command::Experiment { command: ExperimentCommand::ForwardMotion(args) } => forward_motion(args),
+        Command::Experiment { command: ExperimentCommand::Robustness(args) } => robustness(args),
         Command::Dataset { command: DatasetCommand::Generate { out } } => pbvs_cli::generate::generate(out)
             .with_context(|| format!("writing datasets to {}", out.display()))
             .map_err(|e| Failure(2, e))

@@ -11,5 +11,6 @@ mod forward_motion;
 mod loop_errors;
 mod plant;
 mod realism;
+mod robustness;
 mod smoother;
 mod support;

@@ -2,10 +2,11 @@
 //!
 //! * [`forward_motion`]: the paper's observation that the 3-D sensor is noisier while the camera
 //!   moves towards the target (experiment 2), mechanism by mechanism;
-//! * `robustness` (next): Monte Carlo sweeps over noise, model errors and latency, for every
+//! * [`robustness`]: Monte Carlo sweeps over noise, model errors and latency, for every
 //!   estimator × filter × controller, parallel, deterministic and shardable.
 
 pub mod forward_motion;
+pub mod robustness;
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 

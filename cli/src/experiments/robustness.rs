@@ -1,0 +1,511 @@
+//! `pbvs experiment robustness`: Monte Carlo sweeps over pixel noise, LED model error, hand-eye
+//! error and latency, for every estimator × filter × controller.
+//!
+//! The sweep is one axis at a time around a nominal sensor (0.2 px, nothing else), each level ×
+//! every combination × `seeds` runs (even runs: experiment 1, odd: experiment 2), 200 iterations.
+//! Per run: success (not aborted, final error < 1 cm and < 1°), iterations until ‖x‖ and ‖y‖
+//! are both below 1 % of their start, the final error, the path's largest distance from the
+//! straight line, and the peak commanded twist. Every run's seed is derived from the base seed and
+//! the run's index, so results do not depend on the thread count, and `--shard i/n` runs every
+//! n-th run from the i-th: shards' CSVs merged with `--merge` give exactly the unsharded table.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use pbvs_control::{EpisodeSummary, StopReason};
+
+use crate::plot::{Panel, PlotError, Series, draw};
+use crate::report::value_name;
+use crate::{ControllerKind, EstimatorKind, FilterKind, Scenario, SensorConfig};
+
+use super::forward_motion::mix;
+use super::parallel_map;
+
+/// A swept parameter.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Axis {
+    /// Pixel noise σ (px).
+    PixelNoise,
+    /// LED model error σ (mm).
+    LedModel,
+    /// Hand-eye rotation error (°, about an oblique axis; with as many mm of offset).
+    HandEye,
+    /// Latency (ms).
+    Latency,
+}
+
+impl Axis {
+    /// Every axis, in report order.
+    pub const ALL: [Axis; 4] = [Axis::PixelNoise, Axis::LedModel, Axis::HandEye, Axis::Latency];
+
+    /// Its name in files and tables.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Axis::PixelNoise => "pixel_noise_px",
+            Axis::LedModel => "led_model_error_mm",
+            Axis::HandEye => "hand_eye_error_deg",
+            Axis::Latency => "latency_ms",
+        }
+    }
+
+    /// The levels swept.
+    #[must_use]
+    pub fn levels(self) -> [f64; 4] {
+        match self {
+            Axis::PixelNoise => [0.2, 0.5, 1.0, 2.0],
+            Axis::LedModel => [0.0, 0.5, 1.0, 2.0],
+            Axis::HandEye => [0.0, 1.0, 2.0, 5.0],
+            Axis::Latency => [0.0, 40.0, 80.0, 160.0],
+        }
+    }
+
+    fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|a| a.name() == s)
+    }
+}
+
+/// One run of the sweep.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Job {
+    /// Its index in the whole sweep (what seeds and shards go by).
+    pub index: usize,
+    /// The swept axis and its level.
+    pub axis: Axis,
+    /// The level.
+    pub level: f64,
+    /// Estimator.
+    pub estimator: EstimatorKind,
+    /// Filter.
+    pub filter: FilterKind,
+    /// Controller.
+    pub controller: ControllerKind,
+    /// Run number within its cell.
+    pub run: usize,
+}
+
+/// One run's outcome.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Outcome {
+    /// Not aborted, final error < 1 cm and < 1°.
+    pub success: bool,
+    /// Iterations to 1 % of ‖x(0)‖ and ‖y(0)‖.
+    pub iterations_to_1_percent: Option<usize>,
+    /// Final translation error (m).
+    pub final_translation_m: f64,
+    /// Final rotation error (°).
+    pub final_rotation_deg: f64,
+    /// Largest distance of the path from the straight line (m).
+    pub path_deviation_m: f64,
+    /// Peak |V| (m/s).
+    pub peak_linear_m_per_s: f64,
+    /// Peak |Ω| (°/s).
+    pub peak_angular_deg_per_s: f64,
+}
+
+/// The sweep's settings.
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// Runs per cell.
+    pub seeds: usize,
+    /// Base seed.
+    pub base_seed: u64,
+    /// Iterations per run.
+    pub iterations: usize,
+    /// Worker threads.
+    pub threads: usize,
+    /// `(i, n)`: run only the jobs with `index % n == i`.
+    pub shard: (usize, usize),
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self { seeds: 10, base_seed: 1, iterations: 200, threads: super::available_threads(), shard: (0, 1) }
+    }
+}
+
+const ESTIMATORS: [EstimatorKind; 3] = [EstimatorKind::Posit, EstimatorKind::Lm, EstimatorKind::Ekf];
+const FILTERS: [FilterKind; 2] = [FilterKind::None, FilterKind::CvKalman];
+const CONTROLLERS: [ControllerKind; 3] =
+    [ControllerKind::Nonlinear, ControllerKind::ThetaU, ControllerKind::Pd];
+
+/// Every job of the sweep, in index order.
+#[must_use]
+pub fn jobs(seeds: usize) -> Vec<Job> {
+    let mut out = Vec::new();
+    for axis in Axis::ALL {
+        for level in axis.levels() {
+            for estimator in ESTIMATORS {
+                for filter in FILTERS {
+                    for controller in CONTROLLERS {
+                        for run in 0..seeds {
+                            out.push(Job {
+                                index: out.len(),
+                                axis,
+                                level,
+                                estimator,
+                                filter,
+                                controller,
+                                run,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The scenario of a job.
+#[must_use]
+pub fn scenario(job: &Job, base_seed: u64, iterations: usize) -> Scenario {
+    let mut s = Scenario::experiment(if job.run % 2 == 0 { 1 } else { 2 }).expect("built in");
+    s.iterations = iterations;
+    s.sensor = SensorConfig {
+        noise_px: 0.2,
+        seed: mix(mix(base_seed) ^ job.index as u64),
+        ..SensorConfig::default()
+    };
+    match job.axis {
+        Axis::PixelNoise => s.sensor.noise_px = job.level,
+        Axis::LedModel => s.sensor.led_model_error_mm = job.level,
+        Axis::HandEye => {
+            let d = job.level / 3f64.sqrt();
+            s.robot.hand_eye_rotation_deg = [d, -d, d];
+            s.robot.hand_eye_translation_mm = [job.level, -job.level, 0.0];
+        }
+        Axis::Latency => s.sensor.latency_ms = job.level,
+    }
+    s.estimator.kind = job.estimator;
+    s.filter.kind = job.filter;
+    s.controller.kind = job.controller;
+    s
+}
+
+/// Runs one job.
+#[must_use]
+pub fn run_job(job: &Job, base_seed: u64, iterations: usize) -> Outcome {
+    let s = scenario(job, base_seed, iterations);
+    let episode = s.build().run(s.stop_rule());
+    let summary = EpisodeSummary::of(&episode);
+    let aborted = matches!(episode.stop, StopReason::Aborted(_));
+    let final_rotation_deg = summary.final_rotation_error_rad.to_degrees();
+    Outcome {
+        success: !aborted && summary.final_translation_error_m < 0.01 && final_rotation_deg < 1.0,
+        iterations_to_1_percent: summary.iterations_to_1_percent,
+        final_translation_m: summary.final_translation_error_m,
+        final_rotation_deg,
+        path_deviation_m: summary.max_path_deviation_m,
+        peak_linear_m_per_s: episode.steps.iter().map(|s| s.twist.linear.norm()).fold(0.0, f64::max),
+        peak_angular_deg_per_s: episode
+            .steps
+            .iter()
+            .map(|s| s.twist.angular.norm().to_degrees())
+            .fold(0.0, f64::max),
+    }
+}
+
+/// Runs this shard's jobs. Returns `(job, outcome)` in index order.
+#[must_use]
+pub fn run(options: &Options, progress: impl Fn(usize, usize) + Sync) -> Vec<(Job, Outcome)> {
+    let (i, n) = options.shard;
+    let mine: Vec<Job> = jobs(options.seeds).into_iter().filter(|j| j.index % n == i).collect();
+    let total = mine.len();
+    let outcomes = parallel_map(
+        &mine,
+        options.threads,
+        |j| run_job(j, options.base_seed, options.iterations),
+        |d| progress(d, total),
+    );
+    mine.into_iter().zip(outcomes).collect()
+}
+
+/// The per-run CSV header (what shards write and `--merge` reads).
+pub const RUNS_HEADER: &str = "index,axis,level,estimator,filter,controller,run,success,iterations_to_1pc,final_translation_m,final_rotation_deg,path_deviation_m,peak_linear_m_per_s,peak_angular_deg_per_s";
+
+/// One line per run, in index order.
+#[must_use]
+pub fn runs_csv(results: &[(Job, Outcome)]) -> String {
+    let mut out = format!("{RUNS_HEADER}\n");
+    for (j, o) in results {
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{},{},{},{},{:e},{:e},{:e},{:e},{:e}",
+            j.index,
+            j.axis.name(),
+            j.level,
+            value_name(j.estimator),
+            value_name(j.filter),
+            value_name(j.controller),
+            j.run,
+            u8::from(o.success),
+            o.iterations_to_1_percent.map_or(String::new(), |n| n.to_string()),
+            o.final_translation_m,
+            o.final_rotation_deg,
+            o.path_deviation_m,
+            o.peak_linear_m_per_s,
+            o.peak_angular_deg_per_s
+        );
+    }
+    out
+}
+
+fn parse_kind<T: clap::ValueEnum>(s: &str) -> Option<T> {
+    T::from_str(s, true).ok()
+}
+
+/// Reads shards' per-run CSVs back, checking that together they are one whole sweep (every
+/// index once). Returns the runs in index order.
+///
+/// # Errors
+/// A line that does not parse, a repeated or missing run, a header that is not [`RUNS_HEADER`].
+pub fn merge(texts: &[(String, String)]) -> Result<Vec<(Job, Outcome)>, String> {
+    let mut all: BTreeMap<usize, (Job, Outcome)> = BTreeMap::new();
+    for (name, text) in texts {
+        let mut lines = text.lines();
+        if lines.next() != Some(RUNS_HEADER) {
+            return Err(format!("{name}: not a robustness runs file (its header differs)"));
+        }
+        for (n, line) in lines.enumerate() {
+            let bad = || format!("{name}, line {}: cannot read `{line}`", n + 2);
+            let f: Vec<&str> = line.split(',').collect();
+            if f.len() != 14 {
+                return Err(bad());
+            }
+            let num = |i: usize| f[i].parse::<f64>().map_err(|_| bad());
+            let job = Job {
+                index: f[0].parse().map_err(|_| bad())?,
+                axis: Axis::parse(f[1]).ok_or_else(bad)?,
+                level: num(2)?,
+                estimator: parse_kind(f[3]).ok_or_else(bad)?,
+                filter: parse_kind(f[4]).ok_or_else(bad)?,
+                controller: parse_kind(f[5]).ok_or_else(bad)?,
+                run: f[6].parse().map_err(|_| bad())?,
+            };
+            let outcome = Outcome {
+                success: f[7] == "1",
+                iterations_to_1_percent: if f[8].is_empty() {
+                    None
+                } else {
+                    Some(f[8].parse().map_err(|_| bad())?)
+                },
+                final_translation_m: num(9)?,
+                final_rotation_deg: num(10)?,
+                path_deviation_m: num(11)?,
+                peak_linear_m_per_s: num(12)?,
+                peak_angular_deg_per_s: num(13)?,
+            };
+            if all.insert(job.index, (job, outcome)).is_some() {
+                return Err(format!("{name}: run {} appears twice", job.index));
+            }
+        }
+    }
+    if let Some(missing) = (0..all.len()).find(|i| !all.contains_key(i)) {
+        return Err(format!("run {missing} is missing: merge every shard"));
+    }
+    Ok(all.into_values().collect())
+}
+
+/// One cell: axis × level × estimator × filter × controller.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Cell {
+    /// Axis.
+    pub axis: Axis,
+    /// Level.
+    pub level: f64,
+    /// `estimator + filter + controller`.
+    pub combination: (EstimatorKind, FilterKind, ControllerKind),
+    /// Runs.
+    pub runs: usize,
+    /// Fraction of successful runs.
+    pub success_rate: f64,
+    /// Median iterations to 1 % over the runs that got there.
+    pub median_iterations_to_1_percent: Option<f64>,
+    /// Median final translation error (m).
+    pub median_final_translation_m: f64,
+    /// Median path deviation (m).
+    pub median_path_deviation_m: f64,
+    /// Median peak |V| (m/s).
+    pub median_peak_linear_m_per_s: f64,
+    /// Median peak |Ω| (°/s).
+    pub median_peak_angular_deg_per_s: f64,
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+}
+
+/// The cells of a whole sweep.
+#[must_use]
+pub fn cells(results: &[(Job, Outcome)]) -> Vec<Cell> {
+    let mut groups: Vec<((Axis, u64, EstimatorKind, FilterKind, ControllerKind), Vec<Outcome>)> = Vec::new();
+    for (j, o) in results {
+        let key = (j.axis, j.level.to_bits(), j.estimator, j.filter, j.controller);
+        match groups.last_mut() {
+            Some((k, v)) if *k == key => v.push(*o),
+            _ => groups.push((key, vec![*o])),
+        }
+    }
+    groups
+        .into_iter()
+        .map(|((axis, level, e, f, c), v)| Cell {
+            axis,
+            level: f64::from_bits(level),
+            combination: (e, f, c),
+            runs: v.len(),
+            success_rate: v.iter().filter(|o| o.success).count() as f64 / v.len() as f64,
+            median_iterations_to_1_percent: median(
+                v.iter().filter_map(|o| o.iterations_to_1_percent.map(|n| n as f64)).collect(),
+            ),
+            median_final_translation_m: median(v.iter().map(|o| o.final_translation_m).collect())
+                .unwrap_or(f64::NAN),
+            median_path_deviation_m: median(v.iter().map(|o| o.path_deviation_m).collect())
+                .unwrap_or(f64::NAN),
+            median_peak_linear_m_per_s: median(v.iter().map(|o| o.peak_linear_m_per_s).collect())
+                .unwrap_or(f64::NAN),
+            median_peak_angular_deg_per_s: median(v.iter().map(|o| o.peak_angular_deg_per_s).collect())
+                .unwrap_or(f64::NAN),
+        })
+        .collect()
+}
+
+/// The distinct combinations of `cells`, in first-seen order.
+fn combinations<'a>(
+    cells: impl Iterator<Item = &'a Cell>,
+) -> Vec<(EstimatorKind, FilterKind, ControllerKind)> {
+    let mut out = Vec::new();
+    for c in cells {
+        if !out.contains(&c.combination) {
+            out.push(c.combination);
+        }
+    }
+    out
+}
+
+fn combination_name(c: &(EstimatorKind, FilterKind, ControllerKind)) -> String {
+    format!("{}+{}+{}", value_name(c.0), value_name(c.1), value_name(c.2))
+}
+
+/// The cells as CSV.
+#[must_use]
+pub fn cells_csv(cells: &[Cell]) -> String {
+    let mut out = String::from(
+        "axis,level,combination,runs,success_rate,median_iterations_to_1pc,median_final_translation_m,median_path_deviation_m,median_peak_linear_m_per_s,median_peak_angular_deg_per_s\n",
+    );
+    for c in cells {
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{},{:e},{:e},{:e},{:e}",
+            c.axis.name(),
+            c.level,
+            combination_name(&c.combination),
+            c.runs,
+            c.success_rate,
+            c.median_iterations_to_1_percent.map_or(String::new(), |v| v.to_string()),
+            c.median_final_translation_m,
+            c.median_path_deviation_m,
+            c.median_peak_linear_m_per_s,
+            c.median_peak_angular_deg_per_s
+        );
+    }
+    out
+}
+
+/// A short table: success rate per axis level for each combination with the non-linear law,
+/// and per controller with POSIT and no filter.
+#[must_use]
+pub fn table(cells: &[Cell]) -> String {
+    let mut out = String::new();
+    for axis in Axis::ALL {
+        let _ = writeln!(out, "{} — success rate % (median iterations to 1 %)", axis.name());
+        let levels = axis.levels();
+        let _ = write!(out, "{:<28}", "");
+        for l in levels {
+            let _ = write!(out, "{:>14}", format!("{l}"));
+        }
+        let _ = writeln!(out);
+        let combos = combinations(cells.iter().filter(|c| c.axis == axis));
+        for combo in combos {
+            let _ = write!(out, "{:<28}", combination_name(&combo));
+            for l in levels {
+                let c = cells.iter().find(|c| c.axis == axis && c.combination == combo && c.level == l);
+                let text = c.map_or("-".to_owned(), |c| {
+                    format!(
+                        "{:.0} ({})",
+                        100.0 * c.success_rate,
+                        c.median_iterations_to_1_percent.map_or("-".to_owned(), |n| format!("{n:.0}"))
+                    )
+                });
+                let _ = write!(out, "{text:>14}");
+            }
+            let _ = writeln!(out);
+        }
+        let _ = writeln!(out);
+    }
+    out
+}
+
+/// Writes `cells.csv` and one figure per axis (success rate and final error against the level)
+/// into `dir`.
+///
+/// # Errors
+/// A file cannot be written.
+pub fn write(cells: &[Cell], dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
+    let io = |p: &Path, e: std::io::Error| PlotError::Backend {
+        path: p.display().to_string(),
+        message: e.to_string(),
+    };
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    let mut written = Vec::new();
+    let path = dir.join("cells.csv");
+    std::fs::write(&path, cells_csv(cells)).map_err(|e| io(&path, e))?;
+    written.push(path);
+    for axis in Axis::ALL {
+        let mine: Vec<&Cell> = cells.iter().filter(|c| c.axis == axis).collect();
+        let combos = combinations(mine.iter().copied());
+        let line = |combo: &(EstimatorKind, FilterKind, ControllerKind), f: &dyn Fn(&Cell) -> f64| Series {
+            label: combination_name(combo),
+            points: mine.iter().filter(|c| c.combination == *combo).map(|c| (c.level, f(c))).collect(),
+        };
+        // The non-linear law with every estimator and filter; then every controller with POSIT.
+        let estimators: Vec<_> = combos.iter().filter(|c| c.2 == ControllerKind::Nonlinear).collect();
+        let controllers: Vec<_> =
+            combos.iter().filter(|c| c.0 == EstimatorKind::Posit && c.1 == FilterKind::None).collect();
+        let panels = vec![
+            Panel {
+                title: "success rate, non-linear law".into(),
+                x_label: axis.name().into(),
+                y_label: "success (%)".into(),
+                series: estimators.iter().map(|c| line(c, &|c| 100.0 * c.success_rate)).collect(),
+                equal_axes: false,
+            },
+            Panel {
+                title: "median final error, non-linear law".into(),
+                x_label: axis.name().into(),
+                y_label: "final error (mm)".into(),
+                series: estimators.iter().map(|c| line(c, &|c| 1e3 * c.median_final_translation_m)).collect(),
+                equal_axes: false,
+            },
+            Panel {
+                title: "median path deviation, posit, by controller".into(),
+                x_label: axis.name().into(),
+                y_label: "deviation (mm)".into(),
+                series: controllers.iter().map(|c| line(c, &|c| 1e3 * c.median_path_deviation_m)).collect(),
+                equal_axes: false,
+            },
+        ];
+        for ext in ["png", "svg"] {
+            let path = dir.join(format!("{}.{ext}", axis.name()));
+            draw(&path, &format!("robustness: {}", axis.name()), &panels)?;
+            written.push(path);
+        }
+    }
+    Ok(written)
+}
