@@ -161,7 +161,7 @@ pub fn jobs(seeds: usize) -> Vec<Job> {
 /// The scenario of a job.
 #[must_use]
 pub fn scenario(job: &Job, base_seed: u64, iterations: usize) -> Scenario {
-    let mut s = Scenario::experiment(if job.run % 2 == 0 { 1 } else { 2 }).expect("built in");
+    let mut s = Scenario::experiment(if job.run.is_multiple_of(2) { 1 } else { 2 }).expect("built in");
     s.iterations = iterations;
     s.sensor = SensorConfig {
         noise_px: 0.2,
@@ -345,7 +345,8 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 /// The cells of a whole sweep.
 #[must_use]
 pub fn cells(results: &[(Job, Outcome)]) -> Vec<Cell> {
-    let mut groups: Vec<((Axis, u64, EstimatorKind, FilterKind, ControllerKind), Vec<Outcome>)> = Vec::new();
+    type Key = (Axis, u64, EstimatorKind, FilterKind, ControllerKind);
+    let mut groups: Vec<(Key, Vec<Outcome>)> = Vec::new();
     for (j, o) in results {
         let key = (j.axis, j.level.to_bits(), j.estimator, j.filter, j.controller);
         match groups.last_mut() {
