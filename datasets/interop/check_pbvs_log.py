@@ -16,6 +16,7 @@ REQUIRED = {
     "/control/twist": "pbvs.Twist",
     "/estimate": "pbvs.PoseEstimate",
     "/camera/leds/annotations": "foxglove.ImageAnnotations",
+    "/tf": "foxglove.FrameTransform",
 }
 
 path, frames = sys.argv[1], int(sys.argv[2])
@@ -45,6 +46,8 @@ with open(path, "rb") as f:
             assert len(m["circles"]) == len(leds), (m, leds)
             for c, p in zip(m["circles"], leds):
                 assert (c["position"]["x"], c["position"]["y"]) == (p["u"], p["v"]), (c, p)
+        if channel.topic == "/tf":
+            assert m["parent_frame_id"] == "camera" and m["child_frame_id"] in ("object", "object_estimated"), m
         if channel.topic == "/truth/c_from_o":
             q = m["pose"]["orientation"]
             norm = (q["x"] ** 2 + q["y"] ** 2 + q["z"] ** 2 + q["w"] ** 2) ** 0.5

@@ -125,3 +125,15 @@ pub(crate) fn annotations(obs: &pbvs_core::Observation) -> schema::ImageAnnotati
         .collect();
     schema::ImageAnnotations { circles, points: Vec::new(), texts }
 }
+
+/// `camera` → `child` as a Foxglove frame transform.
+pub(crate) fn frame_transform(p: &Pose, child: &str, stamp: Timestamp) -> schema::FrameTransform {
+    let pose = pose(p);
+    schema::FrameTransform {
+        timestamp: time(stamp),
+        parent_frame_id: "camera".into(),
+        child_frame_id: child.into(),
+        translation: pose.position,
+        rotation: pose.orientation,
+    }
+}

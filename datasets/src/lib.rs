@@ -59,6 +59,9 @@ pub mod topics {
     /// `foxglove.ImageAnnotations`, the LED points drawn for Foxglove's Image panel (viewing
     /// only; optional, not read back).
     pub const ANNOTATIONS: &str = "/camera/leds/annotations";
+    /// `foxglove.FrameTransform`: `camera` → `object` (truth) and `camera` → `object_estimated`,
+    /// for Foxglove's 3D panel (viewing only; not read back).
+    pub const TF: &str = "/tf";
     /// `foxglove.PoseInFrame`, the true ᶜTₒ (optional: a real robot has none).
     pub const TRUTH: &str = "/truth/c_from_o";
     /// `pbvs.PoseEstimate`, what the loop's estimator (after its filter) returned.
@@ -73,11 +76,12 @@ pub mod topics {
     pub const STATE_ESTIMATED: &str = "/state/estimated";
 
     /// `(topic, schema name)` for every topic pbvs writes.
-    pub const ALL: [(&str, &str); 10] = [
+    pub const ALL: [(&str, &str); 11] = [
         (CALIBRATION, "foxglove.CameraCalibration"),
         (TARGET, "pbvs.LedTarget"),
         (LEDS, "pbvs.LedObservation"),
         (ANNOTATIONS, "foxglove.ImageAnnotations"),
+        (TF, "foxglove.FrameTransform"),
         (TRUTH, "foxglove.PoseInFrame"),
         (ESTIMATE, "pbvs.PoseEstimate"),
         (ESTIMATE_POSE, "foxglove.PoseInFrame"),

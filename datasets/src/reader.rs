@@ -388,7 +388,7 @@ pub fn read_episode(bytes: &[u8]) -> Result<Episode, DatasetError> {
                     }
                     topics::ESTIMATE => episode.estimates.push(decode(topic, index, &data)?),
                     // checked against their schemas, kept only as counts
-                    topics::ANNOTATIONS => {} // for viewers: counted, not decoded
+                    topics::ANNOTATIONS | topics::TF => {} // for viewers: counted, not decoded
                     topics::ESTIMATE_POSE => {
                         let _: schema::PoseInFrame = decode(topic, index, &data)?;
                     }

@@ -145,6 +145,18 @@ pub struct PoseEstimate {
     pub error: Option<String>,
 }
 
+/// `foxglove.FrameTransform`: `child_frame_id`'s pose in `parent_frame_id`, for Foxglove's 3D
+/// panel (`camera` → `object` from the truth, `camera` → `object_estimated` from the estimate).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct FrameTransform {
+    pub timestamp: Time,
+    pub parent_frame_id: String,
+    pub child_frame_id: String,
+    pub translation: Vector3,
+    pub rotation: Quaternion,
+}
+
 /// `{x, y}` in pixels (Foxglove's `Point2`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[allow(missing_docs)]
@@ -232,6 +244,9 @@ pub fn json_schema(name: &str) -> Option<String> {
         ),
         "pbvs.PoseEstimate" => format!(
             r#"{{"title":"pbvs.PoseEstimate","type":"object","properties":{{"timestamp":{TIME},"estimator":{{"type":"string"}},"c_from_o":{{"oneOf":[{pose},{{"type":"null"}}]}},"covariance":{{"type":["array","null"],"items":{{"type":"number"}}}},"reprojection_rms_px":{{"type":["number","null"]}},"iterations":{{"type":["integer","null"]}},"error":{{"type":["string","null"]}}}},"required":["timestamp","estimator"]}}"#
+        ),
+        "foxglove.FrameTransform" => format!(
+            r#"{{"title":"foxglove.FrameTransform","type":"object","properties":{{"timestamp":{TIME},"parent_frame_id":{{"type":"string"}},"child_frame_id":{{"type":"string"}},"translation":{VEC3},"rotation":{{"type":"object","properties":{{"x":{{"type":"number"}},"y":{{"type":"number"}},"z":{{"type":"number"}},"w":{{"type":"number"}}}},"required":["x","y","z","w"]}}}},"required":["timestamp","parent_frame_id","child_frame_id","translation","rotation"]}}"#
         ),
         "foxglove.ImageAnnotations" => {
             let p2 = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"}},"required":["x","y"]}"#;

@@ -177,6 +177,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
                 pose: convert::pose(truth),
             };
             self.write_json(topics::TRUTH, obs.stamp, &pose)?;
+            self.write_json(topics::TF, obs.stamp, &convert::frame_transform(truth, "object", obs.stamp))?;
         }
         self.frames += 1;
         if self.options.flush_every > 0 && self.frames.is_multiple_of(self.options.flush_every) {
@@ -213,6 +214,11 @@ impl<W: Write + Seek> EpisodeWriter<W> {
                 pose: convert::pose(&e.c_from_o),
             };
             self.write_json(topics::ESTIMATE_POSE, stamp, &pose)?;
+            self.write_json(
+                topics::TF,
+                stamp,
+                &convert::frame_transform(&e.c_from_o, "object_estimated", stamp),
+            )?;
         }
         Ok(())
     }

@@ -1,29 +1,26 @@
 //! The sibling crates depend on `pbvs_core` only (STYLE.md §3); the smoother on core and the
 //! estimators.
 
-#[test]
-fn siblings_depend_on_core_only() {
+/// The `pbvs_*` dependencies a manifest names.
+fn internal_dependencies(crate_dir: &str) -> Vec<String> {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-    for sibling in ["estimators", "control", "plants", "datasets"] {
-        let manifest = std::fs::read_to_string(root.join(sibling).join("Cargo.toml")).unwrap();
-        let internal: Vec<&str> = manifest
-            .lines()
-            .map(str::trim)
-            .filter(|l| l.starts_with("pbvs_"))
-            .map(|l| l.split(['.', ' ', '=']).next().unwrap())
-            .collect();
-        assert!(!internal.is_empty(), "{sibling} must at least use pbvs_core");
-        assert!(internal.iter().all(|d| *d == "pbvs_core"), "{sibling} depends on {internal:?}");
-    }
-    // The batch smoother sits one layer up: it starts from the estimators' per-frame poses.
-    let smoother = std::fs::read_to_string(root.join("smoother/Cargo.toml")).unwrap();
-    let internal: Vec<&str> = smoother
+    let manifest = std::fs::read_to_string(root.join(crate_dir).join("Cargo.toml")).unwrap();
+    manifest
         .lines()
         .map(str::trim)
         .filter(|l| l.starts_with("pbvs_"))
-        .map(|l| l.split(['.', ' ', '=']).next().unwrap())
-        .collect();
-    assert_eq!(internal, ["pbvs_core", "pbvs_estimators"], "smoother depends on {internal:?}");
-    let core = std::fs::read_to_string(root.join("core/Cargo.toml")).unwrap();
-    assert!(!core.lines().any(|l| l.trim().starts_with("pbvs_")), "core depends on no pbvs crate");
+        .map(|l| l.split(['.', ' ', '=']).next().unwrap().to_owned())
+        .collect()
+}
+
+#[test]
+fn siblings_depend_on_core_only() {
+    for sibling in ["estimators", "control", "plants", "datasets"] {
+        let internal = internal_dependencies(sibling);
+        assert!(!internal.is_empty(), "{sibling} must at least use pbvs_core");
+        assert!(internal.iter().all(|d| d == "pbvs_core"), "{sibling} depends on {internal:?}");
+    }
+    // The batch smoother sits one layer up: it starts from the estimators' per-frame poses.
+    assert_eq!(internal_dependencies("smoother"), ["pbvs_core", "pbvs_estimators"]);
+    assert!(internal_dependencies("core").is_empty(), "core depends on no pbvs crate");
 }
