@@ -1,13 +1,11 @@
 //! Estimators per frame: POSIT, LM PnP (cold and warm), the feature EKF (predict + update), at the
 //! 4-LED tetrahedron and at N = 16, 64, 256 points; and the Rust peers on the same pixels:
-//! `sqpnp_simple` (SQPnP) and `kornia-3d` (EPnP, EPnP + LM refinement); the correspondence search
-//! for identical LEDs; coplanar POSIT.
+//! `sqpnp_simple` (SQPnP) and `kornia-3d` (EPnP, EPnP + LM refinement), with `--features peers`;
+//! the correspondence search for identical LEDs; coplanar POSIT.
 
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use kornia_3d::pnp::{EPnP, EPnPParams, LMRefineParams, PnPSolver, refine_pose_lm};
-use kornia_algebra::{Mat3AF32, Vec2F32, Vec3AF32};
 use pbvs_benches::{FAR, NEAR, observe, random_poses, target};
 use pbvs_core::{
     LedTarget, Observation, PinholeIntrinsics, PoseEstimator, Situation, Timestamp, nalgebra::Point3,
@@ -104,7 +102,10 @@ fn ekf(c: &mut Criterion) {
 
 /// The Rust peers on the same frames (normalised or pixel inputs as each expects, built outside
 /// the timed loop).
+#[cfg(feature = "peers")]
 fn peers(c: &mut Criterion) {
+    use kornia_3d::pnp::{EPnP, EPnPParams, LMRefineParams, PnPSolver, refine_pose_lm};
+    use kornia_algebra::{Mat3AF32, Vec2F32, Vec3AF32};
     let k = PinholeIntrinsics::default();
     let mut g = c.benchmark_group("peers");
     let kk = Mat3AF32::from_cols_array(&[
@@ -215,5 +216,8 @@ fn correspondence(c: &mut Criterion) {
     c.bench_function("posit-coplanar/square-1m-0.5px", |b| b.iter(|| coplanar.solve(black_box(&planar))));
 }
 
+#[cfg(feature = "peers")]
 criterion_group!(benches, posit, lm, ekf, peers, correspondence);
+#[cfg(not(feature = "peers"))]
+criterion_group!(benches, posit, lm, ekf, correspondence);
 criterion_main!(benches);
