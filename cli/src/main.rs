@@ -310,14 +310,20 @@ fn run(args: &RunArgs) -> Result<(), Failure> {
     }
 }
 
+/// A log's bytes and its reading; a file that cannot be read or parsed is a usage error (2).
+fn read_log(path: &std::path::Path) -> Result<(Vec<u8>, pbvs_datasets::Episode), Failure> {
+    let bytes = std::fs::read(path)
+        .with_context(|| format!("reading {}", path.display()))
+        .map_err(|e| Failure(2, e))?;
+    let log = pbvs_datasets::read_episode(&bytes)
+        .with_context(|| format!("{}", path.display()))
+        .map_err(|e| Failure(2, e))?;
+    Ok((bytes, log))
+}
+
 fn inspect(args: &InspectArgs) -> Result<(), Failure> {
     for path in &args.logs {
-        let bytes = std::fs::read(path)
-            .with_context(|| format!("reading {}", path.display()))
-            .map_err(|e| Failure(2, e))?;
-        let log = pbvs_datasets::read_episode(&bytes)
-            .with_context(|| format!("{}", path.display()))
-            .map_err(|e| Failure(2, e))?;
+        let (bytes, log) = read_log(path)?;
         print!("{}", report::inspection(&path.display().to_string(), bytes.len(), &log));
     }
     Ok(())
@@ -331,12 +337,7 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), Failure> {
     }
     let mut rows = Vec::new();
     for path in &args.logs {
-        let bytes = std::fs::read(path)
-            .with_context(|| format!("reading {}", path.display()))
-            .map_err(|e| Failure(2, e))?;
-        let log = pbvs_datasets::read_episode(&bytes)
-            .with_context(|| format!("{}", path.display()))
-            .map_err(|e| Failure(2, e))?;
+        let (_, log) = read_log(path)?;
         if let Some(t) = &log.truncated {
             eprintln!(
                 "pbvs: warning: {} is truncated at byte {} ({}); evaluating its complete frames",
