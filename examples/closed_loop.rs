@@ -13,6 +13,7 @@
 //! final: |x| = 1.8 mm, θ = 0.074°, straight-line deviation 3.5 mm
 //! ```
 
+use anyhow::Context as _;
 use pbvs_control::{EpisodeSummary, NonlinearPbvs, ServoLoop, StopRule};
 use pbvs_core::{LedTarget, PinholeIntrinsics, Situation};
 use pbvs_estimators::{Passthrough, Posit};
@@ -39,15 +40,17 @@ fn main() -> anyhow::Result<()> {
     let (x, y) = (s.x0_measured.unwrap_or_default(), s.y0_measured.unwrap_or_default());
     println!("x(0) = ({:.3}, {:.3}, {:.3}) m   y(0) = ({:.3}, {:.3}, {:.3})", x.x, x.y, x.z, y.x, y.y, y.z);
     for step in episode.steps.iter().step_by(50) {
-        let state = &step.true_state;
+        let state = step.true_state.context("a simulated plant has ground truth")?;
         let theta = state.y.norm().atan2(state.cos_theta()).to_degrees();
         println!("k = {:3}  |x| = {:5.1} mm  θ = {theta:5.2}°", step.k, state.x.norm() * 1e3);
     }
+    let (t, r, d) = (s.final_translation_error_m, s.final_rotation_error_rad, s.max_path_deviation_m);
+    let (t, r, d) = (t.context("truth")?, r.context("truth")?, d.context("truth")?);
     println!(
         "final: |x| = {:.1} mm, θ = {:.3}°, straight-line deviation {:.1} mm",
-        s.final_translation_error_m * 1e3,
-        s.final_rotation_error_rad.to_degrees(),
-        s.max_path_deviation_m * 1e3
+        t * 1e3,
+        r.to_degrees(),
+        d * 1e3
     );
     Ok(())
 }

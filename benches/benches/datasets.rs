@@ -87,7 +87,9 @@ fn recording(c: &mut Criterion) {
             w.write_observation(&s.observation).unwrap();
             w.write_estimate(s.stamp, "posit", s.estimate.as_ref(), s.estimator_error.as_ref()).unwrap();
             w.write_twist(s.stamp, &s.twist).unwrap();
-            w.write_state(s.stamp, &s.true_state, false).unwrap();
+            if let Some(t) = &s.true_state {
+                w.write_state(s.stamp, t, false).unwrap();
+            }
             if let Some(e) = &s.estimated_state {
                 w.write_state(s.stamp, e, true).unwrap();
             }

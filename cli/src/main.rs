@@ -1,13 +1,29 @@
-//! `pbvs`: run the seed paper's experiments and any scenario.
+//! `pbvs`: run the seed paper's experiments and any scenario, replay logs, run the studies.
+//!
+//! Each subcommand parses its arguments, calls one function of `pbvs_lab`, and prints what it
+//! returns; exit codes: 0 success, 1 a run that aborted, 2 bad input (flags, files, outputs),
+//! 128 + n for a run stopped by signal n (130 for SIGINT, 143 for SIGTERM).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use anyhow::Context as _;
+use clap::builder::{PossibleValuesParser, TypedValueParser as _};
 use clap::{Parser, Subcommand};
-use pbvs_cli::{ControllerKind, EstimatorKind, FilterKind, Scenario, record::Recorder, report};
 use pbvs_control::StopReason;
 use pbvs_core::{LedTarget, PinholeIntrinsics};
+use pbvs_lab::experiments::{forward_motion as fm, robustness as rb};
+use pbvs_lab::{ControllerKind, EstimatorKind, FilterKind, Kind, Scenario};
+
+/// A clap parser for a [`Kind`], listing its names in `--help`.
+fn kind<K: Kind + Send + Sync + Clone>() -> impl clap::builder::TypedValueParser<Value = K> {
+    PossibleValuesParser::new(
+        K::ALL.iter().map(|k| clap::builder::PossibleValue::new(k.name()).help(k.help())),
+    )
+    .map(|s| K::from_name(&s).expect("clap only passes listed names"))
+}
 
 /// Position-based visual servoing: simulate, estimate, control.
 #[derive(Parser, Debug)]
@@ -47,15 +63,15 @@ struct RunArgs {
     #[arg(long, value_name = "FILE.toml")]
     config: Option<PathBuf>,
     /// Pose estimator.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = kind::<EstimatorKind>())]
     estimator: Option<EstimatorKind>,
     /// Pose filter.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = kind::<FilterKind>())]
     filter: Option<FilterKind>,
     /// Controller.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = kind::<ControllerKind>())]
     controller: Option<ControllerKind>,
-    /// Controller gain K (1/s).
+    /// Controller gain K (1/s); K·T must be below 2.
     #[arg(long)]
     gain: Option<f64>,
     /// Gaussian pixel noise, standard deviation (px).
@@ -67,10 +83,10 @@ struct RunArgs {
     /// Identical LEDs: the sensor emits unlabeled points and a matcher assigns them.
     #[arg(long)]
     unlabeled: bool,
-    /// Number of iterations.
+    /// Number of iterations (at most 10,000,000).
     #[arg(long)]
     iterations: Option<usize>,
-    /// Write one CSV row per iteration to this file.
+    /// Write one CSV row per iteration to this file (replaced when the run ends).
     #[arg(long, value_name = "FILE.csv")]
     csv: Option<PathBuf>,
     /// Record the run as an MCAP log (docs/log-format.md), streamed as it runs.
@@ -92,6 +108,11 @@ enum ExperimentCommand {
     Robustness(RobustnessArgs),
 }
 
+/// Worker threads: 1 to 1024.
+fn threads_parser() -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::<usize>::new().range(1..=pbvs_lab::experiments::MAX_THREADS as u64)
+}
+
 #[derive(clap::Args, Debug)]
 struct RobustnessArgs {
     /// Runs per cell (axis level × estimator × filter × controller).
@@ -103,8 +124,8 @@ struct RobustnessArgs {
     /// Iterations per run.
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     iterations: u64,
-    /// Worker threads (default: every core).
-    #[arg(long)]
+    /// Worker threads, 1–1024 (default: every core).
+    #[arg(long, value_parser = threads_parser())]
     threads: Option<usize>,
     /// Run only shard i of n (`i/n`, 0-based) and write its runs to OUT/runs-i-of-n.csv.
     #[arg(long, value_name = "i/n", conflicts_with = "merge")]
@@ -115,7 +136,7 @@ struct RobustnessArgs {
     /// Instead of the sweep: time 10,000 episodes of 200 steps (POSIT + non-linear law, 0.5 px).
     #[arg(long, conflicts_with_all = ["merge", "shard"])]
     bench: bool,
-    /// Output directory.
+    /// Output directory (its files are replaced).
     #[arg(long, default_value = "robustness")]
     out: PathBuf,
 }
@@ -129,12 +150,12 @@ struct ForwardMotionArgs {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Iterations per run (the noise window is iterations 4–28).
-    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(33..=100_000))]
+    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(fm::MIN_ITERATIONS as u64..=100_000))]
     iterations: u64,
-    /// Worker threads (default: every core).
-    #[arg(long)]
+    /// Worker threads, 1–1024 (default: every core).
+    #[arg(long, value_parser = threads_parser())]
     threads: Option<usize>,
-    /// Output directory.
+    /// Output directory (its files are replaced).
     #[arg(long, default_value = "forward-motion")]
     out: PathBuf,
 }
@@ -143,7 +164,7 @@ struct ForwardMotionArgs {
 enum DatasetCommand {
     /// Write the datasets of datasets/data/ (byte for byte from their seeds).
     Generate {
-        /// Output directory.
+        /// Output directory (its files are replaced).
         #[arg(long, default_value = "datasets/data")]
         out: PathBuf,
     },
@@ -157,7 +178,7 @@ struct ImportArgs {
     /// The tracks.
     #[arg(value_name = "TRACKS.csv")]
     csv: PathBuf,
-    /// The log to write.
+    /// The log to write (replaced once complete).
     #[arg(long, value_name = "LOG.mcap")]
     out: PathBuf,
     /// Focal length along u (px).
@@ -192,12 +213,12 @@ struct EvaluateArgs {
     #[arg(required = true, value_name = "LOG.mcap")]
     logs: Vec<PathBuf>,
     /// Estimators, comma-separated.
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "posit,lm,ekf")]
+    #[arg(long, value_parser = kind::<EstimatorKind>(), value_delimiter = ',', default_value = "posit,lm,ekf")]
     estimator: Vec<EstimatorKind>,
     /// Filters, comma-separated.
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "none,cv-kalman")]
+    #[arg(long, value_parser = kind::<FilterKind>(), value_delimiter = ',', default_value = "none,cv-kalman")]
     filter: Vec<FilterKind>,
-    /// Also write the rows to FILE.csv or FILE.json.
+    /// Also write the rows to FILE.csv or FILE.json (replaced once complete).
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
     /// Draw each log's errors over time to FILE.png or FILE.svg (with several logs:
@@ -211,6 +232,10 @@ struct EvaluateArgs {
     /// per-frame fits.
     #[arg(long)]
     smoother_sigma_px: Option<f64>,
+    /// The pixel noise the estimators assume (px); by default the recorded scenario's, else
+    /// estimated from each log's per-frame fits.
+    #[arg(long)]
+    pixel_noise_px: Option<f64>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -222,6 +247,10 @@ struct InspectArgs {
 
 /// A failure with its exit code: 2 for bad input (flags, files), 1 for a run that aborted.
 struct Failure(u8, anyhow::Error);
+
+fn usage(e: impl Into<anyhow::Error>) -> Failure {
+    Failure(2, e.into())
+}
 
 fn scenario_of(args: &RunArgs) -> anyhow::Result<Scenario> {
     let mut scenario = match &args.config {
@@ -260,173 +289,127 @@ fn scenario_of(args: &RunArgs) -> anyhow::Result<Scenario> {
     Ok(scenario)
 }
 
+/// SIGINT and SIGTERM set the returned number to the signal's; a second one ends the process
+/// at once (128 + n).
+fn interrupt_flag() -> anyhow::Result<Arc<AtomicUsize>> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let which = Arc::new(AtomicUsize::new(0));
+    let armed = Arc::new(AtomicBool::new(false));
+    for signal in [SIGINT, SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(signal, 128 + signal, Arc::clone(&armed))?;
+        signal_hook::flag::register(signal, Arc::clone(&armed))?;
+        signal_hook::flag::register_usize(signal, Arc::clone(&which), signal as usize)?;
+    }
+    Ok(which)
+}
+
 fn run(args: &RunArgs) -> Result<(), Failure> {
-    let scenario = scenario_of(args).map_err(|e| Failure(2, e))?;
-    // Open the CSV before running, so a bad path fails fast and loses no work.
-    let mut csv = match &args.csv {
-        Some(path) => Some((
-            path,
-            std::fs::File::create(path)
-                .with_context(|| format!("creating {}", path.display()))
-                .map_err(|e| Failure(2, e))?,
-        )),
-        None => None,
+    let scenario = scenario_of(args).map_err(usage)?;
+    let outputs = pbvs_lab::run::Outputs {
+        csv: args.csv.clone(),
+        record: args.record.clone(),
+        plot: args.plot.clone(),
     };
-    let mut recorder = match &args.record {
-        Some(path) => Some(
-            Recorder::create(path, &scenario)
-                .with_context(|| format!("creating {}", path.display()))
-                .map_err(|e| Failure(2, e))?,
-        ),
-        None => None,
-    };
-    let episode = scenario.build().run_with(scenario.stop_rule(), |step| {
-        if let Some(r) = &mut recorder {
-            r.step(step);
+    let signal = interrupt_flag().map_err(usage)?;
+    let cancel = || signal.load(Ordering::Relaxed) != 0;
+    let outcome = pbvs_lab::run::run(&scenario, &outputs, &cancel).map_err(usage)?;
+    print!("{}", outcome.table(&scenario));
+    for w in &outcome.warnings {
+        eprintln!("pbvs: warning: {w}");
+    }
+    for f in &outcome.written {
+        eprintln!("pbvs: wrote {}", f.display());
+    }
+    if !outcome.output_errors.is_empty() {
+        for e in &outcome.output_errors {
+            eprintln!("pbvs: error: {e}");
         }
-    });
-    if let (Some(r), Some(path)) = (recorder, &args.record) {
-        r.finish().with_context(|| format!("writing {}", path.display())).map_err(|e| Failure(2, e))?;
+        return Err(usage(anyhow::anyhow!("{} output(s) could not be written", outcome.output_errors.len())));
     }
-    print!("{}", report::table(&scenario, &episode));
-    if let Some(dir) = &args.plot {
-        let files = pbvs_cli::figures::write_run_figures(&episode, &scenario.name, dir)
-            .with_context(|| format!("drawing into {}", dir.display()))
-            .map_err(|e| Failure(2, e))?;
-        for f in files {
-            eprintln!("pbvs: wrote {}", f.display());
+    match &outcome.stop {
+        StopReason::Aborted(e) => Err(Failure(1, anyhow::anyhow!("the run aborted: {e}"))),
+        StopReason::Interrupted => {
+            let n = signal.load(Ordering::Relaxed);
+            Err(Failure(
+                (128 + n).min(255) as u8,
+                anyhow::anyhow!("interrupted by signal {n}: outputs written"),
+            ))
         }
-    }
-    if let Some((path, file)) = &mut csv {
-        let mut w = std::io::BufWriter::new(file);
-        report::write_csv(&episode, &mut w)
-            .and_then(|()| std::io::Write::flush(&mut w))
-            .with_context(|| format!("writing {}", path.display()))
-            .map_err(|e| Failure(2, e))?;
-    }
-    match episode.stop {
-        StopReason::Aborted(e) => Err(Failure(1, anyhow::Error::new(e).context("the run aborted"))),
         _ => Ok(()),
     }
 }
 
-/// A log's bytes and its reading; a file that cannot be read or parsed is a usage error (2).
-fn read_log(path: &std::path::Path) -> Result<(Vec<u8>, pbvs_datasets::Episode), Failure> {
-    let bytes = std::fs::read(path)
-        .with_context(|| format!("reading {}", path.display()))
-        .map_err(|e| Failure(2, e))?;
-    let log = pbvs_datasets::read_episode(&bytes)
-        .with_context(|| format!("{}", path.display()))
-        .map_err(|e| Failure(2, e))?;
-    Ok((bytes, log))
-}
-
 fn inspect(args: &InspectArgs) -> Result<(), Failure> {
     for path in &args.logs {
-        let (bytes, log) = read_log(path)?;
-        print!("{}", report::inspection(&path.display().to_string(), bytes.len(), &log));
+        let (size, log) = pbvs_lab::report::read_log(path).map_err(|m| usage(anyhow::anyhow!(m)))?;
+        print!("{}", pbvs_lab::report::inspection(&path.display().to_string(), size, &log));
     }
     Ok(())
 }
 
 fn evaluate(args: &EvaluateArgs) -> Result<(), Failure> {
-    if let Some(plot) = &args.plot
-        && !matches!(plot.extension().and_then(|e| e.to_str()), Some("png" | "svg"))
-    {
-        return Err(Failure(2, anyhow::anyhow!("--plot {}: figures are .png or .svg files", plot.display())));
+    let options = pbvs_lab::evaluate::Options {
+        logs: args.logs.clone(),
+        estimators: args.estimator.clone(),
+        filters: args.filter.clone(),
+        smoother: !args.no_smoother,
+        smoother_sigma_px: args.smoother_sigma_px,
+        pixel_noise_px: args.pixel_noise_px,
+        out: args.out.clone(),
+        plot: args.plot.clone(),
+    };
+    let result = pbvs_lab::evaluate::run(&options).map_err(usage)?;
+    for w in &result.warnings {
+        eprintln!("pbvs: warning: {w}");
     }
-    let mut rows = Vec::new();
-    for path in &args.logs {
-        let (_, log) = read_log(path)?;
-        if let Some(t) = &log.truncated {
-            eprintln!(
-                "pbvs: warning: {} is truncated at byte {} ({}); evaluating its complete frames",
-                path.display(),
-                t.offset,
-                t.reason
-            );
-        }
-        let name =
-            path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned());
-        let smoother = match (args.no_smoother, log.intrinsics, &log.target) {
-            (false, Some(k), Some(target)) => {
-                Some(pbvs_smoother::Smoother::new(k, target.clone()).pixel_std_px(args.smoother_sigma_px))
-            }
-            _ => None,
-        };
-        let reference = pbvs_cli::evaluate::reference(&log, smoother);
-        if let Some(w) = &reference.warning {
-            eprintln!("pbvs: warning: {}: {w}", path.display());
-        }
-        let first = rows.len();
-        for &e in &args.estimator {
-            for &f in &args.filter {
-                rows.push(
-                    pbvs_cli::evaluate::evaluate(&name, &log, e, f, &reference)
-                        .map_err(|m| Failure(2, anyhow::anyhow!("{}: {m}", path.display())))?,
-                );
-            }
-        }
-        rows.extend(pbvs_cli::evaluate::smoother_row(&name, &log, &reference));
-        if let Some(plot) = &args.plot {
-            let file = if args.logs.len() == 1 {
-                plot.clone()
-            } else {
-                let stem = plot.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
-                let log_stem =
-                    path.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
-                let ext = plot.extension().map_or_else(String::new, |e| e.to_string_lossy().into_owned());
-                plot.with_file_name(format!("{stem}-{log_stem}.{ext}"))
-            };
-            let these: Vec<_> = rows[first..].iter().collect();
-            let panels = pbvs_cli::evaluate::panels(&these);
-            if panels.iter().all(|p| p.series.is_empty()) {
-                eprintln!("pbvs: warning: {}: no reference to plot errors against", path.display());
-            } else {
-                pbvs_cli::plot::draw(&file, &format!("pbvs evaluate: {name}"), &panels)
-                    .map_err(|e| Failure(2, e.into()))?;
-                eprintln!("pbvs: wrote {}", file.display());
-            }
-        }
+    print!("{}", pbvs_lab::evaluate::table(&result.rows));
+    for f in &result.written {
+        eprintln!("pbvs: wrote {}", f.display());
     }
-    print!("{}", pbvs_cli::evaluate::table(&rows));
-    if let Some(out) = &args.out {
-        let text = match out.extension().and_then(|e| e.to_str()) {
-            Some("json") => serde_json::to_string_pretty(&rows).map_err(|e| Failure(2, e.into()))?,
-            Some("csv") => pbvs_cli::evaluate::csv(&rows),
-            _ => {
-                return Err(Failure(2, anyhow::anyhow!("--out {}: use a .csv or .json file", out.display())));
-            }
-        };
-        std::fs::write(out, text)
-            .with_context(|| format!("writing {}", out.display()))
-            .map_err(|e| Failure(2, e))?;
+    for e in &result.output_errors {
+        eprintln!("pbvs: error: {e}");
     }
-    Ok(())
+    for f in &result.failures {
+        eprintln!("pbvs: error: {}: {}", f.log, f.message);
+    }
+    if result.failures.is_empty() && result.output_errors.is_empty() {
+        Ok(())
+    } else {
+        Err(usage(anyhow::anyhow!(
+            "{} of {} logs could not be evaluated, {} output(s) not written; the table has the others",
+            result.failures.len(),
+            args.logs.len(),
+            result.output_errors.len()
+        )))
+    }
+}
+
+fn threads(requested: Option<usize>) -> usize {
+    requested.unwrap_or_else(pbvs_lab::experiments::available_threads).max(1)
 }
 
 fn forward_motion(args: &ForwardMotionArgs) -> Result<(), Failure> {
-    use pbvs_cli::experiments::forward_motion as fm;
+    pbvs_lab::output::check_dir(&args.out).map_err(usage)?;
     let options = fm::Options {
         seeds: args.seeds as usize,
         base_seed: args.seed,
         iterations: args.iterations as usize,
-        threads: args.threads.unwrap_or_else(pbvs_cli::experiments::available_threads).max(1),
+        threads: threads(args.threads),
     };
-    let last = std::sync::atomic::AtomicUsize::new(0);
+    let last = AtomicUsize::new(0);
     let study = fm::run(&options, |done, total| {
         let decile = done * 10 / total;
-        if last.fetch_max(decile, std::sync::atomic::Ordering::Relaxed) < decile {
+        if last.fetch_max(decile, Ordering::Relaxed) < decile {
             eprint!("\rpbvs: {done}/{total} runs");
         }
     });
     eprintln!();
     print!("{}", fm::table(&study));
     println!();
-    print!("{}", study.verdict);
+    print!("{}", study.verdict.text());
     println!(
         "({} runs in {:.1} s on {} threads)",
-        2 * fm::mechanisms().len() * options.seeds,
+        2 * fm::Mechanism::ALL.len() * options.seeds,
         study.seconds,
         options.threads
     );
@@ -436,7 +419,7 @@ fn forward_motion(args: &ForwardMotionArgs) -> Result<(), Failure> {
     );
     let files = fm::write(&study, &args.out, &command)
         .with_context(|| format!("writing {}", args.out.display()))
-        .map_err(|e| Failure(2, e))?;
+        .map_err(usage)?;
     for f in files {
         eprintln!("pbvs: wrote {}", f.display());
     }
@@ -453,50 +436,40 @@ fn progress_bar(total: usize) -> indicatif::ProgressBar {
     bar
 }
 
+fn parse_shard(text: &str) -> Result<(usize, usize), Failure> {
+    text.split_once('/')
+        .and_then(|(a, b)| Some((a.parse().ok()?, b.parse().ok()?)))
+        .ok_or_else(|| usage(anyhow::anyhow!("--shard {text}: expected i/n with 0 ≤ i < n")))
+}
+
 fn robustness(args: &RobustnessArgs) -> Result<(), Failure> {
-    use pbvs_cli::experiments::robustness as rb;
-    let usage = |m: String| Failure(2, anyhow::anyhow!(m));
-    let threads = args.threads.unwrap_or_else(pbvs_cli::experiments::available_threads).max(1);
-    let io = |p: &std::path::Path, e: std::io::Error| Failure(2, anyhow::anyhow!("{}: {e}", p.display()));
-    std::fs::create_dir_all(&args.out).map_err(|e| io(&args.out, e))?;
+    let threads = threads(args.threads);
+    pbvs_lab::output::check_dir(&args.out).map_err(usage)?;
     if args.bench {
-        let start = std::time::Instant::now();
-        let episodes: Vec<u64> = (0..10_000).collect();
-        let bar = progress_bar(episodes.len());
-        let steps: Vec<usize> = pbvs_cli::experiments::parallel_map(
-            &episodes,
-            threads,
-            |&i| {
-                let mut s = Scenario::experiment(1 + (i % 2) as u8).expect("built in");
-                s.sensor.noise_px = 0.5;
-                s.sensor.seed = i;
-                s.iterations = 200;
-                s.build().run(pbvs_control::StopRule::iterations(200)).steps.len()
-            },
-            |_| bar.inc(1),
-        );
+        let bar = progress_bar(10_000);
+        let b = rb::bench(threads, |_| bar.inc(1));
         bar.finish_and_clear();
-        let seconds = start.elapsed().as_secs_f64();
-        let total: usize = steps.iter().sum();
         println!(
-            "{} episodes, {total} steps (POSIT + non-linear law, 0.5 px) in {seconds:.2} s on {threads} threads: \
+            "{} episodes, {} steps (POSIT + non-linear law, 0.5 px) in {:.2} s on {} threads: \
              {:.0} episodes/s, {:.2} µs per step per thread",
-            episodes.len(),
-            episodes.len() as f64 / seconds,
-            seconds * 1e6 * threads as f64 / total as f64
+            b.episodes,
+            b.steps,
+            b.seconds,
+            b.threads,
+            b.episodes as f64 / b.seconds,
+            b.seconds * 1e6 * b.threads as f64 / b.steps as f64
         );
         return Ok(());
     }
-    let results = if args.merge.is_empty() {
+    let write = |path: &std::path::Path, text: &str| {
+        pbvs_lab::output::write(path, text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))
+            .map_err(usage)
+    };
+    let (provenance, results) = if args.merge.is_empty() {
         let shard = match &args.shard {
             None => (0, 1),
-            Some(text) => {
-                let parsed = text.split_once('/').and_then(|(a, b)| Some((a.parse().ok()?, b.parse().ok()?)));
-                match parsed {
-                    Some((i, n)) if n > 0 && i < n => (i, n),
-                    _ => return Err(usage(format!("--shard {text}: expected i/n with 0 ≤ i < n"))),
-                }
-            }
+            Some(text) => parse_shard(text)?,
         };
         let options = rb::Options {
             seeds: args.seeds as usize,
@@ -505,10 +478,13 @@ fn robustness(args: &RobustnessArgs) -> Result<(), Failure> {
             threads,
             shard,
         };
-        let total = rb::jobs(options.seeds).len().div_ceil(shard.1);
-        let bar = progress_bar(total);
+        options.check().map_err(usage)?;
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("creating {}", args.out.display()))
+            .map_err(usage)?;
+        let bar = progress_bar(options.shard_jobs());
         let start = std::time::Instant::now();
-        let results = rb::run(&options, |_, _| bar.inc(1));
+        let results = rb::run(&options, |_, _| bar.inc(1)).map_err(usage)?;
         bar.finish_and_clear();
         eprintln!(
             "pbvs: {} runs of {} iterations in {:.1} s on {threads} threads",
@@ -516,9 +492,10 @@ fn robustness(args: &RobustnessArgs) -> Result<(), Failure> {
             options.iterations,
             start.elapsed().as_secs_f64()
         );
+        let provenance = rb::Provenance::of(&options);
         if args.shard.is_some() {
             let path = args.out.join(format!("runs-{}-of-{}.csv", shard.0, shard.1));
-            std::fs::write(&path, rb::runs_csv(&results)).map_err(|e| io(&path, e))?;
+            write(&path, &rb::runs_csv(&provenance, &results))?;
             println!(
                 "{}: shard {}/{}, {} runs; merge every shard with --merge",
                 path.display(),
@@ -528,22 +505,24 @@ fn robustness(args: &RobustnessArgs) -> Result<(), Failure> {
             );
             return Ok(());
         }
-        let path = args.out.join("runs.csv");
-        std::fs::write(&path, rb::runs_csv(&results)).map_err(|e| io(&path, e))?;
-        results
+        (provenance, results)
     } else {
         let mut texts = Vec::new();
         for p in &args.merge {
-            texts.push((p.display().to_string(), std::fs::read_to_string(p).map_err(|e| io(p, e))?));
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("reading {}", p.display()))
+                .map_err(usage)?;
+            texts.push((p.display().to_string(), text));
         }
-        let results = rb::merge(&texts).map_err(usage)?;
-        let path = args.out.join("runs.csv");
-        std::fs::write(&path, rb::runs_csv(&results)).map_err(|e| io(&path, e))?;
-        results
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("creating {}", args.out.display()))
+            .map_err(usage)?;
+        rb::merge(&texts).map_err(|m| usage(anyhow::anyhow!(m)))?
     };
+    write(&args.out.join("runs.csv"), &rb::runs_csv(&provenance, &results))?;
     let cells = rb::cells(&results);
     print!("{}", rb::table(&cells));
-    let files = rb::write(&cells, &args.out).map_err(|e| Failure(2, e.into()))?;
+    let files = rb::write(&cells, &args.out).map_err(usage)?;
     for f in files {
         eprintln!("pbvs: wrote {}", f.display());
     }
@@ -551,33 +530,52 @@ fn robustness(args: &RobustnessArgs) -> Result<(), Failure> {
 }
 
 fn import_csv(args: &ImportArgs) -> Result<(), Failure> {
+    pbvs_lab::output::check_file(&args.out, &[]).map_err(usage)?;
     let read = |p: &PathBuf| {
-        std::fs::read_to_string(p)
-            .with_context(|| format!("reading {}", p.display()))
-            .map_err(|e| Failure(2, e))
+        std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display())).map_err(usage)
     };
-    let mut k = PinholeIntrinsics::centred(args.fx, args.width, args.height);
-    k.fy = args.fy.unwrap_or(args.fx);
-    k.cx = args.cx.unwrap_or(k.cx);
-    k.cy = args.cy.unwrap_or(k.cy);
+    let mut k = PinholeIntrinsics::new(args.fx, args.fy.unwrap_or(args.fx), 0.0, 0.0)
+        .with_image_size(args.width, args.height);
+    k.cx = args.cx.unwrap_or(f64::from(args.width) / 2.0);
+    k.cy = args.cy.unwrap_or(f64::from(args.height) / 2.0);
     if !k.is_valid() {
-        return Err(Failure(2, anyhow::anyhow!("invalid camera: {k:?}")));
+        return Err(usage(anyhow::anyhow!(
+            "invalid camera: focal lengths must be positive, the principal point finite, the image size \
+             positive (fx {}, fy {}, cx {}, cy {}, {} × {})",
+            k.fx,
+            k.fy,
+            k.cx,
+            k.cy,
+            args.width,
+            args.height
+        )));
     }
     let target = match &args.target_points {
-        Some(p) => pbvs_cli::import::parse_target_points(&read(p)?)
+        Some(p) => pbvs_lab::import::parse_target_points(&read(p)?)
             .with_context(|| format!("{}", p.display()))
-            .map_err(|e| Failure(2, e))?,
+            .map_err(usage)?,
         None if args.target_edge_m > 0.0 && args.target_edge_m.is_finite() => {
             LedTarget::tetrahedron(args.target_edge_m)
         }
-        None => return Err(Failure(2, anyhow::anyhow!("--target-edge-m must be positive"))),
+        None => return Err(usage(anyhow::anyhow!("--target-edge-m must be positive"))),
     };
     let csv = read(&args.csv)?;
     let source = args.csv.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-    let frames = pbvs_cli::import::import_csv(&csv, &source, &k, &target, &args.out)
+    let frames = pbvs_lab::import::import_csv(&csv, &source, &k, &target, &args.out)
         .with_context(|| format!("{} → {}", args.csv.display(), args.out.display()))
-        .map_err(|e| Failure(2, e))?;
+        .map_err(usage)?;
     println!("{}: {frames} images from {}", args.out.display(), args.csv.display());
+    Ok(())
+}
+
+fn generate(out: &std::path::Path) -> Result<(), Failure> {
+    pbvs_lab::output::check_dir(out).map_err(usage)?;
+    pbvs_lab::generate::generate(out)
+        .with_context(|| format!("writing datasets to {}", out.display()))
+        .map_err(usage)?;
+    for (name, what) in pbvs_lab::generate::DATASETS {
+        println!("{}: {what}", out.join(name).display());
+    }
     Ok(())
 }
 
@@ -588,16 +586,9 @@ fn main() -> ExitCode {
         Command::Inspect(args) => inspect(args),
         Command::Evaluate(args) => evaluate(args),
         Command::Dataset { command: DatasetCommand::ImportCsv(args) } => import_csv(args),
+        Command::Dataset { command: DatasetCommand::Generate { out } } => generate(out),
         Command::Experiment { command: ExperimentCommand::ForwardMotion(args) } => forward_motion(args),
         Command::Experiment { command: ExperimentCommand::Robustness(args) } => robustness(args),
-        Command::Dataset { command: DatasetCommand::Generate { out } } => pbvs_cli::generate::generate(out)
-            .with_context(|| format!("writing datasets to {}", out.display()))
-            .map_err(|e| Failure(2, e))
-            .map(|()| {
-                for (name, what) in pbvs_cli::generate::DATASETS {
-                    println!("{}: {what}", out.join(name).display());
-                }
-            }),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

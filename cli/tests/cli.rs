@@ -33,8 +33,21 @@ fn default_run_prints_the_papers_table() {
     let line = |label: &str| {
         out.lines().find(|l| l.starts_with(label)).unwrap_or_else(|| panic!("{label}: {out}")).to_owned()
     };
+    // The measured column (POSIT on the first image) against the paper's column, parsed from
+    // the same line: they agree within the paper's rounding (its x₂ and y₂ differ by 0.001).
+    for label in ["x(0) measured", "y(0) measured"] {
+        let row = line(label);
+        let triples: Vec<Vec<f64>> = row
+            .split(['(', ')'])
+            .filter(|p| p.contains(','))
+            .map(|p| p.split(',').map(|v| v.trim().parse().unwrap()).collect())
+            .collect();
+        assert_eq!(triples.len(), 2, "{row}");
+        for (m, p) in triples[0].iter().zip(&triples[1]) {
+            assert!((m - p).abs() <= 0.0015, "{label}: measured {m} vs paper {p}");
+        }
+    }
     assert!(line("x(0) measured").contains("(0.173, 0.050, 0.733)"));
-    assert!(line("x(0) measured").contains("(0.173, 0.049, 0.733)"), "the paper's column");
     assert!(line("y(0) measured").contains("(-0.175, 0.302, 0.454)"));
     assert!(line("iterations to 1 %").contains("113 (9.04 s)"));
     assert!(line("stopped by").contains("iteration cap"));
@@ -140,7 +153,7 @@ fn bad_files_exit_with_code_2_and_one_line() {
     assert_usage_error(&o, "controller.gian");
     assert_eq!(stderr(&o).trim_end().lines().count(), 1, "{}", stderr(&o));
     let o = pbvs(&["run", "--csv", "/nonexistent/dir/out.csv"]);
-    assert_usage_error(&o, "creating /nonexistent/dir/out.csv");
+    assert_usage_error(&o, "/nonexistent/dir/out.csv: the directory /nonexistent/dir does not exist");
 }
 
 #[test]
@@ -160,12 +173,24 @@ fn a_config_file_drives_the_run() {
 
 #[test]
 fn an_aborted_run_prints_its_table_and_exits_1() {
-    let path = temp("lost.toml");
-    std::fs::write(&path, "[desired]\nx_m = 0.8\nz_m = 1.2\n").unwrap();
+    // 80.2° from the goal with the law set to refuse beyond 80°: the first command aborts.
+    let path = temp("refuse.toml");
+    std::fs::write(&path, "[initial]\nroll_deg = 85.0\n[controller]\nsingularity = \"refuse\"\n").unwrap();
     let o = pbvs(&["run", "--config", path.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    assert!(stdout(&o).contains("aborted"), "{}", stdout(&o));
-    assert!(stderr(&o).contains("consecutive frames without a pose"), "{}", stderr(&o));
+    assert!(stdout(&o).contains("aborted: controller: rotation error 80.17°"), "{}", stdout(&o));
+    assert!(stderr(&o).contains("the run aborted"), "{}", stderr(&o));
+    // With --plot it still says why, draws nothing of a run without steps, and exits 1 (it used
+    // to exit 2 with "panel has no data" and no reason).
+    let dir = temp("refuse-figures");
+    let o = pbvs(&["run", "--config", path.to_str().unwrap(), "--plot", dir.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stdout(&o).contains("stopped by                        aborted"), "{}", stdout(&o));
+    assert!(
+        stderr(&o).contains("no step to draw") && stderr(&o).contains("rotation error 80.17°"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]
@@ -184,7 +209,7 @@ fn record_then_inspect() {
     let bytes = std::fs::read(&path).unwrap();
     let log = pbvs_datasets::read_episode(&bytes).unwrap();
     let toml = &log.metadata["pbvs"]["scenario_toml"];
-    let scenario = pbvs_cli::Scenario::from_toml(toml).unwrap();
+    let scenario = pbvs_lab::Scenario::from_toml(toml).unwrap();
     assert_eq!(scenario.iterations, 40);
     assert_eq!(scenario.sensor.noise_px, 0.2);
     // a cut log still inspects, with a warning
@@ -199,7 +224,7 @@ fn record_then_inspect() {
     assert_usage_error(&pbvs(&["inspect", junk.to_str().unwrap()]), "junk.mcap");
     assert_usage_error(
         &pbvs(&["run", "--record", "/nonexistent/dir/x.mcap"]),
-        "creating /nonexistent/dir/x.mcap",
+        "/nonexistent/dir/x.mcap: the directory /nonexistent/dir does not exist",
     );
 }
 
@@ -317,7 +342,7 @@ fn import_csv_then_evaluate_against_the_smoother() {
         // POSIT and LM: exact on noise-free pixels, so they agree with the smoother's reference
         // wherever they have a pose; 6 frames have fewer than 4 LEDs.
         assert_eq!(row["reference"], "smoother", "{row}");
-        assert_eq!(row["failures"]["TooFewPoints"], 6, "{row}");
+        assert_eq!(row["failures"]["too_few_points"], 6, "{row}");
         assert!(row["translation_error_m"]["max"].as_f64().unwrap() < 1e-6, "{row}");
     }
     assert_eq!(rows[3]["estimator"], "smoother");
@@ -385,5 +410,8 @@ fn run_plot_draws_the_papers_figures() {
     }
     let svg = std::fs::read_to_string(dir.join("control.svg")).unwrap();
     assert!(svg.contains("V (m/s)") && svg.contains("Ω (°/s)"));
-    assert_usage_error(&pbvs(&["run", "--iterations", "5", "--plot", "/proc/nonexistent/x"]), "drawing into");
+    assert_usage_error(
+        &pbvs(&["run", "--iterations", "5", "--plot", "/proc/nonexistent/x"]),
+        "the directory /proc/nonexistent does not exist",
+    );
 }

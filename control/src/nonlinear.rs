@@ -125,7 +125,8 @@ impl NonlinearPbvs {
 impl Controller for NonlinearPbvs {
     /// # Errors
     /// `InvalidInput` for a non-finite pose or `dt ≤ 0`; `NearSingularity` under
-    /// [`SingularityPolicy::Refuse`] beyond its limit.
+    /// [`SingularityPolicy::Refuse`] beyond its limit; `NonFiniteCommand` when the twist
+    /// overflows (a gain far outside the law's range).
     fn command(&mut self, estimate: &PoseEstimate, dt_secs: f64) -> Result<ControlOutput, ControlError> {
         let state = checked_state(&self.cd_from_o, estimate, dt_secs)?;
         let theta = rotation_angle(&state);
@@ -149,7 +150,7 @@ impl Controller for NonlinearPbvs {
                 (-(a_inv * k_r.component_mul(&state.y)), ControlRegime::Nominal)
             }
         };
-        let (twist, saturation_scale) = self.limits.apply(&Twist::new(linear, angular));
+        let (twist, saturation_scale) = self.limits.apply(&Twist::new(linear, angular))?;
         Ok(ControlOutput {
             twist,
             translation_error_m: state.x.norm(),

@@ -67,7 +67,8 @@ impl PdBaseline {
 
 impl Controller for PdBaseline {
     /// # Errors
-    /// `InvalidInput` for a non-finite pose or `dt ≤ 0`.
+    /// `InvalidInput` for a non-finite pose or `dt ≤ 0`; `NonFiniteCommand` when the twist
+    /// overflows (a gain far outside the law's range).
     fn command(&mut self, estimate: &PoseEstimate, dt_secs: f64) -> Result<ControlOutput, ControlError> {
         let state = checked_state(&self.cd_from_o, estimate, dt_secs)?;
         let e = self.error(&estimate.c_from_o);
@@ -89,7 +90,7 @@ impl Controller for PdBaseline {
         let u = e * self.kp + e_dot * self.kd;
         let linear = -(state.rotation.transpose() * Vector3::new(u[0], u[1], u[2]));
         let angular = -Vector3::new(u[3], u[4], u[5]);
-        let (twist, saturation_scale) = self.limits.apply(&Twist::new(linear, angular));
+        let (twist, saturation_scale) = self.limits.apply(&Twist::new(linear, angular))?;
         Ok(ControlOutput {
             twist,
             translation_error_m: state.x.norm(),

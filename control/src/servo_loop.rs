@@ -17,6 +17,15 @@
 //! [`LoopError::TooManyFailures`]. A `NotConverged` estimate counts as a failure: the loop never
 //! acts on a pose the estimator itself did not accept. Plant, filter and controller errors stop the
 //! episode at once. Nothing recorded is lost: the [`Episode`] keeps every step up to the stop.
+//!
+//! **Ground truth** is recorded when the plant has it (a simulator, [`Plant::ground_truth`]); a
+//! real robot's steps carry `true_state: None`.
+//!
+//! **Memory.** [`ServoLoop::run`] keeps every step; [`ServoLoop::run_streaming`] hands each
+//! step to the caller and keeps none, so a run of any length needs constant memory, and the
+//! caller can end it early (an interrupt) with [`ControlFlow::Break`].
+
+use std::ops::ControlFlow;
 
 use pbvs_core::{
     ControlOutput, Controller, EstimateError, Observation, PbvsState, Plant, PoseEstimate, PoseEstimator,
@@ -68,6 +77,8 @@ pub enum StopReason {
     MaxIterations,
     /// The stop rule's tolerances were met at the recorded iteration.
     Converged,
+    /// The caller stopped the run (e.g. on SIGINT) after the last recorded step.
+    Interrupted,
     /// An error stopped the loop.
     Aborted(LoopError),
 }
@@ -79,8 +90,8 @@ pub struct StepRecord {
     pub k: usize,
     /// Time of the image.
     pub stamp: Timestamp,
-    /// True state `X` before the command (from the plant's ground truth).
-    pub true_state: PbvsState,
+    /// True state `X` before the command, when the plant knows it.
+    pub true_state: Option<PbvsState>,
     /// Number of LEDs in the image.
     pub visible_points: usize,
     /// The image's LED points as the estimator saw them (with the plant's ground truth).
@@ -104,8 +115,8 @@ pub struct StepRecord {
 pub struct Episode {
     /// One record per iteration.
     pub steps: Vec<StepRecord>,
-    /// True state after the last executed command.
-    pub final_true_state: PbvsState,
+    /// True state after the last executed command, when the plant knows it.
+    pub final_true_state: Option<PbvsState>,
     /// Why the run ended.
     pub stop: StopReason,
     /// Sampling period (s).
@@ -113,10 +124,24 @@ pub struct Episode {
 }
 
 impl Episode {
-    /// The true states `X_0 … X_N` (the last is [`Episode::final_true_state`]).
+    /// The true states `X_0 … X_N` (the last is [`Episode::final_true_state`]); empty when the
+    /// plant has no ground truth.
     pub fn true_states(&self) -> impl Iterator<Item = &PbvsState> {
-        self.steps.iter().map(|s| &s.true_state).chain(std::iter::once(&self.final_true_state))
+        self.steps.iter().filter_map(|s| s.true_state.as_ref()).chain(self.final_true_state.as_ref())
     }
+}
+
+/// How a streamed run ([`ServoLoop::run_streaming`]) ended; its steps went to the caller.
+#[derive(Clone, Debug)]
+pub struct RunEnd {
+    /// Steps run (and handed over).
+    pub steps: usize,
+    /// True state after the last executed command, when the plant knows it.
+    pub final_true_state: Option<PbvsState>,
+    /// Why the run ended.
+    pub stop: StopReason,
+    /// Sampling period (s).
+    pub dt_secs: f64,
 }
 
 /// The servo loop over any plant, estimator, filter and controller (also `Box<dyn …>`).
@@ -155,8 +180,8 @@ impl<P: Plant, E: PoseEstimator, F: PoseFilter, C: Controller> ServoLoop<P, E, F
         self
     }
 
-    fn true_state(&self) -> PbvsState {
-        PbvsState::from_poses(self.controller.cd_from_o(), &self.plant.ground_truth().c_from_o())
+    fn true_state(&self) -> Option<PbvsState> {
+        self.plant.ground_truth().map(|g| PbvsState::from_poses(self.controller.cd_from_o(), &g.c_from_o()))
     }
 
     /// Runs one iteration and returns its record.
@@ -208,34 +233,61 @@ impl<P: Plant, E: PoseEstimator, F: PoseFilter, C: Controller> ServoLoop<P, E, F
     /// As [`ServoLoop::run`], calling `on_step` with each record as soon as it exists (a recorder
     /// streams it to disk, so a run killed half way leaves what it had done).
     pub fn run_with(&mut self, rule: StopRule, mut on_step: impl FnMut(&StepRecord)) -> Episode {
-        let mut steps = Vec::with_capacity(rule.max_iterations);
+        // Grows with the steps actually run (an iteration cap is not a promise to reach it).
+        let mut steps = Vec::with_capacity(rule.max_iterations.min(1024));
+        let end = self.run_streaming(rule, |record| {
+            on_step(&record);
+            steps.push(record);
+            ControlFlow::Continue(())
+        });
+        Episode { steps, final_true_state: end.final_true_state, stop: end.stop, dt_secs: end.dt_secs }
+    }
+
+    /// Runs until the stop rule, an error, or `on_step` returning [`ControlFlow::Break`]
+    /// ([`StopReason::Interrupted`]), handing each step to `on_step` and keeping none: the
+    /// memory does not grow with the run.
+    pub fn run_streaming(
+        &mut self,
+        rule: StopRule,
+        mut on_step: impl FnMut(StepRecord) -> ControlFlow<()>,
+    ) -> RunEnd {
         let mut failures = 0;
         let mut stop = StopReason::MaxIterations;
+        let mut steps = 0;
         for k in 0..rule.max_iterations {
-            match self.step(k) {
-                Ok(record) => {
-                    failures = if record.estimator_error.is_some() { failures + 1 } else { 0 };
-                    let converged = record.control.as_ref().is_some_and(|c| rule.converged(c));
-                    let last_error = record.estimator_error.clone();
-                    on_step(&record);
-                    steps.push(record);
-                    if failures >= self.max_consecutive_failures {
-                        let last = last_error.unwrap_or(EstimateError::NoGroundTruth);
-                        stop =
-                            StopReason::Aborted(LoopError::TooManyFailures { consecutive: failures, last });
-                        break;
-                    }
-                    if converged {
-                        stop = StopReason::Converged;
-                        break;
-                    }
-                }
+            let record = match self.step(k) {
+                Ok(record) => record,
                 Err(error) => {
                     stop = StopReason::Aborted(error);
                     break;
                 }
+            };
+            steps += 1;
+            let converged = record.control.as_ref().is_some_and(|c| rule.converged(c));
+            let too_many = match &record.estimator_error {
+                Some(error) => {
+                    failures += 1;
+                    (failures >= self.max_consecutive_failures).then(|| error.clone())
+                }
+                None => {
+                    failures = 0;
+                    None
+                }
+            };
+            let flow = on_step(record);
+            if let Some(last) = too_many {
+                stop = StopReason::Aborted(LoopError::TooManyFailures { consecutive: failures, last });
+                break;
+            }
+            if converged {
+                stop = StopReason::Converged;
+                break;
+            }
+            if flow.is_break() {
+                stop = StopReason::Interrupted;
+                break;
             }
         }
-        Episode { steps, final_true_state: self.true_state(), stop, dt_secs: self.dt_secs }
+        RunEnd { steps, final_true_state: self.true_state(), stop, dt_secs: self.dt_secs }
     }
 }

@@ -47,13 +47,14 @@ impl ThetaUPbvs {
 
 impl Controller for ThetaUPbvs {
     /// # Errors
-    /// `InvalidInput` for a non-finite pose or `dt ≤ 0`.
+    /// `InvalidInput` for a non-finite pose or `dt ≤ 0`; `NonFiniteCommand` when the twist
+    /// overflows (a gain far outside the law's range).
     fn command(&mut self, estimate: &PoseEstimate, dt_secs: f64) -> Result<ControlOutput, ControlError> {
         let state = checked_state(&self.cd_from_o, estimate, dt_secs)?;
         let cd_from_c = self.cd_from_o * estimate.c_from_o.inverse();
         let linear = -(state.rotation.transpose() * state.x) * self.translation_gain;
         let angular = -theta_u(&cd_from_c.rotation) * self.rotation_gain;
-        let (twist, saturation_scale) = self.limits.apply(&Twist::new(linear, angular));
+        let (twist, saturation_scale) = self.limits.apply(&Twist::new(linear, angular))?;
         Ok(ControlOutput {
             twist,
             translation_error_m: state.x.norm(),

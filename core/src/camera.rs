@@ -8,7 +8,27 @@
 
 use nalgebra::{Point2, Point3};
 
-/// Pinhole intrinsics in pixels, with the image size used for visibility.
+/// The sensor's size in pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct ImageSize {
+    /// Width (px).
+    pub width: u32,
+    /// Height (px).
+    pub height: u32,
+}
+
+/// Pinhole intrinsics in pixels, and the image size when it is known (it only decides which
+/// projected points are on the sensor: the estimators never read it).
+///
+/// ```
+/// use pbvs_core::PinholeIntrinsics;
+/// // From a calibration: focal lengths and principal point, no image size needed.
+/// let k = PinholeIntrinsics::new(812.4, 810.9, 391.2, 287.7);
+/// assert!(k.is_valid());
+/// let with_size = k.with_image_size(768, 576);
+/// assert!(!with_size.contains(&pbvs_core::nalgebra::Point2::new(800.0, 10.0)));
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PinholeIntrinsics {
     /// Focal length along u (px).
@@ -19,10 +39,8 @@ pub struct PinholeIntrinsics {
     pub cx: f64,
     /// Principal point v (px).
     pub cy: f64,
-    /// Image width (px).
-    pub width: u32,
-    /// Image height (px).
-    pub height: u32,
+    /// The image size, if known; `None`: every finite pixel counts as on the sensor.
+    pub image_size: Option<ImageSize>,
 }
 
 impl Default for PinholeIntrinsics {
@@ -33,20 +51,28 @@ impl Default for PinholeIntrinsics {
 }
 
 impl PinholeIntrinsics {
+    /// Intrinsics from focal lengths and principal point (px), with no image size.
+    #[must_use]
+    pub const fn new(fx: f64, fy: f64, cx: f64, cy: f64) -> Self {
+        Self { fx, fy, cx, cy, image_size: None }
+    }
+
     /// Square pixels of focal length `focal_px`, principal point at the image centre.
     #[must_use]
     pub fn centred(focal_px: f64, width: u32, height: u32) -> Self {
-        Self {
-            fx: focal_px,
-            fy: focal_px,
-            cx: f64::from(width) / 2.0,
-            cy: f64::from(height) / 2.0,
-            width,
-            height,
-        }
+        Self::new(focal_px, focal_px, f64::from(width) / 2.0, f64::from(height) / 2.0)
+            .with_image_size(width, height)
     }
 
-    /// Whether every parameter is finite and positive where it must be.
+    /// The same intrinsics with an image size.
+    #[must_use]
+    pub const fn with_image_size(mut self, width: u32, height: u32) -> Self {
+        self.image_size = Some(ImageSize { width, height });
+        self
+    }
+
+    /// Whether every parameter is finite and positive where it must be (focal lengths, and the
+    /// image size when there is one).
     #[must_use]
     pub fn is_valid(&self) -> bool {
         self.fx.is_finite()
@@ -55,8 +81,7 @@ impl PinholeIntrinsics {
             && self.fy > 0.0
             && self.cx.is_finite()
             && self.cy.is_finite()
-            && self.width > 0
-            && self.height > 0
+            && self.image_size.is_none_or(|s| s.width > 0 && s.height > 0)
     }
 
     /// Projects a point in the camera frame to pixels; `None` when it is not in front of the camera
@@ -86,10 +111,14 @@ impl PinholeIntrinsics {
         Point3::new(xy.x * depth_m, xy.y * depth_m, depth_m)
     }
 
-    /// Whether a pixel lies on the sensor, `[0, width) × [0, height)`.
+    /// Whether a pixel lies on the sensor, `[0, width) × [0, height)`; without an image size,
+    /// whether it is finite.
     #[must_use]
     pub fn contains(&self, uv: &Point2<f64>) -> bool {
-        uv.x >= 0.0 && uv.y >= 0.0 && uv.x < f64::from(self.width) && uv.y < f64::from(self.height)
+        match self.image_size {
+            Some(s) => uv.x >= 0.0 && uv.y >= 0.0 && uv.x < f64::from(s.width) && uv.y < f64::from(s.height),
+            None => uv.x.is_finite() && uv.y.is_finite(),
+        }
     }
 }
 

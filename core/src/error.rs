@@ -88,6 +88,26 @@ pub enum EstimateError {
     NoGroundTruth,
 }
 
+impl EstimateError {
+    /// A stable `snake_case` name of the variant, for tables, CSV and JSON.
+    #[must_use]
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::TooFewPoints { .. } => "too_few_points",
+            Self::NonFinitePixel { .. } => "non_finite_pixel",
+            Self::Unlabeled { .. } => "unlabeled",
+            Self::Ambiguous { .. } => "ambiguous",
+            Self::UnknownLed { .. } => "unknown_led",
+            Self::DuplicateLed { .. } => "duplicate_led",
+            Self::Degenerate { .. } => "degenerate",
+            Self::PointBehindCamera { .. } => "point_behind_camera",
+            Self::NotConverged { .. } => "not_converged",
+            Self::TrackLost { .. } => "track_lost",
+            Self::NoGroundTruth => "no_ground_truth",
+        }
+    }
+}
+
 /// Why a pose filter rejected a measurement.
 #[derive(Debug, Clone, thiserror::Error)]
 #[non_exhaustive]
@@ -103,6 +123,17 @@ pub enum FilterError {
     /// The measurement contains NaN or infinity.
     #[error("measurement is not finite")]
     NonFinite,
+}
+
+impl FilterError {
+    /// A stable `snake_case` name of the variant, for tables, CSV and JSON.
+    #[must_use]
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::OutOfOrder { .. } => "out_of_order",
+            Self::NonFinite => "non_finite",
+        }
+    }
 }
 
 /// Why a controller produced no command.
@@ -124,6 +155,29 @@ pub enum ControlError {
     /// The pose or the time step contains NaN or infinity, or `dt ≤ 0`.
     #[error("controller input is not finite or dt is not positive")]
     InvalidInput,
+    /// The law's twist overflowed or is not finite (a gain or an error far outside the law's
+    /// range): no command is sent rather than a wrong one.
+    #[error(
+        "the commanded twist is not finite (|v| = {linear_m_per_s:e} m/s, |ω| = {angular_rad_per_s:e} rad/s)"
+    )]
+    NonFiniteCommand {
+        /// `‖v‖` as computed (m/s).
+        linear_m_per_s: f64,
+        /// `‖ω‖` as computed (rad/s).
+        angular_rad_per_s: f64,
+    },
+}
+
+impl ControlError {
+    /// A stable `snake_case` name of the variant, for tables, CSV and JSON.
+    #[must_use]
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::NearSingularity { .. } => "near_singularity",
+            Self::InvalidInput => "invalid_input",
+            Self::NonFiniteCommand { .. } => "non_finite_command",
+        }
+    }
 }
 
 /// Why the plant could not act.
@@ -139,4 +193,42 @@ pub enum PlantError {
         /// The rejected period.
         dt_secs: f64,
     },
+}
+
+impl PlantError {
+    /// A stable `snake_case` name of the variant, for tables, CSV and JSON.
+    #[must_use]
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::NonFiniteCommand => "non_finite_command",
+            Self::InvalidPeriod { .. } => "invalid_period",
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Pose, Timestamp};
+
+    #[test]
+    fn kinds_are_distinct_snake_case() {
+        let best = Box::new(PoseEstimate::from_pose(Timestamp(0), Pose::identity()));
+        let all = [
+            EstimateError::TooFewPoints { required: 4, actual: 3 },
+            EstimateError::NonFinitePixel { index: 0 },
+            EstimateError::Unlabeled { index: 0 },
+            EstimateError::Ambiguous { best_rms_px: 0.0, second_rms_px: 0.0 },
+            EstimateError::UnknownLed { id: 9, target_leds: 4 },
+            EstimateError::DuplicateLed { id: 1 },
+            EstimateError::Degenerate { reason: "x", condition: 1.0 },
+            EstimateError::PointBehindCamera { id: 0, depth_m: -1.0 },
+            EstimateError::NotConverged { iterations: 1, rms_px: 0.0, best },
+            EstimateError::TrackLost { position_std_m: 1.0 },
+            EstimateError::NoGroundTruth,
+        ];
+        let kinds: std::collections::BTreeSet<&str> = all.iter().map(EstimateError::kind).collect();
+        assert_eq!(kinds.len(), all.len());
+        assert!(kinds.iter().all(|k| k.chars().all(|c| c.is_ascii_lowercase() || c == '_')));
+    }
 }

@@ -12,6 +12,15 @@
 //!          J(φ)⁻¹ = I − ½[φ]× + (1/θ² − (1 + cos θ)/(2θ sin θ)) [φ]×²
 //! Ad(T)  = | R  [t]×R |        exp(Ad(T)·ξ) = T·exp(ξ)·T⁻¹      (6-vectors ordered [ρ; φ])
 //!          | 0    R   |
+//!
+//! left Jacobian of SE(3):  exp(ξ + δ) ≈ exp(𝒥(ξ)·δ)·exp(ξ),   log(exp(ε)·exp(ξ)) ≈ ξ + 𝒥(ξ)⁻¹·ε
+//!   𝒥(ξ) = | J(φ)  Q(ρ, φ) |      𝒥(ξ)⁻¹ = | J⁻¹   −J⁻¹ Q J⁻¹ |
+//!          | 0     J(φ)    |               | 0      J⁻¹        |
+//!   Q = ½[ρ]× + a ([φ]×[ρ]× + [ρ]×[φ]× + [φ]×[ρ]×[φ]×)
+//!            + b ([φ]×²[ρ]× + [ρ]×[φ]×² − 3[φ]×[ρ]×[φ]×)
+//!            + c ([φ]×[ρ]×[φ]×² + [φ]×²[ρ]×[φ]×),
+//!   a = (θ − sin θ)/θ³,  b = (θ² + 2 cos θ − 2)/(2θ⁴),  c = (2θ − 3 sin θ + θ cos θ)/(2θ⁵)
+//!   (Barfoot 2017, *State estimation for robotics*, eqs. 7.83–7.86; Taylor series below θ = 1e-2)
 //! ```
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
@@ -85,6 +94,8 @@ pub fn rotation_from_rpy(roll_rad: f64, pitch_rad: f64, yaw_rad: f64) -> UnitQua
 ///
 /// The paper's "situations" are object poses in the camera frame (`c_from_o`).
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct Situation {
     /// Translation x (m).
     pub x_m: f64,
@@ -201,6 +212,31 @@ impl Twist {
         Self::new(v_inv * pose.translation.vector, phi)
     }
 
+    /// The left Jacobian `𝒥(ξ)` of SE(3) at this twist taken as `ξ = [ρ; φ]` (see the module
+    /// docs): `exp(ξ + δ) ≈ exp(𝒥(ξ)·δ)·exp(ξ)` to first order in `δ`.
+    #[must_use]
+    pub fn left_jacobian(&self) -> Matrix6<f64> {
+        let (j, q) = left_jacobian_blocks(&self.linear, &self.angular);
+        let mut out = Matrix6::zeros();
+        out.fixed_view_mut::<3, 3>(0, 0).copy_from(&j);
+        out.fixed_view_mut::<3, 3>(0, 3).copy_from(&q);
+        out.fixed_view_mut::<3, 3>(3, 3).copy_from(&j);
+        out
+    }
+
+    /// `𝒥(ξ)⁻¹`, in closed form: `log(exp(ε)·exp(ξ)) ≈ ξ + 𝒥(ξ)⁻¹·ε` for a small `ε`. Valid for
+    /// rotation angles below π (where `log` is defined).
+    #[must_use]
+    pub fn left_jacobian_inverse(&self) -> Matrix6<f64> {
+        let (_, q) = left_jacobian_blocks(&self.linear, &self.angular);
+        let j_inv = so3_left_jacobian_inverse(&self.angular);
+        let mut out = Matrix6::zeros();
+        out.fixed_view_mut::<3, 3>(0, 0).copy_from(&j_inv);
+        out.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-(j_inv * q * j_inv)));
+        out.fixed_view_mut::<3, 3>(3, 3).copy_from(&j_inv);
+        out
+    }
+
     /// The displacement `c_k_from_c_k+1` produced by holding this body twist for `dt_secs`:
     /// the SE(3) exponential `exp(ξ dt)` (exact, not a first-order step).
     ///
@@ -228,9 +264,108 @@ impl Twist {
     }
 }
 
+/// SO(3)'s left Jacobian `J(φ) = I + (1 − cos θ)/θ² [φ]× + (θ − sin θ)/θ³ [φ]×²`.
+fn so3_left_jacobian(phi: &Vector3<f64>) -> Matrix3<f64> {
+    let theta2 = phi.norm_squared();
+    let theta = theta2.sqrt();
+    let (a, b) = if theta < 1e-4 {
+        (0.5 - theta2 / 24.0, 1.0 / 6.0 - theta2 / 120.0)
+    } else {
+        ((1.0 - theta.cos()) / theta2, (theta - theta.sin()) / (theta2 * theta))
+    };
+    let k = skew(phi);
+    Matrix3::identity() + k * a + k * k * b
+}
+
+/// `J(φ)⁻¹ = I − ½[φ]× + (1/θ² − (1 + cos θ)/(2θ sin θ)) [φ]×²`.
+fn so3_left_jacobian_inverse(phi: &Vector3<f64>) -> Matrix3<f64> {
+    let theta2 = phi.norm_squared();
+    let theta = theta2.sqrt();
+    let c = if theta < 1e-4 {
+        1.0 / 12.0 + theta2 / 720.0
+    } else {
+        1.0 / theta2 - (1.0 + theta.cos()) / (2.0 * theta * theta.sin())
+    };
+    let k = skew(phi);
+    Matrix3::identity() - k * 0.5 + k * k * c
+}
+
+/// `(a, b, c)` of `Q` (module docs), by their Taylor series (for θ < 1e-2: truncation below
+/// 1e-19, where the closed forms lose up to 6 digits to cancellation) or in closed form.
+fn q_coefficients(theta: f64, series: bool) -> (f64, f64, f64) {
+    let theta2 = theta * theta;
+    if series {
+        let t4 = theta2 * theta2;
+        (
+            1.0 / 6.0 - theta2 / 120.0 + t4 / 5040.0,
+            1.0 / 24.0 - theta2 / 720.0 + t4 / 40320.0,
+            1.0 / 120.0 - theta2 / 2520.0 + t4 / 120960.0,
+        )
+    } else {
+        let (s, co) = theta.sin_cos();
+        let t3 = theta2 * theta;
+        (
+            (theta - s) / t3,
+            (theta2 + 2.0 * co - 2.0) / (2.0 * theta2 * theta2),
+            (2.0 * theta - 3.0 * s + theta * co) / (2.0 * theta2 * t3),
+        )
+    }
+}
+
+/// `(J(φ), Q(ρ, φ))` of SE(3)'s left Jacobian (module docs).
+fn left_jacobian_blocks(rho: &Vector3<f64>, phi: &Vector3<f64>) -> (Matrix3<f64>, Matrix3<f64>) {
+    let theta = phi.norm();
+    let (a, b, c) = q_coefficients(theta, theta < 1e-2);
+    let (p, r) = (skew(phi), skew(rho));
+    let (pr, rp, prp) = (p * r, r * p, p * r * p);
+    let q = r * 0.5 + (pr + rp + prp) * a + (p * pr + rp * p - prp * 3.0) * b + (prp * p + p * prp) * c;
+    (so3_left_jacobian(phi), q)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn se3_left_jacobian_and_its_inverse_match_finite_differences() {
+        // exp(ξ + δ)·exp(ξ)⁻¹ ≈ exp(𝒥δ), and log(exp(ε)·exp(ξ)) ≈ ξ + 𝒥⁻¹ε, at small and large
+        // angles (both branches of the coefficients).
+        for (rho, phi) in [
+            (Vector3::new(0.02, -0.01, 0.03), Vector3::new(0.05, -0.04, 0.02)),
+            (Vector3::new(0.3, 0.2, -0.5), Vector3::new(1e-3, 2e-3, -4e-3)),
+            (Vector3::new(-0.4, 0.1, 0.9), Vector3::new(0.9, -1.3, 0.7)),
+            (Vector3::new(1.0, -2.0, 0.5), Vector3::new(0.0, 2.8, 0.3)),
+        ] {
+            let xi = Twist::new(rho, phi);
+            let (jac, jac_inv) = (xi.left_jacobian(), xi.left_jacobian_inverse());
+            assert!((jac * jac_inv - Matrix6::identity()).amax() < 1e-12, "𝒥·𝒥⁻¹ ≠ I at {xi:?}");
+            let h = 1e-6;
+            for axis in 0..6 {
+                let mut d = Vector6::zeros();
+                d[axis] = h;
+                let v = xi.to_vector();
+                let plus = Twist::log(&(twist_from_vector(&(v + d)).exp(1.0) * xi.exp(1.0).inverse()));
+                let minus = Twist::log(&(twist_from_vector(&(v - d)).exp(1.0) * xi.exp(1.0).inverse()));
+                let fd = (plus.to_vector() - minus.to_vector()) / (2.0 * h);
+                assert!((fd - jac.column(axis)).norm() < 1e-7, "𝒥 axis {axis} at {xi:?}: {fd}");
+                let plus = Twist::log(&(twist_from_vector(&d).exp(1.0) * xi.exp(1.0))).to_vector();
+                let minus = Twist::log(&(twist_from_vector(&-d).exp(1.0) * xi.exp(1.0))).to_vector();
+                let fd = (plus - minus) / (2.0 * h);
+                assert!((fd - jac_inv.column(axis)).norm() < 1e-7, "𝒥⁻¹ axis {axis} at {xi:?}: {fd}");
+            }
+        }
+        // The series and the closed forms agree where they meet, θ = 1e-2 (the closed forms lose
+        // digits to cancellation there: b to ~2e-7, c to ~2e-6 relative; the series is exact to
+        // 1e-18), and at 0.1, where the closed forms are accurate and the series' truncation is
+        // ~2e-11.
+        for (theta, tolerance) in [(1e-2, [1e-11, 1e-6, 1e-5]), (0.1, [1e-10, 1e-10, 1e-9])] {
+            let (s, c) = (q_coefficients(theta, true), q_coefficients(theta, false));
+            let rel = |x: f64, y: f64| ((x - y) / y).abs();
+            assert!(
+                rel(s.0, c.0) < tolerance[0] && rel(s.1, c.1) < tolerance[1] && rel(s.2, c.2) < tolerance[2]
+            );
+        }
+    }
 
     #[test]
     fn rpy_matches_nalgebra_euler_convention() {

@@ -19,6 +19,12 @@
 //! Units are SI and radians everywhere; degrees appear only in [`Situation`], the paper's
 //! (and the CLI's) way of writing a pose.
 //!
+//! ## Features
+//!
+//! * `serde`: `Serialize`/`Deserialize` for [`Situation`] and [`ImageSize`] (scenario files).
+//! * `testing`: seeded scenes for tests, benches and examples ([`testing`]: random poses, the
+//!   observation of every LED, proptest strategies).
+//!
 //! ```
 //! use pbvs_core::{PbvsState, Situation};
 //! // The paper's experiment 1: the object seen at 0.5 m, to be seen at 1.2 m with rpy (15, -15, -30)°.
@@ -34,19 +40,25 @@ pub use nalgebra;
 mod camera;
 mod error;
 mod geometry;
+mod motion;
 mod observation;
 mod state;
 mod target;
+#[cfg(feature = "testing")]
+pub mod testing;
 mod traits;
 
-pub use camera::PinholeIntrinsics;
+pub use camera::{ImageSize, PinholeIntrinsics};
 pub use error::{ControlError, EstimateError, FilterError, PlantError};
 pub use geometry::{
     Pose, Situation, Twist, adjoint, rotation_from_rpy, skew, theta_u, twist_from_vector, vee,
 };
-pub use observation::{Correspondence, LedPoint, Observation, Timestamp, collect_correspondences};
+pub use motion::{Matrix12, ProcessNoise};
+pub use observation::{
+    Correspondence, Correspondences, LedPoint, Observation, Timestamp, collect_correspondences,
+};
 pub use state::PbvsState;
-pub use target::LedTarget;
+pub use target::{LedTarget, MAX_TARGET_CONDITION, TargetError};
 pub use traits::{
     ControlOutput, ControlRegime, Controller, GroundTruth, Plant, PoseEstimate, PoseEstimator, PoseFilter,
 };

@@ -9,7 +9,50 @@
 //! P1 = (a, 0, 0) − g          P3 = (a/2, a√3/6, h) − g,    g = centroid
 //! ```
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Matrix3, Point3, Vector3};
+
+/// The largest condition number of a target's centred point cloud (ratio of its extreme
+/// singular values) for it to count as three-dimensional: POSIT's default limit.
+pub const MAX_TARGET_CONDITION: f64 = 100.0;
+
+/// Why a target cannot give a pose to the estimators (POSIT, LM from POSIT, the EKF).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum TargetError {
+    /// Fewer than 4 LEDs.
+    #[error("{count} LEDs: a target needs 4 at least")]
+    TooFew {
+        /// LEDs given.
+        count: usize,
+    },
+    /// A coordinate is NaN or infinite.
+    #[error("LED {id}: a coordinate is not finite")]
+    NonFinite {
+        /// The LED.
+        id: usize,
+    },
+    /// Two LEDs at the same place (within 1 µm).
+    #[error("LEDs {first} and {second} are at the same place")]
+    Duplicate {
+        /// The first LED.
+        first: usize,
+        /// The second.
+        second: usize,
+    },
+    /// The LEDs lie on a line.
+    #[error("the LEDs are collinear: no pose can be recovered")]
+    Collinear,
+    /// The LEDs lie in (nearly) a plane.
+    #[error(
+        "the LEDs are coplanar (condition number {condition:.3e} > {limit}): POSIT needs a three-dimensional target"
+    )]
+    Coplanar {
+        /// `σ_max/σ_min` of the centred points.
+        condition: f64,
+        /// The limit, [`MAX_TARGET_CONDITION`].
+        limit: f64,
+    },
+}
 
 /// LED positions in the object frame (metres). An LED's id is its index.
 #[derive(Clone, Debug, PartialEq)]
@@ -86,11 +129,94 @@ impl LedTarget {
     pub fn is_empty(&self) -> bool {
         self.points_in_object.is_empty()
     }
+
+    /// The condition number of the centred points, `σ_max/σ_min` (∞ when they are coplanar).
+    #[must_use]
+    pub fn condition_number(&self) -> f64 {
+        let c = self.centroid().coords;
+        let m: Matrix3<f64> =
+            self.points_in_object.iter().map(|p| (p.coords - c) * (p.coords - c).transpose()).sum();
+        let e = m.symmetric_eigenvalues();
+        let (lo, hi) = (e.min(), e.max());
+        if lo > 0.0 { (hi / lo).sqrt() } else { f64::INFINITY }
+    }
+
+    /// Checks that the target can give a pose: at least 4 finite, distinct LEDs, neither
+    /// collinear nor coplanar (condition number at most [`MAX_TARGET_CONDITION`]). Linear in the
+    /// number of LEDs (duplicates are found on a 1 µm grid).
+    ///
+    /// # Errors
+    /// The [`TargetError`] saying which.
+    pub fn validate(&self) -> Result<(), TargetError> {
+        let p = &self.points_in_object;
+        if p.len() < 4 {
+            return Err(TargetError::TooFew { count: p.len() });
+        }
+        if let Some(id) = p.iter().position(|q| !q.iter().all(|v| v.is_finite())) {
+            return Err(TargetError::NonFinite { id });
+        }
+        const CELL_M: f64 = 1e-6;
+        let cell = |q: &Point3<f64>| q.coords.map(|v| (v / CELL_M).floor() as i64);
+        let mut grid: std::collections::HashMap<(i64, i64, i64), Vec<usize>> =
+            std::collections::HashMap::new();
+        for (id, q) in p.iter().enumerate() {
+            let c = cell(q);
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        for &other in grid.get(&(c.x + dx, c.y + dy, c.z + dz)).into_iter().flatten() {
+                            if (p[other] - q).norm() < CELL_M {
+                                return Err(TargetError::Duplicate { first: other, second: id });
+                            }
+                        }
+                    }
+                }
+            }
+            grid.entry((c.x, c.y, c.z)).or_default().push(id);
+        }
+        let c = self.centroid().coords;
+        let m: Matrix3<f64> = p.iter().map(|q| (q.coords - c) * (q.coords - c).transpose()).sum();
+        let mut e: Vec<f64> = m.symmetric_eigenvalues().iter().copied().collect();
+        e.sort_by(f64::total_cmp);
+        if e[1].is_nan() || e[1] <= 1e-12 * e[2] {
+            return Err(TargetError::Collinear);
+        }
+        let condition = if e[0] > 0.0 { (e[2] / e[0]).sqrt() } else { f64::INFINITY };
+        if condition.is_nan() || condition > MAX_TARGET_CONDITION {
+            return Err(TargetError::Coplanar { condition, limit: MAX_TARGET_CONDITION });
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn degenerate_targets_are_refused() {
+        assert!(LedTarget::tetrahedron(0.1).validate().is_ok());
+        let square = |z: f64| {
+            LedTarget::from_points(vec![
+                Point3::new(0.0, 0.0, 0.0),
+                Point3::new(0.1, 0.0, 0.0),
+                Point3::new(0.1, 0.1, z),
+                Point3::new(0.0, 0.1, 0.0),
+            ])
+        };
+        assert!(matches!(square(0.0).validate(), Err(TargetError::Coplanar { .. })));
+        assert!(square(0.05).validate().is_ok());
+        let line =
+            LedTarget::from_points((0..4).map(|i| Point3::new(0.1 * f64::from(i), 0.0, 0.0)).collect());
+        assert_eq!(line.validate(), Err(TargetError::Collinear));
+        let mut p = LedTarget::tetrahedron(0.1).points_in_object().to_vec();
+        p.push(p[2] + Vector3::new(1e-8, 0.0, 0.0));
+        assert_eq!(LedTarget::from_points(p).validate(), Err(TargetError::Duplicate { first: 2, second: 4 }));
+        assert_eq!(
+            LedTarget::from_points(vec![Point3::origin(); 3]).validate(),
+            Err(TargetError::TooFew { count: 3 })
+        );
+    }
 
     #[test]
     fn tetrahedron_is_regular_and_centred() {

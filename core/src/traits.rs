@@ -142,7 +142,12 @@ impl GroundTruth {
     }
 }
 
-/// A velocity-controlled robot carrying the camera, and the camera itself.
+/// A velocity-controlled robot carrying the camera, and the camera itself: a simulator, or a real
+/// robot and camera behind a driver.
+///
+/// A plant steps and observes. A simulated plant also knows its true state and returns it from
+/// [`Plant::ground_truth`]; a real one keeps the default, `None`, and the servo loop then records
+/// no truth.
 pub trait Plant {
     /// Holds the camera twist (current camera frame) for `dt_secs`.
     ///
@@ -154,8 +159,10 @@ pub trait Plant {
     /// # Errors
     /// [`PlantError`] if the sensor cannot produce an observation.
     fn observe(&mut self) -> Result<Observation, PlantError>;
-    /// The plant's true state.
-    fn ground_truth(&self) -> GroundTruth;
+    /// The plant's true state, when it knows it (a simulator). Default: `None` (a real robot).
+    fn ground_truth(&self) -> Option<GroundTruth> {
+        None
+    }
 }
 
 macro_rules! forward_box {
@@ -187,5 +194,5 @@ forward_box!(Controller {
 forward_box!(Plant {
     fn step(&mut self, t: &Twist, dt: f64) -> Result<(), PlantError> { (**self).step(t, dt) }
     fn observe(&mut self) -> Result<Observation, PlantError> { (**self).observe() }
-    fn ground_truth(&self) -> GroundTruth { (**self).ground_truth() }
+    fn ground_truth(&self) -> Option<GroundTruth> { (**self).ground_truth() }
 });

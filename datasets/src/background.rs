@@ -26,8 +26,8 @@ pub struct StepMessages {
     pub error: Option<EstimateError>,
     /// The commanded twist.
     pub twist: Twist,
-    /// The true `X`.
-    pub true_state: PbvsState,
+    /// The true `X`, when the plant knows it.
+    pub true_state: Option<PbvsState>,
     /// The estimated `X`.
     pub estimated_state: Option<PbvsState>,
 }
@@ -59,7 +59,9 @@ impl BackgroundWriter {
                 writer.write_observation(&s.observation)?;
                 writer.write_estimate(s.stamp, &estimator, s.estimate.as_ref(), s.error.as_ref())?;
                 writer.write_twist(s.stamp, &s.twist)?;
-                writer.write_state(s.stamp, &s.true_state, false)?;
+                if let Some(t) = &s.true_state {
+                    writer.write_state(s.stamp, t, false)?;
+                }
                 if let Some(e) = &s.estimated_state {
                     writer.write_state(s.stamp, e, true)?;
                 }

@@ -38,16 +38,18 @@ pub(crate) fn from_pose(p: &schema::Pose) -> Option<Pose> {
     Some(Pose::from_parts(Translation3::from(t), UnitQuaternion::from_quaternion(q)))
 }
 
+/// The schema's time; the writer checks every stamp against [`schema::Time::MAX_NANOS`] first.
 pub(crate) fn time(t: Timestamp) -> schema::Time {
-    schema::Time::from_nanos(t.0)
+    schema::Time::from_nanos(t.0).unwrap_or(schema::Time { sec: u32::MAX, nsec: 999_999_999 })
 }
 
 pub(crate) fn calibration(k: &PinholeIntrinsics, stamp: Timestamp) -> schema::CameraCalibration {
     schema::CameraCalibration {
         timestamp: time(stamp),
         frame_id: "camera".into(),
-        width: k.width,
-        height: k.height,
+        // 0 × 0: the image size is not known (the schema's fields are required).
+        width: k.image_size.map_or(0, |s| s.width),
+        height: k.image_size.map_or(0, |s| s.height),
         distortion_model: "plumb_bob".into(),
         D: vec![],
         K: [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
@@ -57,14 +59,10 @@ pub(crate) fn calibration(k: &PinholeIntrinsics, stamp: Timestamp) -> schema::Ca
 }
 
 pub(crate) fn from_calibration(c: &schema::CameraCalibration) -> Option<PinholeIntrinsics> {
-    let k = PinholeIntrinsics {
-        fx: c.K[0],
-        fy: c.K[4],
-        cx: c.K[2],
-        cy: c.K[5],
-        width: c.width,
-        height: c.height,
-    };
+    let mut k = PinholeIntrinsics::new(c.K[0], c.K[4], c.K[2], c.K[5]);
+    if c.width > 0 || c.height > 0 {
+        k = k.with_image_size(c.width, c.height);
+    }
     k.is_valid().then_some(k)
 }
 

@@ -53,6 +53,15 @@ pub fn parse_led_tracks(text: &str, target: Option<&LedTarget>) -> Result<Vec<Ob
         let [stamp, id, u, v] = column.map(|c| fields[c]);
         let stamp: u64 =
             stamp.parse().map_err(|_| bad(line, format!("stamp_ns `{stamp}` is not an integer")))?;
+        if stamp > crate::schema::Time::MAX_NANOS {
+            return Err(bad(
+                line,
+                format!(
+                    "stamp_ns {stamp} is beyond the log format's last time, {} ns (its seconds are a u32)",
+                    crate::schema::Time::MAX_NANOS
+                ),
+            ));
+        }
         let point = match (id, u, v) {
             ("", "", "") => None,
             (id, u, v) => {

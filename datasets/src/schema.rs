@@ -16,10 +16,15 @@ pub struct Time {
 }
 
 impl Time {
-    /// From nanoseconds.
+    /// The last time the schema can hold: `sec` is a `u32`, so 2³² s − 1 ns (year 2106 as Unix
+    /// time).
+    pub const MAX_NANOS: u64 = (u32::MAX as u64 + 1) * 1_000_000_000 - 1;
+
+    /// From nanoseconds; `None` beyond [`Time::MAX_NANOS`] (the seconds would not fit).
     #[must_use]
-    pub fn from_nanos(ns: u64) -> Self {
-        Self { sec: (ns / 1_000_000_000) as u32, nsec: (ns % 1_000_000_000) as u32 }
+    pub fn from_nanos(ns: u64) -> Option<Self> {
+        let sec = u32::try_from(ns / 1_000_000_000).ok()?;
+        Some(Self { sec, nsec: (ns % 1_000_000_000) as u32 })
     }
 
     /// To nanoseconds.

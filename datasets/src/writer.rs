@@ -114,6 +114,9 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         stamp: Timestamp,
         message: &T,
     ) -> Result<(), DatasetError> {
+        if stamp.0 > schema::Time::MAX_NANOS {
+            return Err(DatasetError::StampOutOfRange { stamp_ns: stamp.0, max_ns: schema::Time::MAX_NANOS });
+        }
         let channel_id = self.channel(topic)?;
         let sequence = self.sequences.entry(channel_id).or_insert(0);
         *sequence += 1;
@@ -159,7 +162,8 @@ impl<W: Write + Seek> EpisodeWriter<W> {
     /// One image's LED points, and its ground truth when the observation has one.
     ///
     /// # Errors
-    /// MCAP write errors.
+    /// MCAP write errors; [`DatasetError::StampOutOfRange`] for a stamp the schema's `u32`
+    /// seconds cannot hold (the same for every `write_*`).
     pub fn write_observation(&mut self, obs: &Observation) -> Result<(), DatasetError> {
         let message = schema::LedObservation {
             timestamp: convert::time(obs.stamp),

@@ -257,7 +257,7 @@ mod background {
             estimate: Some(PoseEstimate::from_pose(stamp, pbvs_core::Pose::identity())),
             error: None,
             twist: Twist::zero(),
-            true_state: PbvsState::from_cd_from_c(&pbvs_core::Pose::identity()),
+            true_state: Some(PbvsState::from_cd_from_c(&pbvs_core::Pose::identity())),
             estimated_state: Some(PbvsState::from_cd_from_c(&pbvs_core::Pose::identity())),
         }
     }
@@ -270,7 +270,7 @@ mod background {
             w.write_observation(&s.observation).unwrap();
             w.write_estimate(s.stamp, "posit", s.estimate.as_ref(), None).unwrap();
             w.write_twist(s.stamp, &s.twist).unwrap();
-            w.write_state(s.stamp, &s.true_state, false).unwrap();
+            w.write_state(s.stamp, s.true_state.as_ref().unwrap(), false).unwrap();
             w.write_state(s.stamp, s.estimated_state.as_ref().unwrap(), true).unwrap();
         }
         w.finish().unwrap();
@@ -363,14 +363,14 @@ mod background {
         assert!(sent < 10_000, "the sender must learn that the writer stopped");
         let err = bw.finish().unwrap_err();
         assert!(matches!(&err, DatasetError::Mcap(_) | DatasetError::Io(_)), "{err:?}");
-        // The cause is in the error's source chain (what `pbvs` prints).
+        // The cause is in the error's chain (what `pbvs` prints), once.
         let mut chain = err.to_string();
         let mut source = std::error::Error::source(&err);
         while let Some(e) = source {
             chain += &format!(": {e}");
             source = e.source();
         }
-        assert!(chain.contains("disk full"), "{chain}");
+        assert_eq!(chain.matches("disk full").count(), 1, "{chain}");
     }
 }
 

@@ -26,15 +26,15 @@
 //! re-initialises.
 
 use pbvs_core::{
-    Correspondence, EstimateError, LedTarget, Observation, PinholeIntrinsics, PoseEstimate, PoseEstimator,
-    Twist, collect_correspondences,
+    Correspondences, EstimateError, LedTarget, Observation, PinholeIntrinsics, PoseEstimate, PoseEstimator,
+    ProcessNoise, Twist, collect_correspondences,
     nalgebra::{Matrix2, Matrix6, SMatrix, Vector2, Vector6},
 };
 
 use crate::{
     LmPnp,
     projection::project_with_jacobian,
-    se3_cv::{ProcessNoise, Se3Cv, Vector12},
+    se3_cv::{Se3Cv, Vector12},
 };
 
 /// What the last update did.
@@ -65,7 +65,7 @@ pub struct FeatureEkf {
     max_position_std_m: f64,
     use_control_input: bool,
     pending: Twist,
-    correspondences: Vec<Correspondence>,
+    correspondences: Correspondences,
     last: EkfUpdate,
 }
 
@@ -85,7 +85,7 @@ impl FeatureEkf {
             max_position_std_m: 0.1,
             use_control_input: true,
             pending: Twist::zero(),
-            correspondences: Vec::new(),
+            correspondences: Correspondences::new(),
             last: EkfUpdate::default(),
         }
     }

@@ -1,11 +1,11 @@
 //! Pose filters.
 
 use pbvs_core::{
-    FilterError, PoseEstimate, PoseFilter, Timestamp, Twist,
+    FilterError, PoseEstimate, PoseFilter, ProcessNoise, Timestamp, Twist,
     nalgebra::{Matrix6, Vector6},
 };
 
-use crate::se3_cv::{ProcessNoise, Se3Cv, Vector12};
+use crate::se3_cv::{Se3Cv, Vector12};
 
 /// The identity filter: every measurement passes unchanged.
 ///

@@ -9,6 +9,7 @@
 //! * [`Passthrough`]: the identity [`PoseFilter`](pbvs_core::PoseFilter).
 //! * [`CvKalman`]: a constant-velocity Kalman filter on SE(3) over pose estimates.
 //! * [`project_with_jacobian`]: a pixel and its Jacobian for a left SE(3) perturbation.
+//! * [`PixelNoiseEstimate`]: a log's pixel noise σ from per-frame fits.
 //!
 //! Frames: `c` camera, `o` object (the LED target). Estimates are ᶜTₒ (`c_from_o`).
 //!
@@ -33,6 +34,7 @@ mod ekf;
 mod filter;
 mod lm_pnp;
 mod matcher;
+mod noise;
 mod posit;
 mod posit_coplanar;
 mod projection;
@@ -45,7 +47,8 @@ pub use ekf::{EkfUpdate, FeatureEkf};
 pub use filter::{CvKalman, Passthrough};
 pub use lm_pnp::{LmInit, LmPnp};
 pub use matcher::{LedMatcher, MAX_EXHAUSTIVE_LEDS, MatchReport, Matched, MirrorPose};
+pub use noise::PixelNoiseEstimate;
+pub use pbvs_core::ProcessNoise;
 pub use posit::Posit;
 pub use posit_coplanar::{CoplanarPosit, CoplanarSolutions};
-pub use se3_cv::ProcessNoise;
 pub use truth::TruthEstimator;

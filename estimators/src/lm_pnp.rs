@@ -22,7 +22,7 @@
 //! flat to round-off.
 
 use pbvs_core::{
-    Correspondence, EstimateError, LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimate,
+    Correspondences, EstimateError, LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimate,
     PoseEstimator, collect_correspondences,
     nalgebra::{Matrix6, Vector2, Vector6},
     twist_from_vector,
@@ -58,7 +58,7 @@ pub struct LmPnp {
     step_tolerance: f64,
     pixel_noise_std_px: Option<f64>,
     previous: Option<Pose>,
-    correspondences: Vec<Correspondence>,
+    correspondences: Correspondences,
 }
 
 struct Linearisation {
@@ -83,7 +83,7 @@ impl LmPnp {
             step_tolerance: 1e-10,
             pixel_noise_std_px: None,
             previous: None,
-            correspondences: Vec::new(),
+            correspondences: Correspondences::new(),
         }
     }
 

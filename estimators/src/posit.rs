@@ -1,39 +1,54 @@
 //! POSIT — DeMenthon & Davis, *Model-based object pose in 25 lines of code*, IJCV 15, 1995 —
 //! for `n ≥ 4` non-coplanar points, iterated until the perspective corrections stop changing.
 //!
-//! Normalised image coordinates `(xᵢ, yᵢ)` (on the z = 1 plane), model points `Mᵢ`, reference
-//! point `M₀` (the first point of the observation), `aᵢ = Mᵢ − M₀`:
+//! The iteration is written about the **centroid** `c` of the visible model points, a virtual
+//! reference point whose image `(x_c, y_c)` is solved for with the pose, rather than about one
+//! of the points (DeMenthon & Davis' `M₀`). Every point then plays the same part: the pose does
+//! not depend on the order of the points, the scaled-orthographic first pass is centred on the
+//! target (half the depth error of a vertex reference), and it converges in fewer passes. With
+//! normalised image coordinates `(xᵢ, yᵢ)`, `aᵢ = Mᵢ − c` (so `Σ aᵢ = 0`) and `Z_c` the depth
+//! of the centroid, perspective projection reads, exactly,
 //!
 //! ```text
-//! εᵢ⁽⁰⁾ = 0                                        (the first pass is POS, scaled orthography)
+//! aᵢ · I + x_c = xᵢ (1 + εᵢ),   aᵢ · J + y_c = yᵢ (1 + εᵢ),   I = r₁/Z_c,  J = r₂/Z_c,
+//! εᵢ = aᵢ · r₃ / Z_c                                 (r₁, r₂, r₃: the rows of R(c_from_o))
+//! ```
+//! For fixed `εᵢ` this is linear; because `Σ aᵢ = 0` the least-squares solution separates:
+//!
+//! ```text
+//! εᵢ⁽⁰⁾ = 0                                          (the first pass is POS, scaled orthography)
 //! repeat:
-//!   I = (AᵀA)⁻¹ Σ aᵢ (xᵢ(1 + εᵢ) − x₀)              A = [a₁ᵀ; …; aₙ₋₁ᵀ], rank 3 required
-//!   J = (AᵀA)⁻¹ Σ aᵢ (yᵢ(1 + εᵢ) − y₀)
-//!   s = √(‖I‖‖J‖),  Z₀ = 1/s
+//!   I = (AᵀA)⁻¹ Σ aᵢ xᵢ(1 + εᵢ),  x_c = mean xᵢ(1 + εᵢ)       A = [a₀ᵀ; …; aₙ₋₁ᵀ], rank 3
+//!   J = (AᵀA)⁻¹ Σ aᵢ yᵢ(1 + εᵢ),  y_c = mean yᵢ(1 + εᵢ)
+//!   s = √(‖I‖‖J‖) = 1/Z_c
 //!   (i, j) = the orthonormal pair closest to (I/‖I‖, J/‖J‖), symmetric in both;  k = i × j
 //!   εᵢ = s · (aᵢ · k)
-//! until max |Δεᵢ| < tolerance
-//! R(c_from_o) = [iᵀ; jᵀ; kᵀ],   t(c_from_o) = (x₀, y₀, 1)/s − R M₀
+//! until max |Δεᵢ| < tolerance   (or no change beyond round-off)
+//! R(c_from_o) = [iᵀ; jᵀ; kᵀ],   t(c_from_o) = (x_c, y_c, 1)/s − R c
 //! ```
 //!
-//! Unlike ViSP's `vpPoseDementhon`, which stops once the mean image residual is below 1e-4
-//! normalised units, this runs to the fixed point (default tolerance 1e-12 on ε), so noise-free
-//! pixels give the exact pose. Per frame it allocates nothing once its buffers have grown to the
-//! number of points; `(AᵀA)⁻¹` is cached for the last sequence of LED ids.
+//! ViSP's `vpPoseDementhon` also centres the model; unlike it (it stops once the mean image
+//! residual is below 1e-4 normalised units) this runs to the fixed point (default tolerance
+//! 1e-12 on ε), so noise-free pixels give the exact pose. The derivation and the measured
+//! effect of the reference point are in `docs/posit.md`. Per frame it allocates nothing once its
+//! buffers have grown to the number of points, and its cost is linear in that number;
+//! `(AᵀA)⁻¹` is cached for the last sequence of LED ids.
 
 use pbvs_core::nalgebra::{Matrix3, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use pbvs_core::{
-    Correspondence, EstimateError, LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimate,
+    Correspondences, EstimateError, LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimate,
     PoseEstimator, collect_correspondences,
 };
 
-/// One pass's result: the rotation rows `i, j, k` of `c_from_o` and the scale `s = 1/Z₀`.
+/// One pass's result: the rotation rows `i, j, k` of `c_from_o`, the scale `s = 1/Z_c` and the
+/// image `(x_c, y_c)` of the centroid (normalised).
 #[derive(Clone, Copy)]
 struct Pass {
     i: Vector3<f64>,
     j: Vector3<f64>,
     k: Vector3<f64>,
     s: f64,
+    centre: Point2<f64>,
 }
 
 /// The orthonormal pair closest to the unit vectors `(i, j)`, symmetric in both: with
@@ -45,12 +60,14 @@ pub(crate) fn orthonormal_pair(i: &Vector3<f64>, j: &Vector3<f64>) -> Option<(Ve
     Some(((e + f) * std::f64::consts::FRAC_1_SQRT_2, (e - f) * std::f64::consts::FRAC_1_SQRT_2))
 }
 
-/// Per-point constants of the iteration (`i ≥ 1`) and the current `εᵢ`.
+/// Per-point constants of the iteration and the current `εᵢ`: `aᵢ`, `B aᵢ xᵢ`, `B aᵢ yᵢ` and
+/// `(xᵢ, yᵢ)/n` (the point's share of `(x_c, y_c)`).
 #[derive(Clone, Copy, Debug)]
 struct PointTerms {
     a: Vector3<f64>,
     bx: Vector3<f64>,
     by: Vector3<f64>,
+    mean_share: Vector3<f64>,
     epsilon: f64,
 }
 
@@ -62,11 +79,13 @@ pub struct Posit {
     max_iterations: u32,
     tolerance: f64,
     max_condition: f64,
-    correspondences: Vec<Correspondence>,
+    correspondences: Correspondences,
     terms: Vec<PointTerms>,
+    /// `(B Σ aᵢxᵢ, B Σ aᵢyᵢ, mean (xᵢ, yᵢ))`, the iteration's constant part.
     base: (Vector3<f64>, Vector3<f64>, Point2<f64>),
     cache_ids: Vec<u32>,
     cache_inv_ata: Matrix3<f64>,
+    cache_centroid: Vector3<f64>,
     cache_condition: f64,
 }
 
@@ -80,11 +99,12 @@ impl Posit {
             max_iterations: 100,
             tolerance: 1e-12,
             max_condition: 100.0,
-            correspondences: Vec::new(),
+            correspondences: Correspondences::new(),
             terms: Vec::new(),
             base: (Vector3::zeros(), Vector3::zeros(), Point2::origin()),
             cache_ids: Vec::new(),
             cache_inv_ata: Matrix3::zeros(),
+            cache_centroid: Vector3::zeros(),
             cache_condition: f64::INFINITY,
         }
     }
@@ -103,11 +123,11 @@ impl Posit {
         self
     }
 
-    /// Largest accepted condition number of the object matrix `A` (ratio of its extreme singular
-    /// values); above it the points count as (nearly) coplanar or collinear and the frame is refused
-    /// as `Degenerate`: out-of-plane noise grows in proportion. Default: 100 (the regular
-    /// tetrahedron has 2; posit.md: 150 for a 1 mm apex on a 0.1 m base). Planar targets are for
-    /// [`crate::CoplanarPosit`].
+    /// Largest accepted condition number of the centred object matrix `A` (ratio of its extreme
+    /// singular values); above it the points count as (nearly) coplanar or collinear and the frame
+    /// is refused as `Degenerate`: out-of-plane noise grows in proportion. Default: 100 (the
+    /// regular tetrahedron has 1; a 1 mm apex on a 0.1 m equilateral base has 82). Planar targets
+    /// are for [`crate::CoplanarPosit`].
     #[must_use]
     pub fn max_condition(mut self, max_condition: f64) -> Self {
         self.max_condition = max_condition;
@@ -120,16 +140,19 @@ impl Posit {
         &self.intrinsics
     }
 
-    /// Refreshes `(AᵀA)⁻¹` and its condition for the current id sequence.
+    /// Refreshes the centroid, `(AᵀA)⁻¹` and its condition for the current id sequence.
     fn update_object_matrix(&mut self) -> Result<(), EstimateError> {
         let ids_match = self.cache_ids.len() == self.correspondences.len()
             && self.cache_ids.iter().zip(&self.correspondences).all(|(id, c)| *id == c.id);
         if !ids_match {
-            let m0 = self.correspondences[0].point_in_object;
-            let ata: Matrix3<f64> = self.correspondences[1..]
+            let n = self.correspondences.len() as f64;
+            let centroid: Vector3<f64> =
+                self.correspondences.iter().map(|c| c.point_in_object.coords).sum::<Vector3<f64>>() / n;
+            let ata: Matrix3<f64> = self
+                .correspondences
                 .iter()
                 .map(|c| {
-                    let a = c.point_in_object - m0;
+                    let a = c.point_in_object.coords - centroid;
                     a * a.transpose()
                 })
                 .sum();
@@ -138,6 +161,7 @@ impl Posit {
             // cond(A) = σmax/σmin = √(λmax/λmin) of AᵀA
             self.cache_condition = if lo > 0.0 { (hi / lo).sqrt() } else { f64::INFINITY };
             self.cache_inv_ata = ata.try_inverse().unwrap_or_else(Matrix3::zeros);
+            self.cache_centroid = centroid;
             self.cache_ids.clear();
             self.cache_ids.extend(self.correspondences.iter().map(|c| c.id));
         }
@@ -151,21 +175,40 @@ impl Posit {
     }
 
     /// Precomputes the iteration's constant terms: with `B = (AᵀA)⁻¹`,
-    /// `I = B Σ aᵢ(xᵢ − x₀) + Σ εᵢ (B aᵢ xᵢ)`, and the same for `J` with `y`.
-    fn prepare(&mut self) {
-        let c0 = self.correspondences[0];
-        let xy0 = self.intrinsics.normalise(&c0.uv);
-        let (mut base_x, mut base_y) = (Vector3::zeros(), Vector3::zeros());
+    /// `I = B Σ aᵢxᵢ + Σ εᵢ (B aᵢ xᵢ)`, `x_c = mean xᵢ + Σ εᵢ xᵢ/n`, and the same with `y`.
+    fn prepare(&mut self) -> Result<(), EstimateError> {
+        let n = self.correspondences.len() as f64;
+        let (mut base_x, mut base_y, mut mean) = (Vector3::zeros(), Vector3::zeros(), Vector3::zeros());
         self.terms.clear();
-        for c in &self.correspondences[1..] {
-            let a = c.point_in_object - c0.point_in_object;
+        for c in &self.correspondences {
+            let a = c.point_in_object.coords - self.cache_centroid;
             let xy = self.intrinsics.normalise(&c.uv);
-            base_x += a * (xy.x - xy0.x);
-            base_y += a * (xy.y - xy0.y);
+            base_x += a * xy.x;
+            base_y += a * xy.y;
+            let share = Vector3::new(xy.x, xy.y, 0.0) / n;
+            mean += share;
             let ba = self.cache_inv_ata * a;
-            self.terms.push(PointTerms { a, bx: ba * xy.x, by: ba * xy.y, epsilon: 0.0 });
+            self.terms.push(PointTerms { a, bx: ba * xy.x, by: ba * xy.y, mean_share: share, epsilon: 0.0 });
         }
-        self.base = (self.cache_inv_ata * base_x, self.cache_inv_ata * base_y, xy0);
+        self.base = (self.cache_inv_ata * base_x, self.cache_inv_ata * base_y, Point2::new(mean.x, mean.y));
+        // The image's spread (normalised units): with every point at one pixel, I and J are
+        // round-off, and so would be the pose.
+        let spread2 = self
+            .correspondences
+            .iter()
+            .map(|c| {
+                (self.intrinsics.normalise(&c.uv).coords - Vector3::new(mean.x, mean.y, 0.0).xy())
+                    .norm_squared()
+            })
+            .sum::<f64>()
+            / n;
+        if spread2.is_nan() || spread2 <= 1e-18 {
+            return Err(EstimateError::Degenerate {
+                reason: "image points are coincident",
+                condition: f64::INFINITY,
+            });
+        }
+        Ok(())
     }
 
     /// The iteration's only need: `w = s·k` with `k = (I × J)/‖I × J‖`, `s = √(‖I‖‖J‖)`, so that
@@ -187,31 +230,32 @@ impl Posit {
         Some(n * (s2.sqrt() / nn.sqrt()))
     }
 
-    /// One full POSIT pass from the current `ε`: the rotation rows and the scale.
+    /// One full POSIT pass from the current `ε`: the rotation rows, the scale and the image of
+    /// the centroid.
     fn pass(&self) -> Option<Pass> {
-        let (mut big_i, mut big_j, _) = self.base;
+        let (mut big_i, mut big_j, mean) = self.base;
+        let mut centre = Vector3::new(mean.x, mean.y, 0.0);
         for t in &self.terms {
             big_i += t.bx * t.epsilon;
             big_j += t.by * t.epsilon;
+            centre += t.mean_share * t.epsilon;
         }
         let (s1, s2) = (big_i.norm(), big_j.norm());
         if !(s1 > 0.0 && s2 > 0.0 && s1.is_finite() && s2.is_finite()) {
             return None;
         }
         let (i, j) = orthonormal_pair(&(big_i / s1), &(big_j / s2))?;
-        Some(Pass { i, j, k: i.cross(&j), s: (s1 * s2).sqrt() })
+        Some(Pass { i, j, k: i.cross(&j), s: (s1 * s2).sqrt(), centre: Point2::new(centre.x, centre.y) })
     }
 
-    fn pose_from(&self, Pass { i, j, k, s }: Pass) -> Pose {
-        let c0 = &self.correspondences[0];
-        let xy0 = self.base.2;
+    fn pose_from(&self, Pass { i, j, k, s, centre }: Pass) -> Pose {
         let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_rows(&[
             i.transpose(),
             j.transpose(),
             k.transpose(),
         ]));
-        let reference_in_camera = Vector3::new(xy0.x / s, xy0.y / s, 1.0 / s);
-        let t = reference_in_camera - rotation * c0.point_in_object.coords;
+        let centroid_in_camera = Vector3::new(centre.x / s, centre.y / s, 1.0 / s);
+        let t = centroid_in_camera - rotation * self.cache_centroid;
         Pose::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&rotation))
     }
 
@@ -240,7 +284,7 @@ impl PoseEstimator for Posit {
     fn estimate(&mut self, observation: &Observation) -> Result<PoseEstimate, EstimateError> {
         collect_correspondences(observation, &self.target, 4, &mut self.correspondences)?;
         self.update_object_matrix()?;
-        self.prepare();
+        self.prepare()?;
 
         let degenerate_image = EstimateError::Degenerate {
             reason: "image points are collinear or coincident",
@@ -251,13 +295,16 @@ impl PoseEstimator for Posit {
         while iterations < self.max_iterations {
             iterations += 1;
             let w = self.scaled_normal().ok_or_else(|| degenerate_image.clone())?;
-            let mut change: f64 = 0.0;
+            let (mut change, mut largest): (f64, f64) = (0.0, 0.0);
             for t in &mut self.terms {
                 let new = t.a.dot(&w);
                 change = change.max((new - t.epsilon).abs());
+                largest = largest.max(new.abs());
                 t.epsilon = new;
             }
-            if change < self.tolerance {
+            // Below a few ulps of the largest ε the iteration only moves by round-off: that is
+            // its fixed point, whatever tolerance was asked for.
+            if change < self.tolerance || change <= 4.0 * f64::EPSILON * largest {
                 converged = true;
                 break;
             }

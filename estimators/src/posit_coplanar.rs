@@ -22,7 +22,7 @@
 
 use crate::{LmPnp, posit::orthonormal_pair};
 use pbvs_core::{
-    Correspondence, EstimateError, LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimate,
+    Correspondences, EstimateError, LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimate,
     PoseEstimator, collect_correspondences,
     nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3},
 };
@@ -53,7 +53,7 @@ pub struct CoplanarPosit {
     tolerance: f64,
     max_condition: f64,
     planarity_tolerance: f64,
-    correspondences: Vec<Correspondence>,
+    correspondences: Correspondences,
     epsilons: Vec<f64>,
     lm: LmPnp,
     last: Option<CoplanarSolutions>,
@@ -76,7 +76,7 @@ impl CoplanarPosit {
             tolerance: 1e-12,
             max_condition: 1e4,
             planarity_tolerance: 1e-3,
-            correspondences: Vec::new(),
+            correspondences: Correspondences::new(),
             epsilons: Vec::new(),
             lm: LmPnp::new(intrinsics, target.clone()),
             last: None,

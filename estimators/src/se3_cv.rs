@@ -6,40 +6,20 @@
 //! predict    T⁻ = exp(−U·Δ) · exp(ŵ·Δ) · T̂          U: commanded camera twist (control input)
 //!            F  = | A   Δ·A |,   A = Ad(exp(−U·Δ)·exp(ŵ·Δ))
 //!                 | 0    I  |
-//!            P⁻ = F P Fᵀ + Q,  Q = per axis q·| Δ³/3  Δ²/2 |  (white acceleration, PSD q)
-//!                                              | Δ²/2   Δ   |
+//!            P⁻ = F P Fᵀ + Q(Δ)   (white acceleration: `pbvs_core::ProcessNoise`)
 //! correct    T = exp(δ̂[0..6])·T⁻,  w = ŵ + δ̂[6..12]
 //! ```
 //! A static target seen by a camera moving with `U` has `ŵ = 0`; without the control input the
 //! velocity states must carry the camera's motion instead (`ŵ = −U`), with the lag that implies.
 
 use pbvs_core::{
-    Pose, Timestamp, Twist, adjoint,
-    nalgebra::{Matrix6, SMatrix, SVector, Vector6},
+    Pose, ProcessNoise, Timestamp, Twist, adjoint,
+    nalgebra::{Matrix6, SVector, Vector6},
     twist_from_vector,
 };
 
-pub(crate) type Matrix12 = SMatrix<f64, 12, 12>;
+pub(crate) use pbvs_core::Matrix12;
 pub(crate) type Vector12 = SVector<f64, 12>;
-
-/// White-acceleration process noise of the constant-velocity model.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ProcessNoise {
-    /// Power spectral density of the linear acceleration (m²/s³).
-    pub linear_psd: f64,
-    /// Power spectral density of the angular acceleration (rad²/s³).
-    pub angular_psd: f64,
-}
-
-impl Default for ProcessNoise {
-    /// 1e-4 m²/s³ and 1e-4 rad²/s³ (per 80 ms period, velocity random walks of 2.8 mm/s and
-    /// 0.16 °/s): a static target, and a robot that executes its commands, whose twist is the
-    /// model's control input. Raise it for a moving target or when the control input is off
-    /// (the velocity states must then follow the camera's own accelerations).
-    fn default() -> Self {
-        Self { linear_psd: 1e-4, angular_psd: 1e-4 }
-    }
-}
 
 #[derive(Clone, Debug)]
 pub(crate) struct Se3Cv {
@@ -84,14 +64,7 @@ impl Se3Cv {
         next.fixed_view_mut::<6, 6>(0, 6).copy_from(&new_pv);
         next.fixed_view_mut::<6, 6>(6, 0).copy_from(&new_pv.transpose());
         next.fixed_view_mut::<6, 6>(6, 6).copy_from(&p_vv);
-        for i in 0..6 {
-            let qi = if i < 3 { q.linear_psd } else { q.angular_psd };
-            next[(i, i)] += qi * dt * dt * dt / 3.0;
-            next[(i, i + 6)] += qi * dt * dt / 2.0;
-            next[(i + 6, i)] += qi * dt * dt / 2.0;
-            next[(i + 6, i + 6)] += qi * dt;
-        }
-        self.p = next;
+        self.p = next + q.covariance(dt);
     }
 
     /// Applies a correction `δ` (12-vector) and symmetrises `P`.

@@ -10,7 +10,7 @@ use pbvs_core::{
 use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::{RobotModel, SensorModel};
+use crate::{ModelError, RobotModel, SensorModel};
 
 /// Samples of an LED's path during an exposure (midpoint rule).
 const EXPOSURE_SAMPLES: usize = 8;
@@ -28,6 +28,8 @@ struct Segment {
 
 /// How the robot holds a commanded twist during one period.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "kebab-case"))]
 pub enum TwistHold {
     /// The twist is held constant in the (moving) camera frame and integrated exactly with the
     /// SE(3) exponential, composed on the right: `w_from_c ← w_from_c · exp(ξ T)`. ViSP's
@@ -101,13 +103,10 @@ impl<R: Rng> SimulatedEyeInHand<R> {
     /// The plant's clock starts [`SensorModel::lookback_s`] late, so that every image, even the
     /// first, has a non-negative stamp (the robot is at rest before that).
     ///
-    /// # Panics
-    /// A parameter out of its domain ([`SensorModel::invalid_field`]): validate first.
-    #[must_use]
-    pub fn sensor(mut self, sensor: SensorModel) -> Self {
-        if let Some(field) = sensor.invalid_field() {
-            panic!("SensorModel::{field} is out of its domain");
-        }
+    /// # Errors
+    /// A parameter out of its domain ([`SensorModel::validate`]); the plant is not built.
+    pub fn sensor(mut self, sensor: SensorModel) -> Result<Self, ModelError> {
+        sensor.validate()?;
         self.sensor = sensor;
         let mut truth = self.intrinsics;
         truth.fx *= 1.0 + sensor.focal_scale_error;
@@ -127,20 +126,17 @@ impl<R: Rng> SimulatedEyeInHand<R> {
             self.true_target = LedTarget::from_points(points);
         }
         self.time_ns = self.time_ns.max(Timestamp::from_secs(sensor.lookback_s()).0);
-        self
+        Ok(self)
     }
 
     /// The robot's imperfections ([`RobotModel`]).
     ///
-    /// # Panics
-    /// A parameter out of its domain ([`RobotModel::invalid_field`]): validate first.
-    #[must_use]
-    pub fn robot(mut self, robot: RobotModel) -> Self {
-        if let Some(field) = robot.invalid_field() {
-            panic!("RobotModel::{field} is out of its domain");
-        }
+    /// # Errors
+    /// A parameter out of its domain ([`RobotModel::validate`]); the plant is not built.
+    pub fn robot(mut self, robot: RobotModel) -> Result<Self, ModelError> {
+        robot.validate()?;
         self.robot = robot;
-        self
+        Ok(self)
     }
 
     /// The true LED positions (the model plus the LED model error).
@@ -162,6 +158,12 @@ impl<R: Rng> SimulatedEyeInHand<R> {
     pub fn unlabeled(mut self, unlabeled: bool) -> Self {
         self.unlabeled = unlabeled;
         self
+    }
+
+    /// The simulator's true state now (what [`Plant::ground_truth`] returns, never `None`).
+    #[must_use]
+    pub fn truth(&self) -> GroundTruth {
+        GroundTruth { stamp: Timestamp(self.time_ns), w_from_c: self.w_from_c, w_from_o: self.w_from_o }
     }
 
     /// The camera model.
@@ -300,7 +302,10 @@ impl<R: Rng> Plant for SimulatedEyeInHand<R> {
             // each piece holds its average over the piece.
             let twist = if tau > 0.0 {
                 let decay = (-h / tau).exp();
-                let delta = (self.executed.to_vector() - target.to_vector()) * (tau / h * (1.0 - decay));
+                // (τ/h)(1 − e^(−h/τ)), the piece's mean weight of the starting twist, with
+                // 1 − e^(−x) from expm1: it tends to 1 as τ/h grows, where 1 − exp(−x) rounds to 0.
+                let kept = tau / h * -(-h / tau).exp_m1();
+                let delta = (self.executed.to_vector() - target.to_vector()) * kept;
                 let average = pbvs_core::twist_from_vector(&(target.to_vector() + delta));
                 self.executed = pbvs_core::twist_from_vector(
                     &(target.to_vector() + (self.executed.to_vector() - target.to_vector()) * decay),
@@ -360,7 +365,7 @@ impl<R: Rng> Plant for SimulatedEyeInHand<R> {
         Ok(obs)
     }
 
-    fn ground_truth(&self) -> GroundTruth {
-        GroundTruth { stamp: Timestamp(self.time_ns), w_from_c: self.w_from_c, w_from_o: self.w_from_o }
+    fn ground_truth(&self) -> Option<GroundTruth> {
+        Some(self.truth())
     }
 }

@@ -13,6 +13,8 @@
 //! Frames: `w` world = the camera frame at the start, `c` camera, `o` object. The RNG is passed in,
 //! so a run is reproducible from its seed.
 //!
+//! Feature `serde`: `Serialize`/`Deserialize` for [`TwistHold`] (scenario files).
+//!
 //! ```
 //! use pbvs_core::{Plant, Situation, Twist, nalgebra::Vector3};
 //! use pbvs_plants::SimulatedEyeInHand;
@@ -23,7 +25,7 @@
 //! let mut plant = SimulatedEyeInHand::new(Default::default(), Default::default(), c_from_o, rng)
 //!     .noise_std_px(0.5);
 //! plant.step(&Twist::new(Vector3::new(0.0, 0.0, -0.1), Vector3::zeros()), 0.08)?; // back off 8 mm
-//! assert!((plant.ground_truth().c_from_o().translation.z - 0.508).abs() < 1e-12);
+//! assert!((plant.truth().c_from_o().translation.z - 0.508).abs() < 1e-12);
 //! assert_eq!(plant.observe()?.points.len(), 4);
 //! # Ok::<(), pbvs_core::PlantError>(())
 //! ```
@@ -32,4 +34,4 @@ mod eye_in_hand;
 mod realism;
 
 pub use eye_in_hand::{SimulatedEyeInHand, TwistHold};
-pub use realism::{RobotModel, SensorModel};
+pub use realism::{ModelError, RobotField, RobotModel, SensorField, SensorModel};

@@ -3,6 +3,94 @@
 
 use pbvs_core::{Pose, Twist, adjoint, twist_from_vector};
 
+/// A field of [`SensorModel`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[allow(missing_docs)]
+pub enum SensorField {
+    NoiseStdPx,
+    QuantisationPx,
+    LatencyS,
+    JitterS,
+    ExposureS,
+    SmearNoisePerPx,
+    FieldOffsetS,
+    ThresholdClip,
+    LedModelErrorM,
+    FocalScaleError,
+    PrincipalPointErrorPx,
+}
+
+impl SensorField {
+    /// The field's name in [`SensorModel`].
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::NoiseStdPx => "noise_std_px",
+            Self::QuantisationPx => "quantisation_px",
+            Self::LatencyS => "latency_s",
+            Self::JitterS => "jitter_s",
+            Self::ExposureS => "exposure_s",
+            Self::SmearNoisePerPx => "smear_noise_per_px",
+            Self::FieldOffsetS => "field_offset_s",
+            Self::ThresholdClip => "threshold_clip",
+            Self::LedModelErrorM => "led_model_error_m",
+            Self::FocalScaleError => "focal_scale_error",
+            Self::PrincipalPointErrorPx => "principal_point_error_px",
+        }
+    }
+}
+
+/// A field of [`RobotModel`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[allow(missing_docs)]
+pub enum RobotField {
+    HandEyeTranslation,
+    HandEyeRotation,
+    MaxLinearSpeed,
+    MaxAngularSpeed,
+    ActuatorLagS,
+}
+
+impl RobotField {
+    /// The field's name in [`RobotModel`].
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::HandEyeTranslation => "hand_eye_error.translation",
+            Self::HandEyeRotation => "hand_eye_error.rotation",
+            Self::MaxLinearSpeed => "limits.0",
+            Self::MaxAngularSpeed => "limits.1",
+            Self::ActuatorLagS => "actuator_lag_s",
+        }
+    }
+}
+
+/// A sensor or robot model parameter out of its domain.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ModelError {
+    /// A [`SensorModel`] field.
+    #[error("sensor model: {} = {value} must be {domain}", field.name())]
+    Sensor {
+        /// The field.
+        field: SensorField,
+        /// Its value.
+        value: f64,
+        /// What it must be.
+        domain: &'static str,
+    },
+    /// A [`RobotModel`] field.
+    #[error("robot model: {} = {value} must be {domain}", field.name())]
+    Robot {
+        /// The field.
+        field: RobotField,
+        /// Its value.
+        value: f64,
+        /// What it must be.
+        domain: &'static str,
+    },
+}
+
 /// Sensor imperfections. `Default` is the ideal sensor: instantaneous exposure at the control
 /// instant, no noise, exact model.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -60,34 +148,41 @@ impl Default for SensorModel {
 }
 
 impl SensorModel {
-    /// Whether a parameter is out of its domain (negative, non-finite, clip above ½).
-    #[must_use]
-    pub fn invalid_field(&self) -> Option<&'static str> {
+    /// Checks every parameter's domain: times, noises and errors finite and ≥ 0, the clip in
+    /// [0, ½], the focal error above −½, the principal-point error finite.
+    ///
+    /// # Errors
+    /// [`ModelError::Sensor`] naming the first field out of its domain.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |field, value, domain| Err(ModelError::Sensor { field, value, domain });
         let nonneg = [
-            (self.noise_std_px, "noise_std_px"),
-            (self.quantisation_px, "quantisation_px"),
-            (self.latency_s, "latency_s"),
-            (self.jitter_s, "jitter_s"),
-            (self.exposure_s, "exposure_s"),
-            (self.smear_noise_per_px, "smear_noise_per_px"),
-            (self.field_offset_s, "field_offset_s"),
-            (self.threshold_clip, "threshold_clip"),
-            (self.led_model_error_m, "led_model_error_m"),
+            (self.noise_std_px, SensorField::NoiseStdPx),
+            (self.quantisation_px, SensorField::QuantisationPx),
+            (self.latency_s, SensorField::LatencyS),
+            (self.jitter_s, SensorField::JitterS),
+            (self.exposure_s, SensorField::ExposureS),
+            (self.smear_noise_per_px, SensorField::SmearNoisePerPx),
+            (self.field_offset_s, SensorField::FieldOffsetS),
+            (self.threshold_clip, SensorField::ThresholdClip),
+            (self.led_model_error_m, SensorField::LedModelErrorM),
         ];
-        if let Some((_, name)) = nonneg.iter().find(|(v, _)| !(v.is_finite() && *v >= 0.0)) {
-            return Some(name);
+        if let Some(&(v, field)) = nonneg.iter().find(|(v, _)| !(v.is_finite() && *v >= 0.0)) {
+            return bad(field, v, "finite and ≥ 0");
         }
         if self.threshold_clip > 0.5 {
-            return Some("threshold_clip");
+            return bad(SensorField::ThresholdClip, self.threshold_clip, "at most 0.5");
         }
         if !(self.focal_scale_error.is_finite() && self.focal_scale_error > -0.5) {
-            return Some("focal_scale_error");
+            return bad(SensorField::FocalScaleError, self.focal_scale_error, "finite and > −0.5");
         }
         let (a, b) = self.principal_point_error_px;
-        if !(a.is_finite() && b.is_finite()) {
-            return Some("principal_point_error_px");
+        if !a.is_finite() {
+            return bad(SensorField::PrincipalPointErrorPx, a, "finite");
         }
-        None
+        if !b.is_finite() {
+            return bad(SensorField::PrincipalPointErrorPx, b, "finite");
+        }
+        Ok(())
     }
 
     /// The time before the control instant over which images see the past (s): what the
@@ -122,24 +217,32 @@ impl Default for RobotModel {
 }
 
 impl RobotModel {
-    /// Whether a parameter is out of its domain.
-    #[must_use]
-    pub fn invalid_field(&self) -> Option<&'static str> {
+    /// Checks every parameter's domain: the lag finite and ≥ 0, the limits positive, the
+    /// hand-eye error finite.
+    ///
+    /// # Errors
+    /// [`ModelError::Robot`] naming the first field out of its domain.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |field, value, domain| Err(ModelError::Robot { field, value, domain });
         if !(self.actuator_lag_s.is_finite() && self.actuator_lag_s >= 0.0) {
-            return Some("actuator_lag_s");
+            return bad(RobotField::ActuatorLagS, self.actuator_lag_s, "finite and ≥ 0");
         }
-        if let Some((v, w)) = self.limits
-            && (v.is_nan() || w.is_nan() || v <= 0.0 || w <= 0.0)
-        {
-            return Some("limits");
+        if let Some((v, w)) = self.limits {
+            if v.is_nan() || v <= 0.0 {
+                return bad(RobotField::MaxLinearSpeed, v, "> 0");
+            }
+            if w.is_nan() || w <= 0.0 {
+                return bad(RobotField::MaxAngularSpeed, w, "> 0");
+            }
         }
         let t = &self.hand_eye_error.translation.vector;
-        if !(t.iter().all(|v| v.is_finite())
-            && self.hand_eye_error.rotation.coords.iter().all(|v| v.is_finite()))
-        {
-            return Some("hand_eye_error");
+        if let Some(&v) = t.iter().find(|v| !v.is_finite()) {
+            return bad(RobotField::HandEyeTranslation, v, "finite");
         }
-        None
+        if let Some(&v) = self.hand_eye_error.rotation.coords.iter().find(|v| !v.is_finite()) {
+            return bad(RobotField::HandEyeRotation, v, "finite");
+        }
+        Ok(())
     }
 
     /// The camera twist the robot actually executes for a command: its speed limits (common

@@ -50,73 +50,24 @@
 //! # Ok::<(), pbvs_smoother::SmootherError>(())
 //! ```
 
-use faer::{
-    Conj, Mat, Par, Side,
-    dyn_stack::{MemBuffer, MemStack},
-    linalg::cholesky::llt::factor::LltRegularization,
-    sparse::{
-        SparseColMatRef, SymbolicSparseColMatRef,
-        linalg::{
-            SupernodalThreshold,
-            cholesky::{
-                CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
-            },
-        },
-    },
-};
+mod error;
+mod normal;
+mod prior;
+
+pub use error::SmootherError;
+
 use pbvs_core::{
-    LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimator, Timestamp, Twist, adjoint,
-    nalgebra::{Matrix6, Point2, Point3, SMatrix, SVector, Vector6},
-    skew, twist_from_vector,
+    LedTarget, Matrix12, Observation, PinholeIntrinsics, Pose, PoseEstimator, ProcessNoise, Timestamp, Twist,
+    nalgebra::{Matrix6, Point2, Point3, Vector6},
+    twist_from_vector,
 };
-use pbvs_estimators::{LedMatcher, LmPnp, ProcessNoise, project_with_jacobian};
+use pbvs_estimators::{LedMatcher, LmPnp, PixelNoiseEstimate, project_with_jacobian};
+
+use normal::{BlockTridiagonal, Normal};
+use prior::Vector12;
 
 /// The floor of the estimated pixel noise (px).
 pub const MIN_ESTIMATED_PIXEL_STD: f64 = 1e-3;
-
-type Matrix12 = SMatrix<f64, 12, 12>;
-type Vector12 = SVector<f64, 12>;
-
-/// Why a log could not be smoothed.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum SmootherError {
-    /// No frames.
-    #[error("the log has no frames")]
-    Empty,
-    /// Frame timestamps must increase strictly (the prior divides by the interval).
-    #[error("frame {frame}: its timestamp is not after the previous frame's")]
-    NonIncreasingStamp {
-        /// Index of the offending frame.
-        frame: usize,
-    },
-    /// The camera twists must be one per frame.
-    #[error("{twists} camera twists for {frames} frames (one per frame is needed)")]
-    TwistCount {
-        /// Frames.
-        frames: usize,
-        /// Twists given.
-        twists: usize,
-    },
-    /// A camera twist with a NaN or infinite component.
-    #[error("frame {frame}: the camera twist is not finite")]
-    NonFiniteTwist {
-        /// Index of the frame whose twist is bad.
-        frame: usize,
-    },
-    /// No frame has 4 usable points, so there is no pose to start from.
-    #[error("no frame has 4 usable LED points: there is no pose to start from")]
-    NoInitialPose,
-    /// The damped normal equations stayed indefinite (an unobservable trajectory).
-    #[error("the normal equations are not positive definite at iteration {iteration}")]
-    Singular {
-        /// Gauss–Newton iteration.
-        iteration: usize,
-    },
-    /// A setting out of its domain.
-    #[error("invalid smoother setting: {0}")]
-    InvalidSetting(&'static str),
-}
 
 /// One frame of the smoothed trajectory.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -190,14 +141,6 @@ struct Frame {
 struct State {
     poses: Vec<Pose>,
     velocities: Vec<Vector6<f64>>,
-}
-
-/// The normal equations, block-wise: `diag[k]` is block (k, k), `below[k]` is block (k+1, k).
-struct Normal {
-    cost: f64,
-    diag: Vec<Matrix12>,
-    below: Vec<Matrix12>,
-    g: Vec<Vector12>,
 }
 
 impl Smoother {
@@ -361,8 +304,8 @@ impl Smoother {
         for k in 0..frames.len().saturating_sub(1) {
             let dt = frames[k + 1].secs - frames[k].secs;
             let (t0, t1) = (&state.poses[k], &state.poses[k + 1]);
-            let e = prior_residual(t0, &state.velocities[k], t1, &state.velocities[k + 1], &frames[k].u, dt);
-            prior += e.dot(&(prior_information(&self.process_noise, dt) * e));
+            let e = prior::residual(t0, &state.velocities[k], t1, &state.velocities[k + 1], &frames[k].u, dt);
+            prior += e.dot(&(self.process_noise.information(dt) * e));
         }
         for (f, t) in frames.iter().zip(&state.poses) {
             for (p, uv) in &f.points {
@@ -409,6 +352,7 @@ impl Smoother {
         let mut lm = LmPnp::new(self.intrinsics, self.target.clone());
         let (mut labelled, mut clean) = (Observation::default(), Observation::default());
         let (mut skipped, mut unlabelled) = (0, 0);
+        let mut seen = vec![0u8; self.target.len()];
         let mut frames = Vec::with_capacity(observations.len());
         for (i, obs) in observations.iter().enumerate() {
             if i > 0 && obs.stamp <= observations[i - 1].stamp {
@@ -433,17 +377,26 @@ impl Smoother {
             if let Some(source) = source {
                 clean.points.clear();
                 clean.stamp = obs.stamp;
-                for (index, p) in source.points.iter().enumerate() {
-                    let repeated = source.points[..index]
-                        .iter()
-                        .chain(&source.points[index + 1..])
-                        .any(|q| q.id == p.id);
+                // An id seen twice in one frame drops every copy (which one is right is unknown);
+                // counted per id, so the frame costs O(points).
+                for p in &source.points {
+                    if let Some(n) = p.id.and_then(|id| seen.get_mut(id as usize)) {
+                        *n = n.saturating_add(1);
+                    }
+                }
+                for p in &source.points {
+                    let once = p.id.and_then(|id| seen.get(id as usize)).is_some_and(|&n| n == 1);
                     match p.id.and_then(|id| self.target.point(id)) {
-                        Some(m) if p.uv.x.is_finite() && p.uv.y.is_finite() && !repeated => {
+                        Some(m) if p.uv.x.is_finite() && p.uv.y.is_finite() && once => {
                             points.push((*m, p.uv));
                             clean.points.push(*p);
                         }
                         _ => skipped += 1,
+                    }
+                }
+                for p in &source.points {
+                    if let Some(n) = p.id.and_then(|id| seen.get_mut(id as usize)) {
+                        *n = 0;
                     }
                 }
                 if let Ok(e) = lm.estimate(&clean) {
@@ -525,9 +478,9 @@ impl Smoother {
             let dt = frames[k + 1].secs - frames[k].secs;
             let (t0, t1) = (&state.poses[k], &state.poses[k + 1]);
             let (w0, w1) = (&state.velocities[k], &state.velocities[k + 1]);
-            let e = prior_residual(t0, w0, t1, w1, &frames[k].u, dt);
-            let (j0, j1) = prior_jacobians(t0, t1, &frames[k].u, dt);
-            let w = prior_information(&self.process_noise, dt);
+            let e = prior::residual(t0, w0, t1, w1, &frames[k].u, dt);
+            let (j0, j1) = prior::jacobians(t0, t1, &frames[k].u, dt);
+            let w = self.process_noise.information(dt);
             let we = w * e;
             normal.cost += 0.5 * e.dot(&we);
             let (wj0, wj1) = (w * j0, w * j1);
@@ -541,17 +494,16 @@ impl Smoother {
     }
 }
 
-/// `σ̂ = √(Σ m·rms² / Σ(2m − 6))` over the per-frame LM fits with more than 3 points.
+/// `σ̂` over the per-frame LM fits ([`PixelNoiseEstimate`]), floored at
+/// [`MIN_ESTIMATED_PIXEL_STD`]; 0.5 px when no frame has more than 3 points.
 fn estimated_pixel_std(frames: &[Frame]) -> f64 {
-    let (mut sq, mut dof) = (0.0, 0.0);
+    let mut estimate = PixelNoiseEstimate::default();
     for f in frames {
         if let Some((_, rms)) = f.initial {
-            let m = f.points.len() as f64;
-            sq += m * rms * rms;
-            dof += 2.0 * m - 6.0;
+            estimate.add_fit(f.points.len(), rms);
         }
     }
-    if dof > 0.0 { (sq / dof).sqrt().max(MIN_ESTIMATED_PIXEL_STD) } else { 0.5 }
+    estimate.std_px().map_or(0.5, |s| s.max(MIN_ESTIMATED_PIXEL_STD))
 }
 
 /// `T_k ← exp(δ_k)·T_k`, `w_k ← w_k + δw_k`.
@@ -565,233 +517,4 @@ fn apply(state: &State, step: &[f64]) -> State {
         *w += Vector6::from_column_slice(&s[6..]);
     }
     next
-}
-
-/// The prior's residual `[log(exp(UΔ)·T₁·T₀⁻¹) − Δ·w₀; w₁ − w₀]`.
-fn prior_residual(
-    t0: &Pose,
-    w0: &Vector6<f64>,
-    t1: &Pose,
-    w1: &Vector6<f64>,
-    u: &Vector6<f64>,
-    dt: f64,
-) -> Vector12 {
-    let m = twist_from_vector(u).exp(dt) * t1 * t0.inverse();
-    let d = Twist::log(&m).to_vector();
-    let mut e = Vector12::zeros();
-    e.fixed_rows_mut::<6>(0).copy_from(&(d - w0 * dt));
-    e.fixed_rows_mut::<6>(6).copy_from(&(w1 - w0));
-    e
-}
-
-/// `∂e/∂x₀` and `∂e/∂x₁` (12 × 12 each, columns `[δ; δw]`). With `E = exp(UΔ)`,
-/// `M = E·T₁·T₀⁻¹`, `d = log M`: perturbing gives `exp(Ad_E δ₁)·M·exp(−δ₀)`, so
-/// `∂d/∂δ₁ = J_l⁻¹(d)·Ad_E` and `∂d/∂δ₀ = −J_l⁻¹(d)·Ad_M`.
-fn prior_jacobians(t0: &Pose, t1: &Pose, u: &Vector6<f64>, dt: f64) -> (Matrix12, Matrix12) {
-    let e = twist_from_vector(u).exp(dt);
-    let m = e * t1 * t0.inverse();
-    let jl_inv = left_jacobian_inverse(&Twist::log(&m).to_vector());
-    let mut j0 = Matrix12::zeros();
-    let mut j1 = Matrix12::zeros();
-    j0.fixed_view_mut::<6, 6>(0, 0).copy_from(&(-jl_inv * adjoint(&m)));
-    j0.fixed_view_mut::<6, 6>(0, 6).copy_from(&(Matrix6::identity() * -dt));
-    j0.fixed_view_mut::<6, 6>(6, 6).copy_from(&-Matrix6::identity());
-    j1.fixed_view_mut::<6, 6>(0, 0).copy_from(&(jl_inv * adjoint(&e)));
-    j1.fixed_view_mut::<6, 6>(6, 6).copy_from(&Matrix6::identity());
-    (j0, j1)
-}
-
-/// SE(3)'s inverse left Jacobian by its Bernoulli series `Σ Bₙ/n! adⁿ`, through `ad⁶`. Between
-/// two frames `d` is one period's motion (‖d‖ ≲ 0.1), where the truncation is below 1e-12.
-fn left_jacobian_inverse(d: &Vector6<f64>) -> Matrix6<f64> {
-    let mut ad = Matrix6::zeros();
-    let phi = skew(&d.fixed_rows::<3>(3).into_owned());
-    let rho = skew(&d.fixed_rows::<3>(0).into_owned());
-    ad.fixed_view_mut::<3, 3>(0, 0).copy_from(&phi);
-    ad.fixed_view_mut::<3, 3>(0, 3).copy_from(&rho);
-    ad.fixed_view_mut::<3, 3>(3, 3).copy_from(&phi);
-    let ad2 = ad * ad;
-    let ad4 = ad2 * ad2;
-    Matrix6::identity() - ad * 0.5 + ad2 * (1.0 / 12.0) - ad4 * (1.0 / 720.0) + ad4 * ad2 * (1.0 / 30240.0)
-}
-
-/// `Q⁻¹` of one interval: per axis `(1/q)·[[12/Δ³, −6/Δ²], [−6/Δ², 4/Δ]]`.
-fn prior_information(q: &ProcessNoise, dt: f64) -> Matrix12 {
-    let mut w = Matrix12::zeros();
-    for i in 0..6 {
-        let qi = if i < 3 { q.linear_psd } else { q.angular_psd };
-        w[(i, i)] = 12.0 / (qi * dt * dt * dt);
-        w[(i, i + 6)] = -6.0 / (qi * dt * dt);
-        w[(i + 6, i)] = -6.0 / (qi * dt * dt);
-        w[(i + 6, i + 6)] = 4.0 / (qi * dt);
-    }
-    w
-}
-
-/// The damped normal equations as a faer sparse matrix: the upper triangle in CSC form, with
-/// its pattern (block-tridiagonal, already banded: no fill-reducing reordering needed) and
-/// symbolic Cholesky built once per log, the values rewritten in place every iteration.
-struct BlockTridiagonal {
-    col_ptr: Vec<usize>,
-    row_idx: Vec<usize>,
-    values: Vec<f64>,
-    symbolic: SymbolicCholesky<usize>,
-    l_values: Vec<f64>,
-    scratch: MemBuffer,
-}
-
-impl BlockTridiagonal {
-    fn new(frames: usize) -> Option<Self> {
-        let dim = 12 * frames;
-        let (mut col_ptr, mut row_idx) = (Vec::with_capacity(dim + 1), Vec::new());
-        col_ptr.push(0);
-        for k in 0..frames {
-            for c in 0..12 {
-                if k > 0 {
-                    row_idx.extend((0..12).map(|r| 12 * (k - 1) + r));
-                }
-                row_idx.extend((0..=c).map(|r| 12 * k + r));
-                col_ptr.push(row_idx.len());
-            }
-        }
-        let pattern = SymbolicSparseColMatRef::new_checked(dim, dim, &col_ptr, None, &row_idx);
-        let symbolic = factorize_symbolic_cholesky(
-            pattern,
-            Side::Upper,
-            SymmetricOrdering::Identity,
-            CholeskySymbolicParams {
-                // 12 × 12 blocks: dense enough that the supernodal (BLAS-3) factorisation wins.
-                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
-                ..Default::default()
-            },
-        )
-        .ok()?;
-        let scratch = MemBuffer::try_new(
-            symbolic
-                .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
-                .or(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq)),
-        )
-        .ok()?;
-        let l_values = vec![0.0; symbolic.len_val()];
-        let values = vec![0.0; row_idx.len()];
-        Some(Self { col_ptr, row_idx, values, symbolic, l_values, scratch })
-    }
-
-    /// Solves `(H + λ·diag H) δ = −g`; `None` when the factorisation fails.
-    fn solve(&mut self, normal: &Normal, lambda: f64) -> Option<Vec<f64>> {
-        let frames = normal.diag.len();
-        let dim = 12 * frames;
-        let mut i = 0;
-        for (k, d) in normal.diag.iter().enumerate() {
-            for c in 0..12 {
-                if k > 0 {
-                    // block (k−1, k) = below[k−1]ᵀ
-                    let b = &normal.below[k - 1];
-                    for r in 0..12 {
-                        self.values[i] = b[(c, r)];
-                        i += 1;
-                    }
-                }
-                for r in 0..=c {
-                    let v = d[(r, c)];
-                    self.values[i] = if r == c { v + lambda * v.max(1e-9) } else { v };
-                    i += 1;
-                }
-            }
-        }
-        let pattern = SymbolicSparseColMatRef::new_checked(dim, dim, &self.col_ptr, None, &self.row_idx);
-        let h = SparseColMatRef::new(pattern, &self.values);
-        let stack = MemStack::new(&mut self.scratch);
-        let llt = self
-            .symbolic
-            .factorize_numeric_llt::<f64>(
-                &mut self.l_values,
-                h,
-                Side::Upper,
-                LltRegularization::default(),
-                Par::Seq,
-                stack,
-                Default::default(),
-            )
-            .ok()?;
-        let mut rhs = Mat::<f64>::from_fn(dim, 1, |i, _| -normal.g[i / 12][i % 12]);
-        llt.solve_in_place_with_conj(Conj::No, rhs.as_mut(), Par::Seq, MemStack::new(&mut self.scratch));
-        let step: Vec<f64> = (0..dim).map(|i| rhs[(i, 0)]).collect();
-        step.iter().all(|v| v.is_finite()).then_some(step)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use pbvs_core::{Situation, nalgebra::Vector3};
-
-    fn perturbed(t: &Pose, w: &Vector6<f64>, axis: usize, h: f64) -> (Pose, Vector6<f64>) {
-        let mut d = Vector12::zeros();
-        d[axis] = h;
-        let dp = Vector6::from_column_slice(&d.as_slice()[..6]);
-        (twist_from_vector(&dp).exp(1.0) * t, w + Vector6::from_column_slice(&d.as_slice()[6..]))
-    }
-
-    #[test]
-    fn prior_jacobians_match_finite_differences() {
-        let t0 = Situation::new(0.1, -0.05, 0.9, 10.0, -20.0, 30.0).to_pose();
-        let u = Vector6::new(0.03, -0.02, 0.1, 0.2, -0.1, 0.3);
-        let w0 = Vector6::new(0.01, 0.0, -0.02, 0.05, 0.02, -0.01);
-        let w1 = w0 * 1.1;
-        let dt = 0.08;
-        // T₁ near the model's prediction, plus a residual
-        let t1 = twist_from_vector(&Vector6::new(1e-3, -2e-3, 5e-4, 2e-3, 1e-3, -3e-3)).exp(1.0)
-            * twist_from_vector(&u).exp(dt).inverse()
-            * twist_from_vector(&w0).exp(dt)
-            * t0;
-        let (j0, j1) = prior_jacobians(&t0, &t1, &u, dt);
-        let h = 1e-6;
-        for axis in 0..12 {
-            let (a, wa) = perturbed(&t0, &w0, axis, h);
-            let (b, wb) = perturbed(&t0, &w0, axis, -h);
-            let fd = (prior_residual(&a, &wa, &t1, &w1, &u, dt) - prior_residual(&b, &wb, &t1, &w1, &u, dt))
-                / (2.0 * h);
-            assert!((fd - j0.column(axis)).norm() < 1e-7, "x0 axis {axis}: {fd} vs {}", j0.column(axis));
-            let (a, wa) = perturbed(&t1, &w1, axis, h);
-            let (b, wb) = perturbed(&t1, &w1, axis, -h);
-            let fd = (prior_residual(&t0, &w0, &a, &wa, &u, dt) - prior_residual(&t0, &w0, &b, &wb, &u, dt))
-                / (2.0 * h);
-            assert!((fd - j1.column(axis)).norm() < 1e-7, "x1 axis {axis}: {fd} vs {}", j1.column(axis));
-        }
-    }
-
-    #[test]
-    fn left_jacobian_inverse_inverts_the_exponential_map_locally() {
-        // log(exp(ε)·exp(d)) ≈ d + J_l⁻¹(d)·ε
-        let d = Vector6::new(0.02, -0.01, 0.03, 0.05, -0.04, 0.02);
-        let eps = 1e-7;
-        let jl_inv = left_jacobian_inverse(&d);
-        for axis in 0..6 {
-            let mut e = Vector6::zeros();
-            e[axis] = eps;
-            let plus =
-                Twist::log(&(twist_from_vector(&e).exp(1.0) * twist_from_vector(&d).exp(1.0))).to_vector();
-            let minus =
-                Twist::log(&(twist_from_vector(&-e).exp(1.0) * twist_from_vector(&d).exp(1.0))).to_vector();
-            let fd = (plus - minus) / (2.0 * eps);
-            assert!((fd - jl_inv.column(axis)).norm() < 1e-8, "axis {axis}");
-        }
-        let _ = Vector3::<f64>::zeros();
-    }
-
-    #[test]
-    fn information_inverts_the_white_acceleration_covariance() {
-        let (q, dt) = (ProcessNoise { linear_psd: 2e-3, angular_psd: 5e-4 }, 0.08);
-        let w = prior_information(&q, dt);
-        let mut cov = Matrix12::zeros();
-        for i in 0..6 {
-            let qi = if i < 3 { q.linear_psd } else { q.angular_psd };
-            cov[(i, i)] = qi * dt.powi(3) / 3.0;
-            cov[(i, i + 6)] = qi * dt * dt / 2.0;
-            cov[(i + 6, i)] = qi * dt * dt / 2.0;
-            cov[(i + 6, i + 6)] = qi * dt;
-        }
-        assert!((w * cov - Matrix12::identity()).norm() < 1e-9);
-    }
 }

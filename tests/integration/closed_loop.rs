@@ -1,12 +1,12 @@
 //! The paper's experiments, end to end (Scenario → ServoLoop → EpisodeSummary).
 
-use pbvs_cli::{ControllerKind, EstimatorKind, Scenario, TwistHoldConfig};
 use pbvs_control::{Episode, EpisodeSummary, LoopError, StopReason};
 use pbvs_core::{EstimateError, nalgebra::Vector3};
+use pbvs_lab::{ControllerKind, EstimatorKind, Scenario, generate::Occluding, parts};
+use pbvs_plants::TwistHold;
 
 fn run(scenario: &Scenario) -> Episode {
-    scenario.validate().unwrap();
-    scenario.build().run(scenario.stop_rule())
+    scenario.build().unwrap().run(scenario.stop_rule())
 }
 
 fn experiment(n: u8, estimator: EstimatorKind, iterations: usize) -> Scenario {
@@ -49,13 +49,13 @@ fn translation_ratios(episode: &Episode) -> Vec<f64> {
 #[test]
 fn ideal_sensor_decays_by_exactly_one_minus_kt_when_v_is_held_in_the_base_frame() {
     let mut scenario = experiment(1, EstimatorKind::Truth, 300);
-    scenario.robot.twist_hold = TwistHoldConfig::BaseFrame;
+    scenario.robot.twist_hold = TwistHold::BaseFrame;
     let episode = run(&scenario);
     for (k, r) in translation_ratios(&episode).iter().enumerate() {
         assert!((r - 0.96).abs() < 1e-9, "step {k}: ratio {r}");
     }
     let s = EpisodeSummary::of(&episode);
-    assert!(s.max_path_deviation_m < 1e-9, "{}", s.max_path_deviation_m);
+    assert!(s.max_path_deviation_m.unwrap() < 1e-9, "{}", s.max_path_deviation_m.unwrap());
 }
 
 #[test]
@@ -70,8 +70,12 @@ fn ideal_sensor_with_the_twist_held_in_the_camera_frame() {
     let s = EpisodeSummary::of(&episode);
     assert_eq!(s.iterations_to_10_percent, Some(57));
     assert!((111..=115).contains(&s.iterations_to_1_percent.unwrap()), "{:?}", s.iterations_to_1_percent);
-    assert!(s.max_path_deviation_m < 2e-3, "{} m", s.max_path_deviation_m);
-    assert!(s.max_path_deviation_m > 1e-3, "the hold effect is real: {} m", s.max_path_deviation_m);
+    assert!(s.max_path_deviation_m.unwrap() < 2e-3, "{} m", s.max_path_deviation_m.unwrap());
+    assert!(
+        s.max_path_deviation_m.unwrap() > 1e-3,
+        "the hold effect is real: {} m",
+        s.max_path_deviation_m.unwrap()
+    );
 }
 
 #[test]
@@ -81,8 +85,16 @@ fn posit_on_noise_free_pixels_converges_to_the_goal() {
         let s = EpisodeSummary::of(&episode);
         assert!(matches!(episode.stop, StopReason::MaxIterations));
         assert_eq!(s.estimator_failures, 0);
-        assert!(s.final_translation_error_m < 1e-6, "exp {n}: {} m", s.final_translation_error_m);
-        assert!(s.final_rotation_error_rad < 1e-6, "exp {n}: {} rad", s.final_rotation_error_rad);
+        assert!(
+            s.final_translation_error_m.unwrap() < 1e-6,
+            "exp {n}: {} m",
+            s.final_translation_error_m.unwrap()
+        );
+        assert!(
+            s.final_rotation_error_rad.unwrap() < 1e-6,
+            "exp {n}: {} rad",
+            s.final_rotation_error_rad.unwrap()
+        );
     }
 }
 
@@ -93,11 +105,23 @@ fn every_controller_converges_on_both_experiments() {
             let mut scenario = experiment(n, EstimatorKind::Posit, 500);
             scenario.controller.kind = kind;
             let s = EpisodeSummary::of(&run(&scenario));
-            assert!(s.final_translation_error_m < 1e-5, "exp {n} {kind:?}: {}", s.final_translation_error_m);
-            assert!(s.final_rotation_error_rad < 1e-5, "exp {n} {kind:?}: {}", s.final_rotation_error_rad);
+            assert!(
+                s.final_translation_error_m.unwrap() < 1e-5,
+                "exp {n} {kind:?}: {}",
+                s.final_translation_error_m.unwrap()
+            );
+            assert!(
+                s.final_rotation_error_rad.unwrap() < 1e-5,
+                "exp {n} {kind:?}: {}",
+                s.final_rotation_error_rad.unwrap()
+            );
             // Both PBVS laws move the camera on a straight line (up to the hold effect).
             if kind != ControllerKind::Pd {
-                assert!(s.max_path_deviation_m < 5e-3, "exp {n} {kind:?}: {}", s.max_path_deviation_m);
+                assert!(
+                    s.max_path_deviation_m.unwrap() < 5e-3,
+                    "exp {n} {kind:?}: {}",
+                    s.max_path_deviation_m.unwrap()
+                );
             }
         }
     }
@@ -114,20 +138,26 @@ fn noisy_posit_loop_converges_and_is_reproducible() {
     let b = EpisodeSummary::of(&run(&scenario));
     assert_eq!(a, b);
     assert_eq!(a.estimator_failures, 0);
-    assert!(a.final_translation_error_m < 0.01, "{}", a.final_translation_error_m);
-    assert!(a.final_rotation_error_rad < 1f64.to_radians(), "{}", a.final_rotation_error_rad);
+    assert!(a.final_translation_error_m.unwrap() < 0.01, "{}", a.final_translation_error_m.unwrap());
+    assert!(
+        a.final_rotation_error_rad.unwrap() < 1f64.to_radians(),
+        "{}",
+        a.final_rotation_error_rad.unwrap()
+    );
     scenario.sensor.seed = 43;
-    assert_ne!(EpisodeSummary::of(&run(&scenario)).final_translation_error_m, a.final_translation_error_m);
+    assert_ne!(
+        EpisodeSummary::of(&run(&scenario)).final_translation_error_m.unwrap(),
+        a.final_translation_error_m.unwrap()
+    );
 }
 
 #[test]
 fn losing_the_target_stops_the_robot_and_then_the_episode() {
-    // The desired pose puts the target out of the image: after the LEDs leave the field of view the
-    // estimator fails, the robot gets the zero twist, and after 10 failed frames the run aborts,
-    // keeping every step.
-    let mut scenario = experiment(1, EstimatorKind::Posit, 300);
-    scenario.desired.x_m = 0.8;
-    let episode = run(&scenario);
+    // The LEDs are hidden from frame 20 on: the estimator fails, the robot gets the zero twist,
+    // and after 10 failed frames the run aborts, keeping every step.
+    let scenario = experiment(1, EstimatorKind::Posit, 300);
+    let plant = Occluding::new(parts::plant(&scenario).unwrap(), vec![(20, 300, 0)]);
+    let episode = scenario.build_with_plant(Box::new(plant)).run(scenario.stop_rule());
     match &episode.stop {
         StopReason::Aborted(LoopError::TooManyFailures { consecutive: 10, last }) => {
             assert!(matches!(last, EstimateError::TooFewPoints { .. }), "{last:?}")
@@ -136,5 +166,5 @@ fn losing_the_target_stops_the_robot_and_then_the_episode() {
     }
     let failed: Vec<_> = episode.steps.iter().rev().take(10).collect();
     assert!(failed.iter().all(|s| s.estimator_error.is_some() && s.twist.linear.norm() == 0.0));
-    assert!(episode.steps.len() > 10 && episode.steps.len() < 300);
+    assert_eq!(episode.steps.len(), 30);
 }

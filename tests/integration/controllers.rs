@@ -84,7 +84,8 @@ fn pure_rotation_run(theta_deg: f64, policy: SingularityPolicy) -> (StopReason, 
     let law = NonlinearPbvs::new(cd_from_o).singularity_policy(policy);
     let episode =
         ServoLoop::new(plant, TruthEstimator, Passthrough::default(), law).run(StopRule::iterations(600));
-    let final_theta = episode.final_true_state.y.norm().atan2(episode.final_true_state.cos_theta());
+    let last = episode.final_true_state.unwrap();
+    let final_theta = last.y.norm().atan2(last.cos_theta());
     (episode.stop, final_theta)
 }
 

@@ -1,13 +1,13 @@
 //! Identical LEDs: the matcher, its ambiguity report, the mirror pose, and the closed loop with
 //! an unlabeled sensor.
 
-use pbvs_cli::{EstimatorKind, Scenario};
 use pbvs_control::{EpisodeSummary, StopReason};
 use pbvs_core::{
     EstimateError, LedTarget, Observation, PinholeIntrinsics, PoseEstimator, Situation,
     nalgebra::{Point3, Vector3},
 };
 use pbvs_estimators::{LedMatcher, LmPnp, Matched, Posit};
+use pbvs_lab::{EstimatorKind, Scenario};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -152,7 +152,7 @@ fn the_papers_experiments_run_with_identical_leds() {
             s.sensor.unlabeled = true;
             s.sensor.noise_px = 0.3;
             s.estimator.kind = estimator;
-            let episode = s.build().run(s.stop_rule());
+            let episode = s.build().unwrap().run(s.stop_rule());
             assert!(
                 matches!(episode.stop, StopReason::MaxIterations),
                 "exp {n} {estimator:?}: {:?}",
@@ -161,9 +161,9 @@ fn the_papers_experiments_run_with_identical_leds() {
             let summary = EpisodeSummary::of(&episode);
             assert_eq!(summary.estimator_failures, 0);
             assert!(
-                summary.final_translation_error_m < 5e-3,
+                summary.final_translation_error_m.unwrap() < 5e-3,
                 "exp {n} {estimator:?}: {}",
-                summary.final_translation_error_m
+                summary.final_translation_error_m.unwrap()
             );
         }
     }

@@ -107,7 +107,8 @@ fn coincident_image_points_are_degenerate() {
     for p in &mut obs.points {
         p.uv = Point2::new(300.0, 200.0);
     }
-    assert!(matches!(posit().estimate(&obs), Err(EstimateError::Degenerate { .. })));
+    let r = posit().estimate(&obs);
+    assert!(matches!(r, Err(EstimateError::Degenerate { .. })), "{r:?}");
 }
 
 #[test]

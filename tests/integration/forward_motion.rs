@@ -1,27 +1,53 @@
-//! The forward-motion study: its verdict names the same mechanism for two base seeds, and the
-//! physics it rests on holds (geometry alone makes experiment 2's start noisier in depth).
+//! The forward-motion study: its verdict names the same mechanism for two base seeds, the
+//! physics it rests on holds (geometry alone makes experiment 2's start noisier in depth), and
+//! every sentence of the report is backed by the typed result it is rendered from.
 
-use pbvs_cli::experiments::forward_motion::{Options, QUANTITIES, mechanisms, run};
-
-fn headline(verdict: &str) -> String {
-    let start = verdict.find("**").expect("a bold mechanism");
-    let rest = &verdict[start + 2..];
-    rest[..rest.find("**").unwrap()].to_owned()
-}
+use pbvs_lab::experiments::forward_motion::{Mechanism, Options, Quantity, run};
 
 #[test]
 fn the_verdict_is_stable_across_base_seeds() {
     let study = |seed| run(&Options { seeds: 200, base_seed: seed, iterations: 40, threads: 2 }, |_, _| {});
     let (a, b) = (study(1), study(2));
-    assert_eq!(a.rows.len(), mechanisms().len() * QUANTITIES.len());
-    assert_eq!(headline(&a.verdict), headline(&b.verdict), "{}\n---\n{}", a.verdict, b.verdict);
-    assert!(headline(&a.verdict).contains("smear noise"), "{}", a.verdict);
+    assert_eq!(a.rows.len(), Mechanism::ALL.len() * Quantity::ALL.len());
+    assert_eq!(a.verdict.reproducing, Some(Mechanism::SmearNoise), "{}", a.verdict.text());
+    assert_eq!(
+        a.verdict.reproducing,
+        b.verdict.reproducing,
+        "{}\n---\n{}",
+        a.verdict.text(),
+        b.verdict.text()
+    );
     // Pixel noise alone: experiment 2 starts at 1.2 m, so its early depth noise is higher.
     let floor_z = &a.rows[0];
-    assert_eq!(floor_z.quantity, "Z");
-    assert!(floor_z.ratio.1 > 1.0, "{floor_z:?}");
+    assert_eq!((floor_z.mechanism, floor_z.quantity), (Mechanism::PixelNoise, Quantity::Z));
+    assert!(floor_z.ratio.low > 1.0, "{floor_z:?}");
+    assert!(a.verdict.geometric.0.above_one());
     // Same seed, any thread count: the same numbers.
     let one = run(&Options { seeds: 20, base_seed: 5, iterations: 40, threads: 1 }, |_, _| {});
     let two = run(&Options { seeds: 20, base_seed: 5, iterations: 40, threads: 2 }, |_, _| {});
     assert_eq!(one.rows, two.rows);
+}
+
+#[test]
+fn each_sentence_rests_on_a_number_it_checked() {
+    let study = run(&Options { seeds: 200, base_seed: 1, iterations: 40, threads: 2 }, |_, _| {});
+    let v = &study.verdict;
+    let text = v.text();
+    // The plain-smear sentence appears exactly when its excess interval contains 1 in Z and y.
+    let plain = v.finding(Mechanism::PlainSmear).unwrap();
+    assert_eq!(text.contains("A plain smear"), plain.neutral(), "{text}");
+    // The explanation names the peak speeds and depths it measured, which say what it claims:
+    // the fastest turn is at the start, and experiment 2 starts further away.
+    let [(w1, k1), (w2, k2)] = v.motion.peak_angular;
+    assert!(k1 < 5 && k2 < 5 && w1 > 10.0 && w2 > 10.0, "{:?}", v.motion);
+    assert!(v.motion.start_depth_m[1] > v.motion.start_depth_m[0]);
+    assert!(text.contains(&format!("{w1:.1}°/s")), "{text}");
+    // A reproducing mechanism is above geometry in both quantities; a neutral one is listed as such.
+    let best = v.finding(v.reproducing.unwrap()).unwrap();
+    assert!(best.excess_z.low > 1.0 && best.excess_y.low > 1.0, "{best:?}");
+    for f in &v.findings {
+        if f.neutral() {
+            assert!(text.contains(f.mechanism.name()), "{} missing from {text}", f.mechanism.name());
+        }
+    }
 }

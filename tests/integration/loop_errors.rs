@@ -36,7 +36,7 @@ impl Plant for FaultyRobot {
     fn observe(&mut self) -> Result<Observation, PlantError> {
         self.inner.observe()
     }
-    fn ground_truth(&self) -> GroundTruth {
+    fn ground_truth(&self) -> Option<GroundTruth> {
         self.inner.ground_truth()
     }
 }

@@ -23,14 +23,14 @@ fn twist_composes_on_the_right_in_the_camera_frame() {
     let mut p = plant(c_from_o, 0);
     // Moving along the optical axis brings the object closer.
     p.step(&Twist::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros()), 0.08).unwrap();
-    assert!((p.ground_truth().c_from_o().translation.z - 0.96).abs() < 1e-15);
+    assert!((p.truth().c_from_o().translation.z - 0.96).abs() < 1e-15);
     // After a quarter turn about the optical axis, camera-frame x is the old y.
     let mut p = plant(c_from_o, 0);
     p.step(&Twist::new(Vector3::zeros(), Vector3::new(0.0, 0.0, std::f64::consts::FRAC_PI_2)), 1.0).unwrap();
     p.step(&Twist::new(Vector3::new(0.1, 0.0, 0.0), Vector3::zeros()), 1.0).unwrap();
-    let w_from_c = p.ground_truth().w_from_c;
+    let w_from_c = p.truth().w_from_c;
     assert!((w_from_c.translation.vector - Vector3::new(0.0, 0.1, 0.0)).norm() < 1e-15);
-    assert_eq!(p.ground_truth().stamp.0, 2_000_000_000);
+    assert_eq!(p.truth().stamp.0, 2_000_000_000);
 }
 
 #[test]
@@ -41,10 +41,7 @@ fn camera_and_base_frame_holds_agree_without_rotation() {
     let mut b = plant(c_from_o, 0).twist_hold(TwistHold::BaseFrame);
     a.step(&twist, 0.08).unwrap();
     b.step(&twist, 0.08).unwrap();
-    assert!(
-        (a.ground_truth().w_from_c.translation.vector - b.ground_truth().w_from_c.translation.vector).norm()
-            < 1e-15
-    );
+    assert!((a.truth().w_from_c.translation.vector - b.truth().w_from_c.translation.vector).norm() < 1e-15);
 }
 
 #[test]

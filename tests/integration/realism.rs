@@ -25,7 +25,9 @@ fn plant(sensor: SensorModel, robot: RobotModel, seed: u64) -> SimulatedEyeInHan
         ChaCha8Rng::seed_from_u64(seed),
     )
     .sensor(sensor)
+    .unwrap()
     .robot(robot)
+    .unwrap()
 }
 
 fn posit(obs: &Observation) -> Pose {
@@ -47,13 +49,13 @@ fn latency_shows_the_pose_of_the_past() {
     }
     let obs = p.observe().unwrap();
     // 40 ms before the control instant: half a period back along the held twist.
-    let now = reference.ground_truth().c_from_o();
+    let now = reference.truth().c_from_o();
     let then = turning().exp(0.04) * now; // c(t−τ)_from_o = exp(Uτ)·c(t)_from_o for a held twist
     let (dt, dr) = pose_error(&obs.ground_truth_c_from_o.unwrap(), &then);
     assert!(dt < 1e-12 && dr < 1e-12, "{dt} {dr}");
     let (dt, dr) = pose_error(&posit(&obs), &then);
     assert!(dt < 1e-9 && dr < 1e-9, "the image is the past pose's: {dt} {dr}");
-    assert_eq!(obs.stamp.0, p.ground_truth().stamp.0 - 40_000_000);
+    assert_eq!(obs.stamp.0, p.truth().stamp.0 - 40_000_000);
     // The target's position in the camera moves at −(V + Ω × t): the sensor is that far behind.
     let (lag, _) = pose_error(&posit(&obs), &now);
     let speed = (turning().linear + turning().angular.cross(&now.translation.vector)).norm();
@@ -68,7 +70,7 @@ fn jitter_delays_each_image_by_a_random_amount_within_its_bound() {
     for _ in 0..200 {
         p.step(&turning(), DT).unwrap();
         let obs = p.observe().unwrap();
-        delays.push((p.ground_truth().stamp.0 - obs.stamp.0) as f64 * 1e-9);
+        delays.push((p.truth().stamp.0 - obs.stamp.0) as f64 * 1e-9);
     }
     assert!(delays.iter().all(|d| (0.0..=0.02).contains(d)));
     let mean = delays.iter().sum::<f64>() / delays.len() as f64;
@@ -85,7 +87,7 @@ fn a_plain_smear_is_the_mid_exposure_image() {
         p.step(&turning(), DT).unwrap();
     }
     let obs = p.observe().unwrap();
-    assert_eq!(obs.stamp.0, p.ground_truth().stamp.0 - 20_000_000, "stamped at mid-exposure");
+    assert_eq!(obs.stamp.0, p.truth().stamp.0 - 20_000_000, "stamped at mid-exposure");
     let (dt, dr) = pose_error(&posit(&obs), &obs.ground_truth_c_from_o.unwrap());
     assert!(dt < 5e-5 && dr < 5e-5, "{dt} m {dr} rad");
 }
@@ -162,9 +164,9 @@ fn hand_eye_error_turns_the_executed_twist() {
     a.step(&u, 1.0).unwrap();
     ideal.step(&u, 1.0).unwrap();
     // A pure translation of c′ is the translation R_E·v of the camera.
-    let moved = a.ground_truth().w_from_c.translation.vector;
+    let moved = a.truth().w_from_c.translation.vector;
     assert!((moved - e.rotation * Vector3::new(0.1, 0.0, 0.0)).norm() < 1e-12, "{moved}");
-    assert!((ideal.ground_truth().w_from_c.translation.vector - Vector3::new(0.1, 0.0, 0.0)).norm() < 1e-12);
+    assert!((ideal.truth().w_from_c.translation.vector - Vector3::new(0.1, 0.0, 0.0)).norm() < 1e-12);
 }
 
 #[test]
@@ -187,14 +189,14 @@ fn actuator_lag_is_first_order() {
     p.step(&Twist::new(Vector3::new(v, 0.0, 0.0), Vector3::zeros()), DT).unwrap();
     // x(T) = v (T − τ (1 − e^(−T/τ))) from rest
     let expected = v * (DT - tau * (1.0 - (-DT / tau).exp()));
-    let x = p.ground_truth().w_from_c.translation.x;
+    let x = p.truth().w_from_c.translation.x;
     assert!((x - expected).abs() < 1e-12, "{x} vs {expected}");
     for _ in 0..100 {
         p.step(&Twist::new(Vector3::new(v, 0.0, 0.0), Vector3::zeros()), DT).unwrap();
     }
-    let before = p.ground_truth().w_from_c.translation.x;
+    let before = p.truth().w_from_c.translation.x;
     p.step(&Twist::new(Vector3::new(v, 0.0, 0.0), Vector3::zeros()), DT).unwrap();
-    assert!(((p.ground_truth().w_from_c.translation.x - before) - v * DT).abs() < 1e-9, "steady state");
+    assert!(((p.truth().w_from_c.translation.x - before) - v * DT).abs() < 1e-9, "steady state");
 }
 
 #[test]

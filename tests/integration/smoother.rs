@@ -1,11 +1,11 @@
 //! The batch smoother: exactness without noise, accuracy beyond the causal estimators with it,
 //! occlusion, outliers, unlabeled LEDs and every input error.
 
-use pbvs_cli::Scenario;
 use pbvs_core::{
     LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimator, Timestamp, Twist, nalgebra::Point2,
 };
 use pbvs_estimators::{FeatureEkf, LmPnp, ProcessNoise};
+use pbvs_lab::Scenario;
 use pbvs_smoother::{Smoother, SmootherError, Trajectory};
 
 use crate::support::pose_error;
@@ -17,7 +17,7 @@ fn run(n: u8, noise_px: f64, seed: u64, iterations: usize) -> (Vec<Observation>,
     scenario.sensor.noise_px = noise_px;
     scenario.sensor.seed = seed;
     scenario.iterations = iterations;
-    let episode = scenario.build().run(scenario.stop_rule());
+    let episode = scenario.build().unwrap().run(scenario.stop_rule());
     episode.steps.iter().map(|s| (s.observation.clone(), s.twist)).unzip()
 }
 

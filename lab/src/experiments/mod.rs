@@ -10,9 +10,15 @@ pub mod robustness;
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+/// The most worker threads a study starts (more only adds scheduling on a machine with fewer
+/// cores; the CLI refuses larger `--threads`).
+pub const MAX_THREADS: usize = 1024;
+
 /// `f` over `items` on `threads` threads, results in the items' order: the work is split by an
 /// atomic counter, but each result only depends on its item, so the output is the same for any
-/// thread count. `progress(done)` is called as items finish.
+/// thread count. `progress(done)` is called as items finish. At most [`MAX_THREADS`] and one per
+/// item are started; if the system refuses a thread, the ones already running (or, with none,
+/// the calling thread) do the work.
 pub fn parallel_map<T: Sync, R: Send>(
     items: &[T],
     threads: usize,
@@ -21,23 +27,34 @@ pub fn parallel_map<T: Sync, R: Send>(
 ) -> Vec<R> {
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let threads = threads.clamp(1, items.len().max(1));
+    let threads = threads.clamp(1, items.len().clamp(1, MAX_THREADS));
+    let work = || {
+        let mut out = Vec::new();
+        loop {
+            let i = next.fetch_add(1, Ordering::Relaxed);
+            let Some(item) = items.get(i) else { break };
+            out.push((i, f(item)));
+            progress(done.fetch_add(1, Ordering::Relaxed) + 1);
+        }
+        out
+    };
+    let work = &work;
     let mut results: Vec<(usize, R)> = std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..threads)
-            .map(|_| {
-                scope.spawn(|| {
-                    let mut out = Vec::new();
-                    loop {
-                        let i = next.fetch_add(1, Ordering::Relaxed);
-                        let Some(item) = items.get(i) else { break };
-                        out.push((i, f(item)));
-                        progress(done.fetch_add(1, Ordering::Relaxed) + 1);
-                    }
-                    out
-                })
-            })
-            .collect();
-        workers.into_iter().flat_map(|w| w.join().expect("a worker panicked")).collect()
+        let mut workers = Vec::with_capacity(threads);
+        for n in 0..threads {
+            match std::thread::Builder::new().name(format!("pbvs-worker-{n}")).spawn_scoped(scope, work) {
+                Ok(handle) => workers.push(handle),
+                Err(_) => break,
+            }
+        }
+        let mut results = if workers.is_empty() { work() } else { Vec::new() };
+        for w in workers {
+            match w.join() {
+                Ok(part) => results.extend(part),
+                Err(panic) => std::panic::resume_unwind(panic),
+            }
+        }
+        results
     });
     results.sort_by_key(|(i, _)| *i);
     results.into_iter().map(|(_, r)| r).collect()
@@ -76,6 +93,12 @@ mod tests {
             assert_eq!(parallel_map(&items, threads, |x| x * x, |_| {}), one);
         }
         assert!(parallel_map(&[] as &[u64], 4, |x| *x, |_| {}).is_empty());
+        // A thread count far beyond the machine's (it used to panic: "failed to spawn thread").
+        let many: Vec<u64> = (0..5000).collect();
+        assert_eq!(
+            parallel_map(&many, 100_000, |x| x + 1, |_| {}),
+            many.iter().map(|x| x + 1).collect::<Vec<_>>()
+        );
     }
 
     #[test]

@@ -1,16 +1,19 @@
 //! Scenarios: every parameter of a run, built in or read from TOML.
+//!
+//! Values are checked against the range where the models hold, not only for being numbers: the
+//! target must be in view at the start and at the goal, the gain must keep the sampled loop
+//! stable (`0 < K·T < 2`), iteration settings are bounded. Each error names its key.
 
-use pbvs_control::{
-    NonlinearPbvs, PdBaseline, ServoLoop, SingularityPolicy, StopRule, ThetaUPbvs, VelocityLimits,
-};
+use pbvs_control::{ServoLoop, StopRule};
 use pbvs_core::{
     Controller, LedTarget, PinholeIntrinsics, Plant, Pose, PoseEstimator, PoseFilter, Situation,
     nalgebra::Translation3,
 };
-use pbvs_estimators::{CvKalman, FeatureEkf, LedMatcher, LmPnp, Matched, Passthrough, Posit, TruthEstimator};
-use pbvs_plants::{RobotModel, SensorModel, SimulatedEyeInHand, TwistHold};
-use rand_chacha::{ChaCha8Rng, rand_core::SeedableRng};
-use serde::{Deserialize, Serialize};
+use pbvs_plants::{ModelError, RobotField, RobotModel, SensorField, SensorModel, TwistHold};
+use serde::{Deserialize, Deserializer, Serialize, de::DeserializeOwned};
+
+use crate::kinds::{ControllerKind, EstimatorKind, FilterKind};
+use crate::parts;
 
 /// The servo loop with run-time-chosen parts.
 pub type ServoLoopDyn =
@@ -26,48 +29,8 @@ pub struct ScenarioError {
     pub message: String,
 }
 
-fn bad(key: &str, message: impl Into<String>) -> ScenarioError {
+pub(crate) fn bad(key: &str, message: impl Into<String>) -> ScenarioError {
     ScenarioError { key: key.to_owned(), message: message.into() }
-}
-
-/// A pose in the paper's notation: metres and degrees, `R = Rz(yaw)·Ry(pitch)·Rx(roll)`.
-#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
-#[serde(deny_unknown_fields, default)]
-#[allow(missing_docs)]
-pub struct SituationConfig {
-    pub x_m: f64,
-    pub y_m: f64,
-    pub z_m: f64,
-    pub roll_deg: f64,
-    pub pitch_deg: f64,
-    pub yaw_deg: f64,
-}
-
-impl Default for SituationConfig {
-    fn default() -> Self {
-        Self::from(Situation::new(0.0, 0.0, 0.5, 0.0, 0.0, 0.0))
-    }
-}
-
-impl From<Situation> for SituationConfig {
-    fn from(s: Situation) -> Self {
-        Self {
-            x_m: s.x_m,
-            y_m: s.y_m,
-            z_m: s.z_m,
-            roll_deg: s.roll_deg,
-            pitch_deg: s.pitch_deg,
-            yaw_deg: s.yaw_deg,
-        }
-    }
-}
-
-impl SituationConfig {
-    /// As a core [`Situation`].
-    #[must_use]
-    pub fn situation(&self) -> Situation {
-        Situation::new(self.x_m, self.y_m, self.z_m, self.roll_deg, self.pitch_deg, self.yaw_deg)
-    }
 }
 
 /// `[camera]`: pinhole intrinsics.
@@ -106,15 +69,12 @@ impl Default for TargetConfig {
     }
 }
 
-/// How the robot holds a twist over one period.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum TwistHoldConfig {
-    /// Held in the moving camera frame, exact SE(3) exponential.
-    #[default]
-    CameraFrame,
-    /// Linear velocity held in the base frame.
-    BaseFrame,
+/// Deserialises exactly `N` numbers: TOML's fixed-size arrays otherwise accept and drop extra
+/// elements.
+fn exactly<'de, D: Deserializer<'de>, const N: usize>(d: D) -> Result<[f64; N], D::Error> {
+    let v = Vec::<f64>::deserialize(d)?;
+    let n = v.len();
+    v.try_into().map_err(|_| serde::de::Error::custom(format!("expected {N} numbers, got {n}")))
 }
 
 /// `[robot]`: the velocity-controlled Cartesian robot and its imperfections (all off by
@@ -123,10 +83,12 @@ pub enum TwistHoldConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct RobotConfig {
     /// `camera-frame` or `base-frame`. Default: `camera-frame`.
-    pub twist_hold: TwistHoldConfig,
+    pub twist_hold: TwistHold,
     /// Hand-eye calibration error, translation of `c_from_c′` (mm). Default: 0.
+    #[serde(deserialize_with = "exactly::<_, 3>")]
     pub hand_eye_translation_mm: [f64; 3],
     /// Hand-eye calibration error, rotation of `c_from_c′` as roll, pitch, yaw (°). Default: 0.
+    #[serde(deserialize_with = "exactly::<_, 3>")]
     pub hand_eye_rotation_deg: [f64; 3],
     /// The robot's own linear speed limit (m/s), common factor. Default: none.
     pub max_linear_m_per_s: Option<f64>,
@@ -168,6 +130,7 @@ pub struct SensorConfig {
     /// True focal lengths = model × (1 + this). Default: 0.
     pub focal_error: f64,
     /// True principal point = model + this (px). Default: [0, 0].
+    #[serde(deserialize_with = "exactly::<_, 2>")]
     pub principal_point_error_px: [f64; 2],
 }
 
@@ -211,6 +174,24 @@ impl SensorConfig {
             principal_point_error_px: (self.principal_point_error_px[0], self.principal_point_error_px[1]),
         }
     }
+
+    /// The scenario key of a sensor-model field.
+    #[must_use]
+    pub fn key(field: SensorField) -> &'static str {
+        match field {
+            SensorField::NoiseStdPx => "sensor.noise_px",
+            SensorField::QuantisationPx => "sensor.quantisation_px",
+            SensorField::LatencyS => "sensor.latency_ms",
+            SensorField::JitterS => "sensor.jitter_ms",
+            SensorField::ExposureS => "sensor.exposure_ms",
+            SensorField::SmearNoisePerPx => "sensor.smear_noise_per_px",
+            SensorField::FieldOffsetS => "sensor.field_offset_ms",
+            SensorField::ThresholdClip => "sensor.threshold_clip",
+            SensorField::LedModelErrorM => "sensor.led_model_error_mm",
+            SensorField::FocalScaleError => "sensor.focal_error",
+            SensorField::PrincipalPointErrorPx => "sensor.principal_point_error_px",
+        }
+    }
 }
 
 impl RobotConfig {
@@ -231,22 +212,39 @@ impl RobotConfig {
             actuator_lag_s: self.actuator_lag_ms * 1e-3,
         }
     }
+
+    /// The scenario key of a robot-model field.
+    #[must_use]
+    pub fn key(field: RobotField) -> &'static str {
+        match field {
+            RobotField::HandEyeTranslation => "robot.hand_eye_translation_mm",
+            RobotField::HandEyeRotation => "robot.hand_eye_rotation_deg",
+            RobotField::MaxLinearSpeed => "robot.max_linear_m_per_s",
+            RobotField::MaxAngularSpeed => "robot.max_angular_deg_per_s",
+            RobotField::ActuatorLagS => "robot.actuator_lag_ms",
+        }
+    }
 }
 
-/// Which estimator a scenario uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum EstimatorKind {
-    /// DeMenthon & Davis' POSIT.
-    #[default]
-    Posit,
-    /// Levenberg–Marquardt PnP (POSIT start).
-    Lm,
-    /// The 12-state feature EKF.
-    Ekf,
-    /// The plant's ground truth (ideal 3D sensor).
-    Truth,
+/// The scenario error of a plant-model error, with the TOML key of its field.
+pub(crate) fn model_error(e: ModelError) -> ScenarioError {
+    match e {
+        ModelError::Sensor { field, value, domain } => {
+            bad(SensorConfig::key(field), format!("{value} is out of its domain: it must be {domain}"))
+        }
+        ModelError::Robot { field, value, domain } => {
+            bad(RobotConfig::key(field), format!("{value} is out of its domain: it must be {domain}"))
+        }
+        _ => bad("scenario", e.to_string()),
+    }
 }
+
+/// The largest POSIT iteration cap a scenario accepts (the iteration converges in 5–20 passes).
+pub const MAX_ESTIMATOR_ITERATIONS: u32 = 1000;
+/// The tolerance range on POSIT's `max |Δε|` a scenario accepts: below 1e-15 is round-off.
+pub const ESTIMATOR_TOLERANCE_RANGE: (f64, f64) = (1e-15, 1e-2);
+/// The longest run a scenario accepts (iterations): 9.3 days at 80 ms.
+pub const MAX_ITERATIONS: usize = 10_000_000;
 
 /// `[estimator]`.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
@@ -254,9 +252,9 @@ pub enum EstimatorKind {
 pub struct EstimatorConfig {
     /// `posit`, `lm`, `ekf` or `truth`. Default: `posit`.
     pub kind: EstimatorKind,
-    /// POSIT iteration cap. Default: 100.
+    /// POSIT iteration cap, 1–1000. Default: 100.
     pub max_iterations: u32,
-    /// POSIT tolerance on `max |Δε|`. Default: 1e-12.
+    /// POSIT tolerance on `max |Δε|`, 1e-15 to 1e-2. Default: 1e-12.
     pub tolerance: f64,
 }
 
@@ -266,36 +264,12 @@ impl Default for EstimatorConfig {
     }
 }
 
-/// Which pose filter a scenario uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum FilterKind {
-    /// No filter (passthrough).
-    #[default]
-    None,
-    /// Constant-velocity Kalman filter on SE(3).
-    CvKalman,
-}
-
 /// `[filter]`.
 #[derive(Clone, Copy, Debug, PartialEq, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FilterConfig {
     /// `none` or `cv-kalman`. Default: `none`.
     pub kind: FilterKind,
-}
-
-/// Which controller a scenario uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum ControllerKind {
-    /// The seed paper's `U = −B⁻¹KX`.
-    #[default]
-    Nonlinear,
-    /// Classic PBVS, `ω = −λθu`.
-    ThetaU,
-    /// Wilson-style Cartesian PD.
-    Pd,
 }
 
 /// What the non-linear law does at large rotations.
@@ -315,9 +289,10 @@ pub enum SingularityConfig {
 pub struct ControllerConfig {
     /// `nonlinear`, `theta-u` or `pd`. Default: `nonlinear`.
     pub kind: ControllerKind,
-    /// K (nonlinear), λ (theta-u) or K_p (pd), 1/s. Default: 0.5.
+    /// K (nonlinear), λ (theta-u) or K_p (pd), 1/s; `0 < K·T < 2` (for the PD,
+    /// `K·T < 2(1 − K_d)`). Default: 0.5.
     pub gain: f64,
-    /// K_d of the PD (dimensionless). Default: 0.1.
+    /// K_d of the PD (dimensionless), in `[0, 1)`. Default: 0.1.
     pub kd: f64,
     /// Speed limit, m/s. Default: 1.0.
     pub max_linear_m_per_s: f64,
@@ -370,16 +345,42 @@ pub struct PaperRow {
     pub y0: [f64; 3],
 }
 
+const NEAR: Situation = Situation::new(0.0, 0.0, 0.5, 0.0, 0.0, 0.0);
+const FAR: Situation = Situation::new(0.0, 0.0, 1.2, 15.0, -15.0, -30.0);
+
+/// A situation table whose missing keys take `default`'s values (experiment 1's start or goal).
+fn situation_over<'de, D: Deserializer<'de>>(d: D, default: Situation) -> Result<Situation, D::Error> {
+    over(d, default)
+}
+
+fn over<'de, D: Deserializer<'de>, T: Serialize + DeserializeOwned>(d: D, default: T) -> Result<T, D::Error> {
+    use serde::de::Error as _;
+    let given = toml::Table::deserialize(d)?;
+    let mut base = toml::Table::try_from(default).map_err(D::Error::custom)?;
+    base.extend(given);
+    T::deserialize(base).map_err(D::Error::custom)
+}
+
+fn initial_situation<'de, D: Deserializer<'de>>(d: D) -> Result<Situation, D::Error> {
+    situation_over(d, NEAR)
+}
+
+fn desired_situation<'de, D: Deserializer<'de>>(d: D) -> Result<Situation, D::Error> {
+    situation_over(d, FAR)
+}
+
 /// Every parameter of a run. Missing TOML keys take experiment 1's values.
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Scenario {
     /// A label for reports.
     pub name: String,
-    /// Object pose in the camera at the start (`c_from_o`).
-    pub initial: SituationConfig,
+    /// Object pose in the camera at the start (`c_from_o`): metres, degrees.
+    #[serde(deserialize_with = "initial_situation")]
+    pub initial: Situation,
     /// Desired object pose in the camera (`cd_from_o`, the paper's `M_o`).
-    pub desired: SituationConfig,
+    #[serde(deserialize_with = "desired_situation")]
+    pub desired: Situation,
     /// Sampling period (s). Default: 0.08.
     pub dt_secs: f64,
     /// Iteration cap. Default: 400 (enough for 1e-6 m from experiment 1's 0.755 m).
@@ -404,27 +405,19 @@ pub struct Scenario {
 
 impl Default for Scenario {
     fn default() -> Self {
-        Self::experiment(1).expect("experiment 1 exists")
+        Self::experiment_1()
     }
 }
 
-const NEAR: Situation = Situation::new(0.0, 0.0, 0.5, 0.0, 0.0, 0.0);
-const FAR: Situation = Situation::new(0.0, 0.0, 1.2, 15.0, -15.0, -30.0);
-
 impl Scenario {
-    /// The paper's experiment 1 (`(0,0,0.5,0,0,0) → (0,0,1.2,15,−15,−30)`) or 2 (the reverse), with
-    /// POSIT, the non-linear law, K = 0.5, T = 80 ms, no noise, 400 iterations.
+    /// The paper's experiment 1: `(0,0,0.5,0,0,0) → (0,0,1.2,15,−15,−30)`, POSIT, the non-linear
+    /// law, K = 0.5, T = 80 ms, no noise, 400 iterations.
     #[must_use]
-    pub fn experiment(n: u8) -> Option<Self> {
-        let (initial, desired) = match n {
-            1 => (NEAR, FAR),
-            2 => (FAR, NEAR),
-            _ => return None,
-        };
-        Some(Self {
-            name: format!("experiment {n}"),
-            initial: initial.into(),
-            desired: desired.into(),
+    pub fn experiment_1() -> Self {
+        Self {
+            name: "experiment 1".into(),
+            initial: NEAR,
+            desired: FAR,
             dt_secs: 0.08,
             iterations: 400,
             robot: RobotConfig::default(),
@@ -435,16 +428,31 @@ impl Scenario {
             filter: FilterConfig::default(),
             controller: ControllerConfig::default(),
             stop: StopConfig::default(),
-        })
+        }
+    }
+
+    /// The paper's experiment 2: experiment 1 reversed.
+    #[must_use]
+    pub fn experiment_2() -> Self {
+        Self { name: "experiment 2".into(), initial: FAR, desired: NEAR, ..Self::experiment_1() }
+    }
+
+    /// The paper's experiment `n` (1 or 2).
+    #[must_use]
+    pub fn experiment(n: u8) -> Option<Self> {
+        match n {
+            1 => Some(Self::experiment_1()),
+            2 => Some(Self::experiment_2()),
+            _ => None,
+        }
     }
 
     /// The paper's table row when this scenario is one of its experiments (same situations).
     #[must_use]
     pub fn paper_row(&self) -> Option<PaperRow> {
-        let (i, d) = (self.initial.situation(), self.desired.situation());
-        if i == NEAR && d == FAR {
+        if self.initial == NEAR && self.desired == FAR {
             Some(PaperRow { x0: [0.173, 0.049, 0.733], y0: [-0.175, 0.303, 0.454] })
-        } else if i == FAR && d == NEAR {
+        } else if self.initial == FAR && self.desired == NEAR {
             Some(PaperRow { x0: [-0.313, -0.305, -0.619], y0: [0.178, -0.306, -0.453] })
         } else {
             None
@@ -452,9 +460,11 @@ impl Scenario {
     }
 
     /// The scenario as TOML (every key written), as stored in a recorded log's metadata.
-    #[must_use]
-    pub fn to_toml(&self) -> String {
-        toml::to_string(self).unwrap_or_default()
+    ///
+    /// # Errors
+    /// A value TOML cannot hold (never for a validated scenario); the error says which.
+    pub fn to_toml(&self) -> Result<String, ScenarioError> {
+        toml::to_string(self).map_err(|e| bad("scenario", format!("cannot be written as TOML: {e}")))
     }
 
     /// Parses and validates a TOML scenario.
@@ -467,7 +477,7 @@ impl Scenario {
         Ok(scenario)
     }
 
-    /// Checks every value's range.
+    /// Checks every value against the range where the models hold.
     ///
     /// # Errors
     /// The first [`ScenarioError`] found.
@@ -482,20 +492,12 @@ impl Scenario {
         let non_negative = |key: &str, v: f64| {
             if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(bad(key, format!("must be ≥ 0, got {v}"))) }
         };
-        for (key, s) in [("initial", &self.initial), ("desired", &self.desired)] {
-            if !s.situation().is_finite() {
-                return Err(bad(key, "every component must be finite"));
-            }
-            if s.z_m <= 0.0 {
-                return Err(bad(
-                    &format!("{key}.z_m"),
-                    format!("the target must be in front of the camera (z > 0), got {}", s.z_m),
-                ));
-            }
-        }
         positive("dt_secs", self.dt_secs)?;
-        if self.iterations == 0 || self.iterations > 10_000_000 {
-            return Err(bad("iterations", format!("must be in 1..=10000000, got {}", self.iterations)));
+        if self.iterations == 0 || self.iterations > MAX_ITERATIONS {
+            return Err(bad(
+                "iterations",
+                format!("must be in 1..={MAX_ITERATIONS}, got {}", self.iterations),
+            ));
         }
         positive("camera.focal_px", self.camera.focal_px)?;
         if self.camera.width == 0 || self.camera.height == 0 {
@@ -507,26 +509,10 @@ impl Scenario {
             }
         }
         positive("target.edge_m", self.target.edge_m)?;
-        non_negative("sensor.noise_px", self.sensor.noise_px)?;
-        if let Some(field) = self.sensor.model().invalid_field() {
-            let key = match field {
-                "quantisation_px" => "sensor.quantisation_px",
-                "latency_s" => "sensor.latency_ms",
-                "jitter_s" => "sensor.jitter_ms",
-                "exposure_s" => "sensor.exposure_ms",
-                "smear_noise_per_px" => "sensor.smear_noise_per_px",
-                "field_offset_s" => "sensor.field_offset_ms",
-                "threshold_clip" => "sensor.threshold_clip",
-                "led_model_error_m" => "sensor.led_model_error_mm",
-                "focal_scale_error" => "sensor.focal_error",
-                "principal_point_error_px" => "sensor.principal_point_error_px",
-                _ => "sensor",
-            };
-            return Err(bad(
-                key,
-                "out of its domain (times, noises and errors are finite and ≥ 0; threshold_clip ≤ 0.5; focal_error > −0.5)",
-            ));
+        for (key, s) in [("initial", &self.initial), ("desired", &self.desired)] {
+            self.check_situation(key, s)?;
         }
+        self.sensor.model().validate().map_err(model_error)?;
         for (key, v) in [
             ("robot.max_linear_m_per_s", self.robot.max_linear_m_per_s),
             ("robot.max_angular_deg_per_s", self.robot.max_angular_deg_per_s),
@@ -536,15 +522,22 @@ impl Scenario {
             }
         }
         non_negative("robot.actuator_lag_ms", self.robot.actuator_lag_ms)?;
-        if self.robot.model().invalid_field().is_some() {
-            return Err(bad("robot.hand_eye_translation_mm", "hand-eye error components must be finite"));
+        self.robot.model().validate().map_err(model_error)?;
+        if !(1..=MAX_ESTIMATOR_ITERATIONS).contains(&self.estimator.max_iterations) {
+            return Err(bad(
+                "estimator.max_iterations",
+                format!("must be in 1..={MAX_ESTIMATOR_ITERATIONS}, got {}", self.estimator.max_iterations),
+            ));
         }
-        if self.estimator.max_iterations == 0 {
-            return Err(bad("estimator.max_iterations", "must be ≥ 1"));
+        let (lo, hi) = ESTIMATOR_TOLERANCE_RANGE;
+        let tol = self.estimator.tolerance;
+        if !(tol >= lo && tol <= hi) {
+            return Err(bad(
+                "estimator.tolerance",
+                format!("must be in [{lo:e}, {hi:e}] (below 1e-15 is round-off), got {tol:e}"),
+            ));
         }
-        positive("estimator.tolerance", self.estimator.tolerance)?;
-        positive("controller.gain", self.controller.gain)?;
-        non_negative("controller.kd", self.controller.kd)?;
+        self.check_gains()?;
         positive("controller.max_linear_m_per_s", self.controller.max_linear_m_per_s)?;
         positive("controller.max_angular_deg_per_s", self.controller.max_angular_deg_per_s)?;
         let a = self.controller.singularity_angle_deg;
@@ -563,6 +556,89 @@ impl Scenario {
         Ok(())
     }
 
+    /// A situation is finite, its angles within ±360°, and the whole target is in view from it,
+    /// its LEDs at least a pixel apart (else no estimator can see it).
+    fn check_situation(&self, key: &str, s: &Situation) -> Result<(), ScenarioError> {
+        for (name, v, limit) in [
+            ("x_m", s.x_m, f64::INFINITY),
+            ("y_m", s.y_m, f64::INFINITY),
+            ("z_m", s.z_m, f64::INFINITY),
+            ("roll_deg", s.roll_deg, 360.0),
+            ("pitch_deg", s.pitch_deg, 360.0),
+            ("yaw_deg", s.yaw_deg, 360.0),
+        ] {
+            if !(v.is_finite() && v.abs() <= limit) {
+                let range = if limit.is_finite() { " and within ±360°" } else { "" };
+                return Err(bad(&format!("{key}.{name}"), format!("must be finite{range}, got {v}")));
+            }
+        }
+        if s.z_m <= 0.0 {
+            return Err(bad(
+                &format!("{key}.z_m"),
+                format!("the target must be in front of the camera (z > 0), got {}", s.z_m),
+            ));
+        }
+        let k = self.intrinsics();
+        let c_from_o = s.to_pose();
+        let mut pixels = Vec::with_capacity(4);
+        for (id, p) in self.target_model().points_in_object().iter().enumerate() {
+            let in_camera = c_from_o * p;
+            match k.project(&in_camera) {
+                Some(uv) if k.contains(&uv) => pixels.push(uv),
+                _ => {
+                    return Err(bad(
+                        key,
+                        format!(
+                            "LED {id} is out of view from this pose (at {:.3}, {:.3}, {:.3} m in the \
+                             camera): both the start and the goal must see the whole target",
+                            in_camera.x, in_camera.y, in_camera.z
+                        ),
+                    ));
+                }
+            }
+        }
+        for (i, a) in pixels.iter().enumerate() {
+            for b in &pixels[i + 1..] {
+                if (a - b).norm() < 1.0 {
+                    return Err(bad(
+                        key,
+                        "the LEDs' images are less than a pixel apart from this pose (too far away)",
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The sampled loop's stability bounds: with `x_{k+1} = (1 − K·T)·x_k` the laws converge for
+    /// `0 < K·T < 2`; the PD's `e_{k+1} = (1 − K_p·T − K_d)·e_k + K_d·e_{k−1}` needs
+    /// `0 ≤ K_d < 1` and `K_p·T < 2(1 − K_d)`.
+    fn check_gains(&self) -> Result<(), ScenarioError> {
+        let c = &self.controller;
+        if !(c.gain.is_finite() && c.gain > 0.0) {
+            return Err(bad("controller.gain", format!("must be a positive number, got {}", c.gain)));
+        }
+        if !(c.kd.is_finite() && (0.0..1.0).contains(&c.kd)) {
+            return Err(bad(
+                "controller.kd",
+                format!("must be in [0, 1) for the sampled PD to be stable, got {}", c.kd),
+            ));
+        }
+        let kt = c.gain * self.dt_secs;
+        let limit = if c.kind == ControllerKind::Pd { 2.0 * (1.0 - c.kd) } else { 2.0 };
+        if kt >= limit {
+            return Err(bad(
+                "controller.gain",
+                format!(
+                    "K·T = {} × {} s = {kt} must be below {limit} for the sampled loop to converge \
+                     (each period scales the error by 1 − K·T)",
+                    c.gain, self.dt_secs
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// The camera model.
     #[must_use]
     pub fn intrinsics(&self) -> PinholeIntrinsics {
@@ -572,6 +648,19 @@ impl Scenario {
         k
     }
 
+    /// The LED target model.
+    #[must_use]
+    pub fn target_model(&self) -> LedTarget {
+        LedTarget::tetrahedron(self.target.edge_m)
+    }
+
+    /// The pixel noise the estimators and filters assume (px): the sensor's, or 0.5 px for an
+    /// ideal sensor (a zero variance would make the filters trust every pixel infinitely).
+    #[must_use]
+    pub fn assumed_pixel_noise_px(&self) -> f64 {
+        parts::assumed_pixel_noise(self.sensor.noise_px)
+    }
+
     /// The stop rule.
     #[must_use]
     pub fn stop_rule(&self) -> StopRule {
@@ -579,73 +668,41 @@ impl Scenario {
             .until_converged(self.stop.translation_m, self.stop.rotation_deg.map(f64::to_radians))
     }
 
-    /// Builds the loop (call [`Scenario::validate`] first for values from outside).
+    /// Validates the scenario and builds its loop through the factory ([`crate::parts`]).
+    ///
+    /// # Errors
+    /// The first [`ScenarioError`] of [`Scenario::validate`].
+    pub fn build(&self) -> Result<ServoLoopDyn, ScenarioError> {
+        self.validate()?;
+        let plant = parts::plant(self)?;
+        Ok(self.build_with_plant(Box::new(plant)))
+    }
+
+    /// The loop of this scenario around another plant (a wrapper of the simulated one, or a
+    /// real robot). The scenario should be valid ([`Scenario::validate`]).
     #[must_use]
-    pub fn build(&self) -> ServoLoopDyn {
-        let intrinsics = self.intrinsics();
-        let target = LedTarget::tetrahedron(self.target.edge_m);
-        let plant = SimulatedEyeInHand::new(
-            intrinsics,
-            target.clone(),
-            self.initial.situation().to_pose(),
-            ChaCha8Rng::seed_from_u64(self.sensor.seed),
+    pub fn build_with_plant(&self, plant: Box<dyn Plant>) -> ServoLoopDyn {
+        let estimator = parts::estimator(
+            &self.estimator,
+            &parts::Sensing {
+                intrinsics: self.intrinsics(),
+                target: self.target_model(),
+                pixel_noise_px: self.assumed_pixel_noise_px(),
+                labels: if self.sensor.unlabeled {
+                    parts::Labels::Unlabeled { prior: Some(self.initial.to_pose()) }
+                } else {
+                    parts::Labels::Labeled
+                },
+            },
+        );
+        ServoLoop::new(
+            plant,
+            estimator,
+            parts::filter(&self.filter),
+            parts::controller(&self.controller, &self.desired.to_pose()),
         )
-        .sensor(self.sensor.model())
-        .robot(self.robot.model())
-        .unlabeled(self.sensor.unlabeled)
-        .twist_hold(match self.robot.twist_hold {
-            TwistHoldConfig::CameraFrame => TwistHold::CameraFrame,
-            TwistHoldConfig::BaseFrame => TwistHold::BaseFrame,
-        });
-        // The pixel noise the estimators assume (covariances, EKF): the sensor's, or 0.5 px for an
-        // ideal sensor (a zero variance would make the filters trust every pixel infinitely).
-        let pixel_sigma = if self.sensor.noise_px > 0.0 { self.sensor.noise_px } else { 0.5 };
-        let estimator: Box<dyn PoseEstimator> = match self.estimator.kind {
-            EstimatorKind::Posit => Box::new(
-                Posit::new(intrinsics, target)
-                    .max_iterations(self.estimator.max_iterations)
-                    .tolerance(self.estimator.tolerance),
-            ),
-            EstimatorKind::Lm => {
-                Box::new(LmPnp::new(intrinsics, target).pixel_noise_std_px(Some(pixel_sigma)))
-            }
-            EstimatorKind::Ekf => Box::new(FeatureEkf::new(intrinsics, target).pixel_std_px(pixel_sigma)),
-            EstimatorKind::Truth => Box::new(TruthEstimator),
-        };
-        let estimator: Box<dyn PoseEstimator> =
-            if self.sensor.unlabeled && self.estimator.kind != EstimatorKind::Truth {
-                let matcher = LedMatcher::new(intrinsics, LedTarget::tetrahedron(self.target.edge_m))
-                    .with_prior(self.initial.situation().to_pose());
-                Box::new(Matched::new(matcher, estimator))
-            } else {
-                estimator
-            };
-        let filter: Box<dyn PoseFilter> = match self.filter.kind {
-            FilterKind::None => Box::new(Passthrough::default()),
-            FilterKind::CvKalman => Box::new(CvKalman::new()),
-        };
-        let c = &self.controller;
-        let cd_from_o = self.desired.situation().to_pose();
-        let limits = VelocityLimits {
-            max_linear_m_per_s: c.max_linear_m_per_s,
-            max_angular_rad_per_s: c.max_angular_deg_per_s.to_radians(),
-        };
-        let angle = c.singularity_angle_deg.to_radians();
-        let controller: Box<dyn Controller> = match c.kind {
-            ControllerKind::Nonlinear => {
-                Box::new(NonlinearPbvs::new(cd_from_o).gain(c.gain).limits(limits).singularity_policy(
-                    match c.singularity {
-                        SingularityConfig::Switch => SingularityPolicy::SwitchToThetaU { switch_rad: angle },
-                        SingularityConfig::Refuse => SingularityPolicy::Refuse { limit_rad: angle },
-                    },
-                ))
-            }
-            ControllerKind::ThetaU => Box::new(ThetaUPbvs::new(cd_from_o).gain(c.gain).limits(limits)),
-            ControllerKind::Pd => Box::new(PdBaseline::new(cd_from_o).kp(c.gain).kd(c.kd).limits(limits)),
-        };
-        ServoLoop::new(Box::new(plant) as Box<dyn Plant>, estimator, filter, controller)
-            .dt_secs(self.dt_secs)
-            .max_consecutive_failures(self.stop.max_consecutive_failures)
+        .dt_secs(self.dt_secs)
+        .max_consecutive_failures(self.stop.max_consecutive_failures)
     }
 }
 
@@ -662,10 +719,20 @@ fn toml_error(text: &str, error: &toml::de::Error) -> ScenarioError {
         .map(str::trim)
         .find(|l| l.starts_with('[') && l.ends_with(']'))
         .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim().to_owned());
-    let key = line.split('=').next().map(str::trim).filter(|k| !k.is_empty() && !k.starts_with('['));
+    let header = line.trim();
+    // An error raised for a whole table (a situation table checked as one value) points at its
+    // header; the message names the key inside it ("… in `z_m`").
+    let (table, key) = if header.starts_with('[') && header.ends_with(']') {
+        let inner =
+            message.rsplit_once("in `").and_then(|(_, k)| k.split_once('`')).map(|(k, _)| k.to_owned());
+        (Some(header.trim_matches(|c| c == '[' || c == ']').trim().to_owned()), inner)
+    } else {
+        let key = line.split('=').next().map(str::trim).filter(|k| !k.is_empty() && !k.starts_with('['));
+        (table, key.map(str::to_owned))
+    };
     let path = match (table, key) {
         (Some(t), Some(k)) => format!("{t}.{k}"),
-        (None, Some(k)) => k.to_owned(),
+        (None, Some(k)) => k,
         (Some(t), None) => t,
         (None, None) => "scenario".to_owned(),
     };
@@ -689,13 +756,29 @@ mod tests {
         assert_eq!(e.key, "estimator.kind", "{e}");
         let e = Scenario::from_toml("[initial]\nz_m = -0.5\n").unwrap_err();
         assert_eq!(e.key, "initial.z_m");
+        let e = Scenario::from_toml("[initial]\nz_m = \"far\"\n").unwrap_err();
+        assert_eq!(e.key, "initial.z_m", "{e}");
+        let e = Scenario::from_toml("iterations = 3\n\n[desired]\nzz_m = 1.0\n").unwrap_err();
+        assert!(e.key.starts_with("desired") && e.message.contains("zz_m"), "{e}");
     }
 
     #[test]
     fn partial_files_take_experiment_one_defaults() {
         let s = Scenario::from_toml("iterations = 50\n[sensor]\nnoise_px = 0.3\n").unwrap();
         assert_eq!(s.iterations, 50);
-        assert_eq!(s.initial, Scenario::experiment(1).unwrap().initial);
+        assert_eq!(s.initial, Scenario::experiment_1().initial);
         assert!(s.paper_row().is_some());
+        // A partial situation table keeps experiment 1's other values for that table.
+        let s = Scenario::from_toml("[desired]\nyaw_deg = -20.0\n").unwrap();
+        assert_eq!(s.desired, Situation::new(0.0, 0.0, 1.2, 15.0, -15.0, -20.0));
+    }
+
+    #[test]
+    fn the_toml_round_trips() {
+        let mut s = Scenario::experiment_2();
+        s.sensor.principal_point_error_px = [1.5, -2.0];
+        s.robot.twist_hold = TwistHold::BaseFrame;
+        let back = Scenario::from_toml(&s.to_toml().unwrap()).unwrap();
+        assert_eq!(back, s);
     }
 }

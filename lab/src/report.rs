@@ -3,25 +3,25 @@
 use std::fmt::Write as _;
 use std::io::{self, Write};
 
-use pbvs_control::{Episode, EpisodeSummary, StopReason};
-use pbvs_core::nalgebra::Vector3;
+use pbvs_control::{EpisodeSummary, StepRecord, StopReason};
+use pbvs_core::{Situation, nalgebra::Vector3};
 
-use crate::{PaperRow, Scenario};
-
-/// The CLI spelling of an enum value (`posit`, `cv-kalman`, …).
-pub fn value_name(v: impl clap::ValueEnum) -> String {
-    v.to_possible_value().map_or_else(String::new, |p| p.get_name().to_owned())
-}
+use crate::{Kind, PaperRow, Scenario};
 
 fn triple(v: &Vector3<f64>) -> String {
     format!("({:.3}, {:.3}, {:.3})", v.x, v.y, v.z)
 }
 
-fn iterations(n: Option<usize>, dt_secs: f64) -> String {
-    n.map_or_else(|| "not reached".to_owned(), |k| format!("{k} ({:.2} s)", k as f64 * dt_secs))
+fn iterations(n: Option<usize>, dt_secs: f64, truth: bool) -> String {
+    match n {
+        _ if !truth => "no ground truth".to_owned(),
+        None => "not reached".to_owned(),
+        Some(0) => "0 (already there at the start)".to_owned(),
+        Some(k) => format!("{k} ({:.2} s)", k as f64 * dt_secs),
+    }
 }
 
-fn situation(s: &crate::SituationConfig) -> String {
+fn situation(s: &Situation) -> String {
     let fmt = |v: f64| {
         let r = format!("{v:.3}");
         let r = r.trim_end_matches('0').trim_end_matches('.');
@@ -39,12 +39,13 @@ fn situation(s: &crate::SituationConfig) -> String {
 }
 
 /// The table `pbvs run` prints: the scenario, then the paper's figures of merit beside the
-/// paper's values when the scenario is one of its experiments.
+/// paper's values when the scenario is one of its experiments, then how the run ended.
 #[must_use]
-pub fn table(scenario: &Scenario, episode: &Episode) -> String {
-    let s = EpisodeSummary::of(episode);
+pub fn table(scenario: &Scenario, s: &EpisodeSummary, stop: &StopReason) -> String {
     let paper: Option<PaperRow> = scenario.paper_row();
     let c = &scenario.controller;
+    let dt_secs = scenario.dt_secs;
+    let truth = s.x0_true.is_some();
     let mut out = String::new();
     let _ = writeln!(
         out,
@@ -56,12 +57,12 @@ pub fn table(scenario: &Scenario, episode: &Episode) -> String {
     let _ = writeln!(
         out,
         "estimator {}{} · filter {} · controller {} (gain {}) · T = {} ms · noise {} px (seed {}) · {} iterations",
-        value_name(scenario.estimator.kind),
+        scenario.estimator.kind.name(),
         if scenario.sensor.unlabeled { " (unlabeled LEDs, matched)" } else { "" },
-        value_name(scenario.filter.kind),
-        value_name(c.kind),
+        scenario.filter.kind.name(),
+        c.kind.name(),
         c.gain,
-        scenario.dt_secs * 1e3,
+        dt_secs * 1e3,
         scenario.sensor.noise_px,
         scenario.sensor.seed,
         s.iterations
@@ -76,81 +77,95 @@ pub fn table(scenario: &Scenario, episode: &Episode) -> String {
     let measured_y = s.y0_measured.map_or_else(|| "no estimate".into(), |y| triple(&y));
     let px = paper.map(|p| triple(&Vector3::from(p.x0))).unwrap_or_default();
     let py = paper.map(|p| triple(&Vector3::from(p.y0))).unwrap_or_default();
+    let no_truth = || "no ground truth".to_owned();
     row(&mut out, "x(0) measured [m]", measured_x, &px);
     row(&mut out, "y(0) measured", measured_y, &py);
-    row(&mut out, "x(0) true [m]", triple(&s.x0_true), "");
-    row(&mut out, "y(0) true", triple(&s.y0_true), "");
-    row(&mut out, "iterations to 10 %", iterations(s.iterations_to_10_percent, episode.dt_secs), "");
+    row(&mut out, "x(0) true [m]", s.x0_true.map_or_else(no_truth, |x| triple(&x)), "");
+    row(&mut out, "y(0) true", s.y0_true.map_or_else(no_truth, |y| triple(&y)), "");
+    row(&mut out, "iterations to 10 %", iterations(s.iterations_to_10_percent, dt_secs, truth), "");
     row(
         &mut out,
         "iterations to 1 %",
-        iterations(s.iterations_to_1_percent, episode.dt_secs),
+        iterations(s.iterations_to_1_percent, dt_secs, truth),
         if paper.is_some() { "convergence at around 100" } else { "" },
     );
-    row(&mut out, "iterations to 1 mm", iterations(s.iterations_to_1_mm, episode.dt_secs), "");
-    row(
-        &mut out,
-        "final error",
-        format!("{:.3e} m, {:.3e}°", s.final_translation_error_m, s.final_rotation_error_rad.to_degrees()),
-        "",
-    );
+    row(&mut out, "iterations to 1 mm", iterations(s.iterations_to_1_mm, dt_secs, truth), "");
+    let final_error = match (s.final_translation_error_m, s.final_rotation_error_rad) {
+        (Some(t), Some(r)) => format!("{t:.3e} m, {:.3e}°", r.to_degrees()),
+        _ => no_truth(),
+    };
+    row(&mut out, "final error", final_error, "");
     row(
         &mut out,
         "max deviation from straight line",
-        format!("{:.2} mm", s.max_path_deviation_m * 1e3),
+        s.max_path_deviation_m.map_or_else(no_truth, |d| format!("{:.2} mm", d * 1e3)),
         if paper.is_some() { "approximates a straight line" } else { "" },
     );
     row(&mut out, "estimator failures", s.estimator_failures.to_string(), "");
-    let stop = match &episode.stop {
-        StopReason::MaxIterations => "iteration cap".to_owned(),
-        StopReason::Converged => "converged (stop rule)".to_owned(),
-        StopReason::Aborted(e) => format!("aborted: {e}"),
-    };
-    row(&mut out, "stopped by", stop, "");
+    row(&mut out, "stopped by", stop_text(stop), "");
     out
 }
 
-/// Writes one CSV row per iteration: time, true and estimated X, the twist and the estimator's
-/// diagnostics. Units: m, m/s, rad/s; `y` is dimensionless.
+/// How a run ended, in words.
+#[must_use]
+pub fn stop_text(stop: &StopReason) -> String {
+    match stop {
+        StopReason::MaxIterations => "iteration cap".to_owned(),
+        StopReason::Converged => "converged (stop rule)".to_owned(),
+        StopReason::Interrupted => "interrupted (signal)".to_owned(),
+        StopReason::Aborted(e) => format!("aborted: {e}"),
+    }
+}
+
+/// The header of the per-iteration CSV.
+pub const CSV_HEADER: &str = "k,t_secs,x_true_m_0,x_true_m_1,x_true_m_2,y_true_0,y_true_1,y_true_2,\
+     x_est_m_0,x_est_m_1,x_est_m_2,y_est_0,y_est_1,y_est_2,\
+     v_m_per_s_0,v_m_per_s_1,v_m_per_s_2,w_rad_per_s_0,w_rad_per_s_1,w_rad_per_s_2,\
+     visible_points,reprojection_rms_px,estimator_iterations,predicted,saturation_scale,estimator_error";
+
+/// Writes one CSV row for a step: time, true and estimated X, the twist and the estimator's
+/// diagnostics. Units: m, m/s, rad/s; `y` is dimensionless; true values empty without ground
+/// truth; the error as its kind (`too_few_points`, …).
 ///
 /// # Errors
 /// Any I/O error of `w`.
-pub fn write_csv(episode: &Episode, w: &mut impl Write) -> io::Result<()> {
-    writeln!(
-        w,
-        "k,t_secs,x_true_m_0,x_true_m_1,x_true_m_2,y_true_0,y_true_1,y_true_2,\
-         x_est_m_0,x_est_m_1,x_est_m_2,y_est_0,y_est_1,y_est_2,\
-         v_m_per_s_0,v_m_per_s_1,v_m_per_s_2,w_rad_per_s_0,w_rad_per_s_1,w_rad_per_s_2,\
-         visible_points,reprojection_rms_px,estimator_iterations,predicted,saturation_scale,estimator_error"
-    )?;
-    for s in &episode.steps {
-        let t = &s.true_state;
-        write!(w, "{},{:.6}", s.k, s.stamp.as_secs())?;
-        for v in t.x.iter().chain(t.y.iter()) {
-            write!(w, ",{v:.12e}")?;
-        }
-        match &s.estimated_state {
-            Some(e) => {
-                for v in e.x.iter().chain(e.y.iter()) {
-                    write!(w, ",{v:.12e}")?;
-                }
+pub fn write_csv_row(s: &StepRecord, w: &mut impl Write) -> io::Result<()> {
+    write!(w, "{},{:.6}", s.k, s.stamp.as_secs())?;
+    match &s.true_state {
+        Some(t) => {
+            for v in t.x.iter().chain(t.y.iter()) {
+                write!(w, ",{v:.12e}")?;
             }
-            None => write!(w, ",,,,,,")?,
         }
-        for v in s.twist.linear.iter().chain(s.twist.angular.iter()) {
-            write!(w, ",{v:.12e}")?;
-        }
-        let (rms, iters) = s.estimate.as_ref().map_or((String::new(), String::new()), |e| {
-            (format!("{:.6e}", e.reprojection_rms_px), e.iterations.to_string())
-        });
-        let scale = s.control.map_or(String::new(), |c| format!("{}", c.saturation_scale));
-        let error = s
-            .estimator_error
-            .as_ref()
-            .map_or(String::new(), |e| format!("\"{}\"", e.to_string().replace('"', "'")));
-        writeln!(w, ",{},{rms},{iters},{},{scale},{error}", s.visible_points, s.predicted)?;
+        None => write!(w, ",,,,,,")?,
     }
-    Ok(())
+    match &s.estimated_state {
+        Some(e) => {
+            for v in e.x.iter().chain(e.y.iter()) {
+                write!(w, ",{v:.12e}")?;
+            }
+        }
+        None => write!(w, ",,,,,,")?,
+    }
+    for v in s.twist.linear.iter().chain(s.twist.angular.iter()) {
+        write!(w, ",{v:.12e}")?;
+    }
+    let (rms, iters) = s.estimate.as_ref().map_or((String::new(), String::new()), |e| {
+        (format!("{:.6e}", e.reprojection_rms_px), e.iterations.to_string())
+    });
+    let scale = s.control.map_or(String::new(), |c| format!("{}", c.saturation_scale));
+    let error = s.estimator_error.as_ref().map_or("", |e| e.kind());
+    writeln!(w, ",{},{rms},{iters},{},{scale},{error}", s.visible_points, s.predicted)
+}
+
+/// Reads a log: its size in bytes and its contents.
+///
+/// # Errors
+/// The file cannot be read, or is not a log (the reader's error).
+pub fn read_log(path: &std::path::Path) -> Result<(usize, pbvs_datasets::Episode), String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("reading {}: {e}", path.display()))?;
+    let log = pbvs_datasets::read_episode(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok((bytes.len(), log))
 }
 
 /// What `pbvs inspect` prints for one log.

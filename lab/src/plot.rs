@@ -69,11 +69,26 @@ const COLOURS: [RGBColor; 10] = [
 ];
 
 /// Draws `panels` stacked top to bottom into `path` (`.png` or `.svg`), 900 px wide and
-/// 330 px per panel.
+/// 330 px per panel. The figure is drawn under a temporary name and moved to `path` once
+/// whole.
 ///
 /// # Errors
 /// [`PlotError`]: a bad extension, an empty panel, or the file cannot be written.
 pub fn draw(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotError> {
+    if !matches!(path.extension().and_then(|e| e.to_str()), Some("png" | "svg")) {
+        return Err(PlotError::Extension(path.display().to_string()));
+    }
+    let file = crate::output::AtomicFile::reserve(path);
+    draw_at(file.temp_path(), title, panels).map_err(|e| match e {
+        PlotError::Backend { message, .. } => {
+            PlotError::Backend { path: path.display().to_string(), message }
+        }
+        other => other,
+    })?;
+    file.commit().map_err(|e| PlotError::Backend { path: path.display().to_string(), message: e.to_string() })
+}
+
+fn draw_at(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotError> {
     REGISTER.call_once(|| {
         // The bytes are a valid TTF (a test draws text with it).
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);

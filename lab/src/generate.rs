@@ -5,15 +5,15 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use pbvs_core::{
-    GroundTruth, LedTarget, Observation, PinholeIntrinsics, Plant, PlantError, Pose, Timestamp, Twist,
-    nalgebra::{Translation3, UnitQuaternion, Vector3},
+    GroundTruth, LedTarget, Observation, PinholeIntrinsics, Plant, PlantError, Timestamp, Twist,
+    testing::random_c_from_o,
 };
 use pbvs_datasets::{DatasetError, EpisodeWriter};
 use pbvs_plants::SimulatedEyeInHand;
-use rand::{Rng, RngExt, SeedableRng};
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::{EstimatorKind, Scenario, record::Recorder};
+use crate::{EstimatorKind, Scenario, output::AtomicFile, parts, record::Recorder};
 
 /// A plant whose camera loses LEDs on a schedule: `(first frame, last frame, LEDs kept)`.
 pub struct Occluding<P> {
@@ -43,41 +43,33 @@ impl<P: Plant> Plant for Occluding<P> {
         Ok(obs)
     }
 
-    fn ground_truth(&self) -> GroundTruth {
+    fn ground_truth(&self) -> Option<GroundTruth> {
         self.inner.ground_truth()
     }
 }
 
+fn invalid(e: impl std::fmt::Display) -> DatasetError {
+    DatasetError::Io(std::io::Error::other(e.to_string()))
+}
+
+/// Records `scenario` to `path`; with `occlusion`, its simulated plant (every sensor and robot
+/// model of the scenario) is wrapped in [`Occluding`].
 fn record(
     scenario: &Scenario,
     path: &Path,
     occlusion: Option<Vec<(usize, usize, usize)>>,
 ) -> Result<(), DatasetError> {
     let mut recorder = Recorder::create(path, scenario)?;
-    let rule = scenario.stop_rule();
-    match occlusion {
-        None => {
-            scenario.build().run_with(rule, |s| recorder.step(s));
-        }
-        Some(schedule) => {
-            let built = scenario.build();
-            let plant = SimulatedEyeInHand::new(
-                scenario.intrinsics(),
-                LedTarget::tetrahedron(scenario.target.edge_m),
-                scenario.initial.situation().to_pose(),
-                ChaCha8Rng::seed_from_u64(scenario.sensor.seed),
-            )
-            .noise_std_px(scenario.sensor.noise_px);
-            let mut servo = pbvs_control::ServoLoop::new(
-                Occluding::new(plant, schedule),
-                built.estimator,
-                built.filter,
-                built.controller,
-            )
-            .dt_secs(scenario.dt_secs);
-            servo.run_with(rule, |s| recorder.step(s));
-        }
-    }
+    scenario.validate().map_err(invalid)?;
+    let plant = parts::plant(scenario).map_err(invalid)?;
+    let plant: Box<dyn Plant> = match occlusion {
+        None => Box::new(plant),
+        Some(schedule) => Box::new(Occluding::new(plant, schedule)),
+    };
+    scenario.build_with_plant(plant).run_streaming(scenario.stop_rule(), |s| {
+        recorder.step(&s);
+        std::ops::ControlFlow::Continue(())
+    });
     recorder.finish()
 }
 
@@ -87,7 +79,9 @@ fn static_poses(path: &Path, sigma: f64, seed: u64) -> Result<(), DatasetError> 
     let k = PinholeIntrinsics::default();
     let target = LedTarget::default();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut w = EpisodeWriter::options().create(std::fs::File::create(path)?)?;
+    let mut file = AtomicFile::create(path)?;
+    let handle = file.take_file().ok_or_else(|| invalid("no file"))?;
+    let mut w = EpisodeWriter::options().create(handle)?;
     let mut meta = BTreeMap::new();
     meta.insert("pbvs_version".into(), env!("CARGO_PKG_VERSION").into());
     meta.insert("generator".into(), format!("static random poses, 0.4–1.5 m, ≤ 40°, σ = {sigma} px"));
@@ -96,28 +90,16 @@ fn static_poses(path: &Path, sigma: f64, seed: u64) -> Result<(), DatasetError> 
     w.write_calibration(&k, Timestamp(0))?;
     w.write_target(&target, Timestamp(0))?;
     for frame in 0..200u64 {
-        let c_from_o = random_pose(&mut rng);
+        let c_from_o = random_c_from_o(&mut rng, 40.0);
         let mut plant =
             SimulatedEyeInHand::new(k, target.clone(), c_from_o, ChaCha8Rng::seed_from_u64(rng.next_u64()))
                 .noise_std_px(sigma);
-        let mut obs = plant.observe().map_err(|e| std::io::Error::other(e.to_string()))?;
+        let mut obs = plant.observe().map_err(invalid)?;
         obs.stamp = Timestamp(frame * 80_000_000);
         w.write_observation(&obs)?;
     }
-    w.finish()
-}
-
-fn random_pose(rng: &mut impl Rng) -> Pose {
-    let z = rng.random_range(0.4..1.5);
-    let axis =
-        Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
-            .try_normalize(1e-3)
-            .unwrap_or_else(Vector3::z);
-    let angle = rng.random_range(0.0..40f64.to_radians());
-    Pose::from_parts(
-        Translation3::new(rng.random_range(-0.1..0.1) * z, rng.random_range(-0.1..0.1) * z, z),
-        UnitQuaternion::from_scaled_axis(axis * angle),
-    )
+    w.finish()?;
+    Ok(file.commit()?)
 }
 
 /// The shipped datasets: `(file name, what it holds)`.
@@ -138,9 +120,10 @@ pub const DATASETS: [(&str, &str); 9] = [
 /// # Errors
 /// A file cannot be written.
 pub fn generate(dir: &Path) -> Result<(), DatasetError> {
+    crate::output::check_dir(dir).map_err(invalid)?;
     std::fs::create_dir_all(dir)?;
     let exp = |n: u8, noise: f64, seed: u64| {
-        let mut s = Scenario::experiment(n).expect("built in");
+        let mut s = if n == 1 { Scenario::experiment_1() } else { Scenario::experiment_2() };
         s.iterations = 200;
         s.sensor.noise_px = noise;
         s.sensor.seed = seed;

@@ -8,11 +8,14 @@ use std::path::Path;
 use pbvs_core::{LedTarget, PinholeIntrinsics, Timestamp, nalgebra::Point3};
 use pbvs_datasets::{DatasetError, EpisodeWriter, parse_led_tracks};
 
+use crate::output::AtomicFile;
+
 /// Reads a target model CSV: a header `x_m,y_m,z_m`, then one LED per row (id = row index).
 ///
 /// # Errors
 /// [`DatasetError::Csv`] with the line: a missing column, a field that does not parse or is not
-/// finite, fewer than 4 LEDs.
+/// finite, fewer than 4 LEDs, two LEDs at the same place, or LEDs that are collinear or
+/// coplanar (no estimator could give a pose: every frame would fail).
 pub fn parse_target_points(text: &str) -> Result<LedTarget, DatasetError> {
     let bad = |line: usize, message: String| DatasetError::Csv { line, message };
     let mut rows = text
@@ -38,10 +41,9 @@ pub fn parse_target_points(text: &str) -> Result<LedTarget, DatasetError> {
         };
         points.push(Point3::new(num(cx)?, num(cy)?, num(cz)?));
     }
-    if points.len() < 4 {
-        return Err(bad(hl, format!("{} LEDs: a target needs 4 at least", points.len())));
-    }
-    Ok(LedTarget::from_points(points))
+    let target = LedTarget::from_points(points);
+    target.validate().map_err(|e| bad(hl, format!("the target's LEDs: {e}")))?;
+    Ok(target)
 }
 
 /// Converts a tracks CSV into a log at `out` (metadata, calibration, target, one
@@ -57,7 +59,9 @@ pub fn import_csv(
     out: &Path,
 ) -> Result<usize, DatasetError> {
     let frames = parse_led_tracks(csv, Some(target))?;
-    let mut w = EpisodeWriter::options().create(std::fs::File::create(out)?)?;
+    let mut file = AtomicFile::create(out)?;
+    let handle = file.take_file().ok_or_else(|| DatasetError::Io(std::io::Error::other("no file")))?;
+    let mut w = EpisodeWriter::options().create(handle)?;
     let mut meta = BTreeMap::new();
     meta.insert("pbvs_version".to_owned(), env!("CARGO_PKG_VERSION").to_owned());
     meta.insert("generator".to_owned(), "pbvs dataset import-csv".to_owned());
@@ -70,5 +74,6 @@ pub fn import_csv(
         w.write_observation(f)?;
     }
     w.finish()?;
+    file.commit()?;
     Ok(frames.len())
 }

@@ -13,15 +13,79 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use pbvs_core::{EstimateError, LedTarget, PinholeIntrinsics, Pose, PoseEstimator, PoseFilter, Twist};
+use pbvs_core::{Pose, ProcessNoise, Twist};
 use pbvs_datasets::Episode;
-use pbvs_estimators::{
-    CvKalman, FeatureEkf, LedMatcher, LmPnp, Matched, Passthrough, Posit, ProcessNoise, TruthEstimator,
-};
+use pbvs_estimators::PixelNoiseEstimate;
 use pbvs_smoother::{Smoother, Trajectory};
 use serde::Serialize;
 
-use crate::{EstimatorKind, FilterKind, report::value_name};
+use crate::{
+    EstimatorConfig, EstimatorKind, FilterConfig, FilterKind, Kind, Scenario,
+    parts::{self, Labels, Sensing},
+};
+
+/// What a log's estimates are scored against.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReferenceKind {
+    /// The log's ground truth.
+    Truth,
+    /// The batch smoother's trajectory.
+    Smoother,
+    /// Nothing: the log has no ground truth and the smoother gave no reference.
+    None,
+}
+
+impl ReferenceKind {
+    /// Its name in tables and files.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Truth => "truth",
+            Self::Smoother => "smoother",
+            Self::None => "none",
+        }
+    }
+}
+
+/// Where the pixel noise the estimators assume came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NoiseSource {
+    /// Given by the user.
+    Given,
+    /// The sensor noise of the scenario the log was recorded from (its metadata).
+    Recorded,
+    /// Estimated from the per-frame fits' residuals.
+    Estimated,
+}
+
+/// The pixel noise (px) the estimators and filters are given for `log`, and where it came
+/// from: `given`, else the recorded scenario's sensor noise, else the per-frame LM residuals
+/// (`σ̂² = Σ‖r‖²/Σ(2m − 6)`, floored at the smoother's 1e-3 px), else the ideal-sensor default.
+/// The factory's rule for an ideal sensor applies ([`parts::assumed_pixel_noise`]).
+#[must_use]
+pub fn pixel_noise_of(log: &Episode, given: Option<f64>) -> (f64, NoiseSource) {
+    if let Some(sigma) = given {
+        return (parts::assumed_pixel_noise(sigma), NoiseSource::Given);
+    }
+    let recorded = log
+        .metadata
+        .get("pbvs")
+        .and_then(|m| m.get("scenario_toml"))
+        .and_then(|t| Scenario::from_toml(t).ok())
+        .map(|s| s.sensor.noise_px);
+    if let Some(sigma) = recorded {
+        return (parts::assumed_pixel_noise(sigma), NoiseSource::Recorded);
+    }
+    let estimate = match (log.intrinsics, &log.target) {
+        (Some(k), Some(target)) => PixelNoiseEstimate::from_frames(&k, target, &log.observations),
+        _ => PixelNoiseEstimate::default(),
+    };
+    // Floored as the smoother floors its own estimate: a noise-free log would give σ ≈ 0.
+    let sigma = estimate.std_px().map(|s| s.max(pbvs_smoother::MIN_ESTIMATED_PIXEL_STD));
+    (parts::assumed_pixel_noise(sigma.unwrap_or(0.0)), NoiseSource::Estimated)
+}
 
 /// Median, 95th percentile, 99th percentile and maximum of a sample.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -57,7 +121,11 @@ pub struct EvaluationRow {
     /// Filter.
     pub filter: String,
     /// What the errors and the lag are measured against: `truth`, `smoother` or `none`.
-    pub reference: String,
+    pub reference: ReferenceKind,
+    /// The pixel noise the estimators assumed (px), and where it came from.
+    pub pixel_noise_px: f64,
+    /// Where `pixel_noise_px` came from.
+    pub pixel_noise_source: NoiseSource,
     /// Frames in the log.
     pub frames: usize,
     /// Frames with an estimate.
@@ -68,7 +136,7 @@ pub struct EvaluationRow {
     pub rotation_error_deg: Option<Stats>,
     /// Reprojection RMS of the estimates (px).
     pub reprojection_rms_px: Option<Stats>,
-    /// Failed frames by error kind.
+    /// Failed frames by error kind (the estimator's `kind()`, or `filter.` and the filter's).
     pub failures: BTreeMap<String, usize>,
     /// Compute time of estimate + filter per frame (µs).
     pub time_us: Option<Stats>,
@@ -78,20 +146,6 @@ pub struct EvaluationRow {
     /// frame with a reference pose (NaN errors where the estimate failed), for `--plot`.
     #[serde(skip)]
     pub errors_over_time: Vec<(f64, f64, f64)>,
-}
-
-fn error_kind(e: &EstimateError) -> String {
-    let s = format!("{e:?}");
-    s.split([' ', '{', '(']).next().unwrap_or("Error").to_owned()
-}
-
-fn estimator(kind: EstimatorKind, k: PinholeIntrinsics, target: &LedTarget) -> Box<dyn PoseEstimator> {
-    match kind {
-        EstimatorKind::Posit => Box::new(Posit::new(k, target.clone())),
-        EstimatorKind::Lm => Box::new(LmPnp::new(k, target.clone())),
-        EstimatorKind::Ekf => Box::new(FeatureEkf::new(k, target.clone())),
-        EstimatorKind::Truth => Box::new(TruthEstimator),
-    }
 }
 
 /// Lag (ms) minimising the mean squared distance between estimated translations and the truth
@@ -122,11 +176,11 @@ fn lag_ms(stamps_s: &[f64], estimated: &[Option<Pose>], truth: &[Option<Pose>]) 
     Some((best as f64 + offset) * period * 1e3)
 }
 
-/// What a log's estimates are scored against.
+/// What a log's estimates are scored against, with the smoother's result.
 #[derive(Clone, Debug)]
 pub struct Reference {
-    /// `truth`, `smoother` or `none`.
-    pub kind: &'static str,
+    /// Truth, smoother or none.
+    pub kind: ReferenceKind,
     /// ᶜTₒ per frame (`None` where the reference has no pose).
     pub poses: Vec<Option<Pose>>,
     /// The batch smoother's trajectory, when it ran and fits the log.
@@ -165,13 +219,18 @@ pub fn twists_per_frame(log: &Episode) -> Option<Vec<Twist>> {
 #[must_use]
 pub fn reference(log: &Episode, smoother: Option<Smoother>) -> Reference {
     let truth: Vec<Option<Pose>> = log.observations.iter().map(|o| o.ground_truth_c_from_o).collect();
-    let mut out =
-        Reference { kind: "none", poses: Vec::new(), smoothed: None, smoother_time_us: 0.0, warning: None };
+    let mut out = Reference {
+        kind: ReferenceKind::None,
+        poses: Vec::new(),
+        smoothed: None,
+        smoother_time_us: 0.0,
+        warning: None,
+    };
     if let Some(smoother) = smoother {
         let twists = twists_per_frame(log);
         let q = if twists.is_some() { 1e-4 } else { 1e-2 };
         let smoother = smoother
-            .process_noise(ProcessNoise { linear_psd: q, angular_psd: q })
+            .process_noise(ProcessNoise::uniform(q))
             .label_prior(log.observations.first().and_then(|o| o.ground_truth_c_from_o));
         let start = Instant::now();
         let result = smoother.smooth(&log.observations, twists.as_deref());
@@ -195,10 +254,10 @@ pub fn reference(log: &Episode, smoother: Option<Smoother>) -> Reference {
         }
     }
     if log.has_ground_truth() {
-        out.kind = "truth";
+        out.kind = ReferenceKind::Truth;
         out.poses = truth;
     } else if let Some(t) = &out.smoothed {
-        out.kind = "smoother";
+        out.kind = ReferenceKind::Smoother;
         out.poses = t.frames.iter().map(|f| Some(f.c_from_o)).collect();
     } else {
         out.poses = vec![None; log.observations.len()];
@@ -209,7 +268,12 @@ pub fn reference(log: &Episode, smoother: Option<Smoother>) -> Reference {
 /// The smoother's own row: its errors against the truth (when the log has it), reprojection RMS
 /// and its time per frame. `None` when it did not run or does not fit the log.
 #[must_use]
-pub fn smoother_row(name: &str, log: &Episode, reference: &Reference) -> Option<EvaluationRow> {
+pub fn smoother_row(
+    name: &str,
+    log: &Episode,
+    reference: &Reference,
+    pixel_noise: (f64, NoiseSource),
+) -> Option<EvaluationRow> {
     let t = reference.smoothed.as_ref()?;
     let poses: Vec<Option<Pose>> = t.frames.iter().map(|f| Some(f.c_from_o)).collect();
     let truth: Vec<Option<Pose>> = log.observations.iter().map(|o| o.ground_truth_c_from_o).collect();
@@ -218,9 +282,15 @@ pub fn smoother_row(name: &str, log: &Episode, reference: &Reference) -> Option<
     let per_frame = reference.smoother_time_us / t.frames.len() as f64;
     Some(EvaluationRow {
         log: name.to_owned(),
-        estimator: "smoother".into(),
-        filter: "batch".into(),
-        reference: if log.has_ground_truth() { "truth" } else { "none" }.into(),
+        estimator: SMOOTHER_ROW.0.into(),
+        filter: SMOOTHER_ROW.1.into(),
+        reference: if log.has_ground_truth() { ReferenceKind::Truth } else { ReferenceKind::None },
+        pixel_noise_px: t.pixel_std_px,
+        pixel_noise_source: if pixel_noise.1 == NoiseSource::Given {
+            NoiseSource::Given
+        } else {
+            NoiseSource::Estimated
+        },
         frames: t.frames.len(),
         estimated: t.frames.len(),
         translation_error_m: Stats::of(over_time.iter().map(|e| e.1).filter(|v| v.is_finite()).collect()),
@@ -232,6 +302,9 @@ pub fn smoother_row(name: &str, log: &Episode, reference: &Reference) -> Option<
         errors_over_time: over_time,
     })
 }
+
+/// The smoother's row is named `smoother + batch`.
+pub const SMOOTHER_ROW: (&str, &str) = ("smoother", "batch");
 
 /// `(t, translation error (m), rotation error (°))` of `poses` against `reference` wherever the
 /// reference has a pose, `t` in seconds since the first stamp; NaN errors where `poses` has
@@ -251,7 +324,8 @@ fn errors(stamps_s: &[f64], poses: &[Option<Pose>], reference: &[Option<Pose>]) 
         .collect()
 }
 
-/// Replays one log through one combination, scored against `reference`.
+/// Replays one log through one combination, scored against `reference`, with the
+/// estimators assuming `pixel_noise` (px, [`pixel_noise_of`]).
 ///
 /// # Errors
 /// The log has no camera calibration or no target model (both are needed to estimate).
@@ -261,25 +335,22 @@ pub fn evaluate(
     estimator_kind: EstimatorKind,
     filter_kind: FilterKind,
     reference: &Reference,
+    pixel_noise: (f64, NoiseSource),
 ) -> Result<EvaluationRow, String> {
     let k = log.intrinsics.ok_or("the log has no /camera/calibration")?;
     let target = log.target.clone().ok_or("the log has no /target/model")?;
-    let mut est = estimator(estimator_kind, k, &target);
-    if estimator_kind != EstimatorKind::Truth
-        && log.observations.iter().any(|o| o.points.iter().any(|p| p.id.is_none()))
-    {
-        // Identical LEDs: the matcher starts from the first frame's ground truth when there is
-        // one (else it must find an unambiguous assignment on its own).
-        let mut matcher = LedMatcher::new(k, target.clone()).report_mirror(false);
-        if let Some(t) = log.observations.first().and_then(|o| o.ground_truth_c_from_o) {
-            matcher = matcher.with_prior(t);
-        }
-        est = Box::new(Matched::new(matcher, est));
-    }
-    let mut filter: Box<dyn PoseFilter> = match filter_kind {
-        FilterKind::None => Box::new(Passthrough::default()),
-        FilterKind::CvKalman => Box::new(CvKalman::new()),
+    let unlabeled = log.observations.iter().any(|o| o.points.iter().any(|p| p.id.is_none()));
+    // Identical LEDs: the matcher starts from the first frame's ground truth when there is one
+    // (else it must find an unambiguous assignment on its own).
+    let labels = if unlabeled {
+        Labels::Unlabeled { prior: log.observations.first().and_then(|o| o.ground_truth_c_from_o) }
+    } else {
+        Labels::Labeled
     };
+    let sensing = Sensing { intrinsics: k, target, pixel_noise_px: pixel_noise.0, labels };
+    let mut est =
+        parts::estimator(&EstimatorConfig { kind: estimator_kind, ..EstimatorConfig::default() }, &sensing);
+    let mut filter = parts::filter(&FilterConfig { kind: filter_kind });
     let twists: BTreeMap<u64, Twist> = log.twists.iter().map(|(t, w)| (t.0, *w)).collect();
     let (mut rms, mut times) = (Vec::new(), Vec::new());
     let mut failures = BTreeMap::new();
@@ -288,8 +359,8 @@ pub fn evaluate(
         let start = Instant::now();
         let result = est
             .estimate(obs)
-            .map_err(|e| error_kind(&e))
-            .and_then(|e| filter.update(&e).map_err(|e| format!("Filter{e:?}")));
+            .map_err(|e| e.kind().to_owned())
+            .and_then(|e| filter.update(&e).map_err(|e| format!("filter.{}", e.kind())));
         times.push(start.elapsed().as_secs_f64() * 1e6);
         match &result {
             Ok(e) => rms.push(e.reprojection_rms_px),
@@ -309,9 +380,11 @@ pub fn evaluate(
     let has_reference = reference.poses.iter().any(Option::is_some);
     Ok(EvaluationRow {
         log: name.to_owned(),
-        estimator: value_name(estimator_kind),
-        filter: value_name(filter_kind),
-        reference: reference.kind.into(),
+        estimator: estimator_kind.name().to_owned(),
+        filter: filter_kind.name().to_owned(),
+        reference: reference.kind,
+        pixel_noise_px: pixel_noise.0,
+        pixel_noise_source: pixel_noise.1,
         frames: log.observations.len(),
         estimated,
         translation_error_m: Stats::of(over_time.iter().map(|e| e.1).filter(|v| v.is_finite()).collect()),
@@ -329,7 +402,10 @@ pub fn evaluate(
 #[must_use]
 pub fn panels(rows: &[&EvaluationRow]) -> Vec<crate::plot::Panel> {
     use crate::plot::{Panel, Series};
-    let reference = rows.iter().find(|r| r.estimator != "smoother").map_or("truth", |r| r.reference.as_str());
+    let reference = rows
+        .iter()
+        .find(|r| r.estimator != SMOOTHER_ROW.0)
+        .map_or(ReferenceKind::Truth.name(), |r| r.reference.name());
     let series = |f: fn(&(f64, f64, f64)) -> f64| {
         rows.iter()
             .filter(|r| !r.errors_over_time.is_empty())
@@ -398,7 +474,7 @@ pub fn table(rows: &[EvaluationRow]) -> String {
             "{name:<18} {:<8} {:<9} {:<8} {:>6} {:>6}  {t:>22}  {a:>20}  {rms:>7}  {time:>13}  {lag:>7}  {failures}",
             r.estimator,
             r.filter,
-            r.reference,
+            r.reference.name(),
             r.frames,
             r.frames - r.estimated
         );
@@ -422,7 +498,7 @@ pub fn csv(rows: &[EvaluationRow]) -> String {
             r.log.replace(',', "_"),
             r.estimator,
             r.filter,
-            r.reference,
+            r.reference.name(),
             r.frames,
             r.estimated,
             f(t.map(|s| s.median)),
@@ -439,4 +515,232 @@ pub fn csv(rows: &[EvaluationRow]) -> String {
         );
     }
     out
+}
+
+/// What `pbvs evaluate` does: which logs, which combinations, which outputs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Options {
+    /// The logs.
+    pub logs: Vec<std::path::PathBuf>,
+    /// Estimators to replay.
+    pub estimators: Vec<EstimatorKind>,
+    /// Filters to replay each estimator with.
+    pub filters: Vec<FilterKind>,
+    /// Run the batch smoother (a row of its own, and the reference without ground truth).
+    pub smoother: bool,
+    /// The pixel noise the smoother assumes (px); `None`: estimated from each log.
+    pub smoother_sigma_px: Option<f64>,
+    /// The pixel noise the estimators assume (px); `None`: [`pixel_noise_of`] each log.
+    pub pixel_noise_px: Option<f64>,
+    /// Write the rows to this `.csv` or `.json` file.
+    pub out: Option<std::path::PathBuf>,
+    /// Draw each log's errors over time to this `.png` or `.svg` ([`plot_paths`] with several).
+    pub plot: Option<std::path::PathBuf>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            logs: Vec::new(),
+            estimators: vec![EstimatorKind::Posit, EstimatorKind::Lm, EstimatorKind::Ekf],
+            filters: vec![FilterKind::None, FilterKind::CvKalman],
+            smoother: true,
+            smoother_sigma_px: None,
+            pixel_noise_px: None,
+            out: None,
+            plot: None,
+        }
+    }
+}
+
+/// Why an evaluation did not start.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum EvaluateError {
+    /// An output path is refused.
+    #[error("{0}")]
+    Output(crate::output::OutputError),
+    /// A setting out of its domain.
+    #[error("{setting}: {message}")]
+    Setting {
+        /// The option.
+        setting: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// The figure of each log: `plot` itself for one log; with several, `STEM-<log stem>.EXT`, and
+/// `STEM-<n>-<log stem>.EXT` (n counting the logs from 1) where two logs have the same stem, so
+/// no figure overwrites another.
+#[must_use]
+pub fn plot_paths(plot: &std::path::Path, logs: &[std::path::PathBuf]) -> Vec<std::path::PathBuf> {
+    if logs.len() == 1 {
+        return vec![plot.to_path_buf()];
+    }
+    let stem_of =
+        |p: &std::path::Path| p.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+    let stem = stem_of(plot);
+    let ext = plot.extension().map_or_else(String::new, |e| e.to_string_lossy().into_owned());
+    let stems: Vec<String> = logs.iter().map(|l| stem_of(l)).collect();
+    stems
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let repeated = stems.iter().filter(|t| *t == s).count() > 1;
+            let name =
+                if repeated { format!("{stem}-{}-{s}.{ext}", i + 1) } else { format!("{stem}-{s}.{ext}") };
+            plot.with_file_name(name)
+        })
+        .collect()
+}
+
+impl Options {
+    /// Checks every setting and output before any log is read.
+    ///
+    /// # Errors
+    /// The first [`EvaluateError`].
+    pub fn check(&self) -> Result<(), EvaluateError> {
+        let setting = |setting, message: String| Err(EvaluateError::Setting { setting, message });
+        if self.logs.is_empty() {
+            return setting("logs", "no log to evaluate".into());
+        }
+        if self.estimators.is_empty() || self.filters.is_empty() {
+            return setting("--estimator/--filter", "at least one estimator and one filter".into());
+        }
+        for (name, v) in
+            [("--smoother-sigma-px", self.smoother_sigma_px), ("--pixel-noise-px", self.pixel_noise_px)]
+        {
+            if let Some(v) = v
+                && !(v.is_finite() && v > 0.0)
+            {
+                return setting(name, format!("must be a positive number of pixels, got {v}"));
+            }
+        }
+        let mut files = Vec::new();
+        if let Some(out) = &self.out {
+            crate::output::check_file(out, &["csv", "json"]).map_err(EvaluateError::Output)?;
+            files.push(out.clone());
+        }
+        if let Some(plot) = &self.plot {
+            crate::output::check_file(plot, &["png", "svg"]).map_err(EvaluateError::Output)?;
+            files.extend(plot_paths(plot, &self.logs));
+        }
+        files.extend(self.logs.iter().cloned());
+        let refs: Vec<&std::path::Path> = files.iter().map(std::path::PathBuf::as_path).collect();
+        crate::output::check_distinct(&refs).map_err(EvaluateError::Output)
+    }
+}
+
+/// One log that could not be evaluated.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LogFailure {
+    /// The log.
+    pub log: String,
+    /// Why.
+    pub message: String,
+}
+
+/// What an evaluation produced.
+#[derive(Clone, Debug, Default)]
+pub struct Evaluation {
+    /// Every row of every log that could be evaluated.
+    pub rows: Vec<EvaluationRow>,
+    /// Logs that could not be read or evaluated (the others are still in `rows`).
+    pub failures: Vec<LogFailure>,
+    /// Warnings (a truncated log, no reference, a smoother that does not fit).
+    pub warnings: Vec<String>,
+    /// Files written, each complete.
+    pub written: Vec<std::path::PathBuf>,
+    /// Outputs that could not be written.
+    pub output_errors: Vec<String>,
+}
+
+fn log_name(path: &std::path::Path) -> String {
+    path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned())
+}
+
+/// Evaluates one log: its reference, every combination, the smoother's row.
+///
+/// # Errors
+/// The log cannot be read, parsed or replayed (no calibration, no target model).
+pub fn evaluate_log(
+    path: &std::path::Path,
+    options: &Options,
+    warnings: &mut Vec<String>,
+) -> Result<Vec<EvaluationRow>, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("reading: {e}"))?;
+    let log = pbvs_datasets::read_episode(&bytes).map_err(|e| e.to_string())?;
+    if let Some(t) = &log.truncated {
+        warnings.push(format!(
+            "{} is truncated at byte {} ({}); evaluating its complete frames",
+            path.display(),
+            t.offset,
+            t.reason
+        ));
+    }
+    let name = log_name(path);
+    let smoother = match (options.smoother, log.intrinsics, &log.target) {
+        (true, Some(k), Some(target)) => {
+            Some(Smoother::new(k, target.clone()).pixel_std_px(options.smoother_sigma_px))
+        }
+        _ => None,
+    };
+    let reference = reference(&log, smoother);
+    if let Some(w) = &reference.warning {
+        warnings.push(format!("{}: {w}", path.display()));
+    }
+    let noise = pixel_noise_of(&log, options.pixel_noise_px);
+    let mut rows = Vec::new();
+    for &e in &options.estimators {
+        for &f in &options.filters {
+            rows.push(evaluate(&name, &log, e, f, &reference, noise)?);
+        }
+    }
+    rows.extend(smoother_row(&name, &log, &reference, noise));
+    Ok(rows)
+}
+
+/// Runs the whole evaluation: checks the options, evaluates each log (a bad log is reported and
+/// skipped, the others kept), draws each log's figure and writes the rows, each file atomically.
+///
+/// # Errors
+/// An [`EvaluateError`] before any log is read.
+pub fn run(options: &Options) -> Result<Evaluation, EvaluateError> {
+    options.check()?;
+    let mut out = Evaluation::default();
+    let figures = options.plot.as_ref().map(|p| plot_paths(p, &options.logs));
+    for (i, path) in options.logs.iter().enumerate() {
+        let rows = match evaluate_log(path, options, &mut out.warnings) {
+            Ok(rows) => rows,
+            Err(message) => {
+                out.failures.push(LogFailure { log: path.display().to_string(), message });
+                continue;
+            }
+        };
+        if let Some(files) = &figures {
+            let these: Vec<&EvaluationRow> = rows.iter().collect();
+            let panels = panels(&these);
+            if panels.iter().all(|p| p.series.is_empty()) {
+                out.warnings.push(format!("{}: no reference to plot errors against", path.display()));
+            } else {
+                match crate::plot::draw(&files[i], &format!("pbvs evaluate: {}", log_name(path)), &panels) {
+                    Ok(()) => out.written.push(files[i].clone()),
+                    Err(e) => out.output_errors.push(e.to_string()),
+                }
+            }
+        }
+        out.rows.extend(rows);
+    }
+    if let Some(path) = &options.out {
+        let text = match path.extension().and_then(|e| e.to_str()) {
+            Some("json") => serde_json::to_string_pretty(&out.rows).map_err(|e| e.to_string()),
+            _ => Ok(csv(&out.rows)),
+        };
+        match text.and_then(|t| crate::output::write(path, t.as_bytes()).map_err(|e| e.to_string())) {
+            Ok(()) => out.written.push(path.clone()),
+            Err(e) => out.output_errors.push(format!("writing {}: {e}", path.display())),
+        }
+    }
+    Ok(out)
 }

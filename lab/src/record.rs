@@ -4,15 +4,18 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use pbvs_control::StepRecord;
-use pbvs_core::{LedTarget, Timestamp};
+use pbvs_core::Timestamp;
 use pbvs_datasets::{BackgroundWriter, DatasetError, EpisodeWriter, StepMessages};
 
-use crate::Scenario;
+use crate::{Kind, Scenario, output::AtomicFile};
 
 /// Writes a run to an MCAP log, step by step (flushed every 25 frames), on a background thread
-/// at most 32 steps behind the loop (a killed run loses those and the open chunk, ≤ 25 frames).
+/// at most 32 steps behind the loop. The log is written under a temporary name and appears at its
+/// path when [`Recorder::finish`] has written its summary; a recorder dropped unfinished (a
+/// failed run of the whole program) removes the temporary file and leaves the path as it was.
 pub struct Recorder {
     writer: BackgroundWriter,
+    file: AtomicFile,
     error: Option<DatasetError>,
 }
 
@@ -21,19 +24,22 @@ impl Recorder {
     /// camera calibration and the target model.
     ///
     /// # Errors
-    /// The file cannot be created or written.
+    /// The file cannot be created or written, or the scenario cannot be written as TOML.
     pub fn create(path: &Path, scenario: &Scenario) -> Result<Self, DatasetError> {
-        let mut writer = EpisodeWriter::options().create(std::fs::File::create(path)?)?;
+        let mut file = AtomicFile::create(path)?;
+        let handle = file.take_file().ok_or_else(|| DatasetError::Io(std::io::Error::other("no file")))?;
+        let mut writer = EpisodeWriter::options().create(handle)?;
+        let toml = scenario.to_toml().map_err(|e| DatasetError::Io(std::io::Error::other(e.to_string())))?;
         let mut meta = BTreeMap::new();
         meta.insert("pbvs_version".to_owned(), env!("CARGO_PKG_VERSION").to_owned());
         meta.insert("scenario_name".to_owned(), scenario.name.clone());
         meta.insert("seed".to_owned(), scenario.sensor.seed.to_string());
-        meta.insert("scenario_toml".to_owned(), scenario.to_toml());
+        meta.insert("scenario_toml".to_owned(), toml);
         writer.write_metadata("pbvs", meta)?;
         writer.write_calibration(&scenario.intrinsics(), Timestamp(0))?;
-        writer.write_target(&LedTarget::tetrahedron(scenario.target.edge_m), Timestamp(0))?;
-        let estimator = crate::report::value_name(scenario.estimator.kind);
-        Ok(Self { writer: BackgroundWriter::spawn(writer, estimator, 32)?, error: None })
+        writer.write_target(&scenario.target_model(), Timestamp(0))?;
+        let estimator = scenario.estimator.kind.name().to_owned();
+        Ok(Self { writer: BackgroundWriter::spawn(writer, estimator, 32)?, file, error: None })
     }
 
     /// Records one step; the first error is kept and returned by [`Recorder::finish`].
@@ -55,16 +61,17 @@ impl Recorder {
         }
     }
 
-    /// Closes the log.
+    /// Closes the log (summary, end magic) and moves it to its path.
     ///
     /// # Errors
-    /// The first write error of the run, or the summary's.
+    /// The first write error of the run, the summary's, or the rename's; the path is then
+    /// unchanged.
     pub fn finish(self) -> Result<(), DatasetError> {
         // The thread's own error explains a failed send better than the send does.
         let result = self.writer.finish();
         match (result, self.error) {
             (Err(e), _) | (Ok(()), Some(e)) => Err(e),
-            (Ok(()), None) => Ok(()),
+            (Ok(()), None) => Ok(self.file.commit()?),
         }
     }
 }

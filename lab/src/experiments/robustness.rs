@@ -13,11 +13,10 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use pbvs_control::{EpisodeSummary, StopReason};
+use pbvs_control::StopReason;
 
 use crate::plot::{Panel, PlotError, Series, draw};
-use crate::report::value_name;
-use crate::{ControllerKind, EstimatorKind, FilterKind, Scenario, SensorConfig};
+use crate::{ControllerKind, EstimatorKind, FilterKind, Kind, Scenario, SensorConfig};
 
 use super::forward_motion::mix;
 use super::parallel_map;
@@ -130,38 +129,50 @@ const FILTERS: [FilterKind; 2] = [FilterKind::None, FilterKind::CvKalman];
 const CONTROLLERS: [ControllerKind; 3] =
     [ControllerKind::Nonlinear, ControllerKind::ThetaU, ControllerKind::Pd];
 
+/// Cells of the sweep: 4 axes × 4 levels × 3 estimators × 2 filters × 3 controllers.
+pub const CELLS: usize = 4 * 4 * 3 * 2 * 3;
+
+/// The most runs one process keeps (about 130 bytes each): beyond, shard the sweep.
+pub const MAX_RUNS_PER_PROCESS: usize = 10_000_000;
+
+/// The number of runs of a sweep with `seeds` runs per cell.
+#[must_use]
+pub fn total_jobs(seeds: usize) -> usize {
+    CELLS.saturating_mul(seeds)
+}
+
+impl Job {
+    /// The job of index `index` in a sweep of `seeds` runs per cell (computed, not looked up:
+    /// a shard never builds the other shards' jobs), or `None` past the end.
+    #[must_use]
+    pub fn at(index: usize, seeds: usize) -> Option<Self> {
+        if seeds == 0 || index >= total_jobs(seeds) {
+            return None;
+        }
+        let run = index % seeds;
+        let mut cell = index / seeds;
+        let controller = CONTROLLERS[cell % 3];
+        cell /= 3;
+        let filter = FILTERS[cell % 2];
+        cell /= 2;
+        let estimator = ESTIMATORS[cell % 3];
+        cell /= 3;
+        let level_index = cell % 4;
+        let axis = Axis::ALL[cell / 4];
+        Some(Self { index, axis, level: axis.levels()[level_index], estimator, filter, controller, run })
+    }
+}
+
 /// Every job of the sweep, in index order.
 #[must_use]
 pub fn jobs(seeds: usize) -> Vec<Job> {
-    let mut out = Vec::new();
-    for axis in Axis::ALL {
-        for level in axis.levels() {
-            for estimator in ESTIMATORS {
-                for filter in FILTERS {
-                    for controller in CONTROLLERS {
-                        for run in 0..seeds {
-                            out.push(Job {
-                                index: out.len(),
-                                axis,
-                                level,
-                                estimator,
-                                filter,
-                                controller,
-                                run,
-                            });
-                        }
-                    }
-                }
-            }
-        }
-    }
-    out
+    (0..total_jobs(seeds)).filter_map(|i| Job::at(i, seeds)).collect()
 }
 
 /// The scenario of a job.
 #[must_use]
 pub fn scenario(job: &Job, base_seed: u64, iterations: usize) -> Scenario {
-    let mut s = Scenario::experiment(if job.run.is_multiple_of(2) { 1 } else { 2 }).expect("built in");
+    let mut s = if job.run.is_multiple_of(2) { Scenario::experiment_1() } else { Scenario::experiment_2() };
     s.iterations = iterations;
     s.sensor = SensorConfig {
         noise_px: 0.2,
@@ -185,33 +196,106 @@ pub fn scenario(job: &Job, base_seed: u64, iterations: usize) -> Scenario {
 }
 
 /// Runs one job.
+///
+/// # Panics
+/// A sweep scenario that does not validate: a bug, since every one is built from the paper's
+/// experiments with in-range levels.
 #[must_use]
 pub fn run_job(job: &Job, base_seed: u64, iterations: usize) -> Outcome {
     let s = scenario(job, base_seed, iterations);
-    let episode = s.build().run(s.stop_rule());
-    let summary = EpisodeSummary::of(&episode);
-    let aborted = matches!(episode.stop, StopReason::Aborted(_));
-    let final_rotation_deg = summary.final_rotation_error_rad.to_degrees();
+    let mut servo = s.build().expect("the sweep's scenarios are valid");
+    let mut summary = pbvs_control::SummaryBuilder::new();
+    let (mut peak_v, mut peak_w) = (0.0f64, 0.0f64);
+    let end = servo.run_streaming(s.stop_rule(), |step| {
+        summary.push(&step);
+        peak_v = peak_v.max(step.twist.linear.norm());
+        peak_w = peak_w.max(step.twist.angular.norm().to_degrees());
+        std::ops::ControlFlow::Continue(())
+    });
+    let summary = summary.finish(end.final_true_state.as_ref());
+    let aborted = matches!(end.stop, StopReason::Aborted(_));
+    let final_translation_m = summary.final_translation_error_m.unwrap_or(f64::NAN);
+    let final_rotation_deg = summary.final_rotation_error_rad.map_or(f64::NAN, f64::to_degrees);
     Outcome {
-        success: !aborted && summary.final_translation_error_m < 0.01 && final_rotation_deg < 1.0,
+        success: !aborted && final_translation_m < 0.01 && final_rotation_deg < 1.0,
         iterations_to_1_percent: summary.iterations_to_1_percent,
-        final_translation_m: summary.final_translation_error_m,
+        final_translation_m,
         final_rotation_deg,
-        path_deviation_m: summary.max_path_deviation_m,
-        peak_linear_m_per_s: episode.steps.iter().map(|s| s.twist.linear.norm()).fold(0.0, f64::max),
-        peak_angular_deg_per_s: episode
-            .steps
-            .iter()
-            .map(|s| s.twist.angular.norm().to_degrees())
-            .fold(0.0, f64::max),
+        path_deviation_m: summary.max_path_deviation_m.unwrap_or(f64::NAN),
+        peak_linear_m_per_s: peak_v,
+        peak_angular_deg_per_s: peak_w,
+    }
+}
+
+/// Why a sweep was refused before it started.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SweepError {
+    /// A setting out of its domain.
+    #[error("{setting}: {message}")]
+    Setting {
+        /// The option.
+        setting: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+impl Options {
+    /// The runs of this shard.
+    #[must_use]
+    pub fn shard_jobs(&self) -> usize {
+        let (i, n) = self.shard;
+        total_jobs(self.seeds).saturating_sub(i).div_ceil(n.max(1))
+    }
+
+    /// Checks the settings, and that this shard's runs fit in one process, before any work.
+    ///
+    /// # Errors
+    /// [`SweepError::Setting`] naming the option.
+    pub fn check(&self) -> Result<(), SweepError> {
+        let bad = |setting, message: String| Err(SweepError::Setting { setting, message });
+        if self.seeds == 0 {
+            return bad("--seeds", "must be ≥ 1".into());
+        }
+        if self.iterations == 0 || self.iterations > crate::MAX_ITERATIONS {
+            return bad("--iterations", format!("must be in 1..={}", crate::MAX_ITERATIONS));
+        }
+        let total = total_jobs(self.seeds);
+        let (i, n) = self.shard;
+        if n == 0 || i >= n {
+            return bad("--shard", format!("{i}/{n}: expected i/n with 0 ≤ i < n"));
+        }
+        if n > total {
+            return bad("--shard", format!("{n} shards for {total} runs: at most one shard per run"));
+        }
+        let mine = self.shard_jobs();
+        if mine > MAX_RUNS_PER_PROCESS {
+            return bad(
+                "--shard",
+                format!(
+                    "{mine} runs in one process (at most {MAX_RUNS_PER_PROCESS}): split the sweep with \
+                     --shard i/n, n ≥ {}",
+                    total.div_ceil(MAX_RUNS_PER_PROCESS)
+                ),
+            );
+        }
+        Ok(())
     }
 }
 
 /// Runs this shard's jobs. Returns `(job, outcome)` in index order.
-#[must_use]
-pub fn run(options: &Options, progress: impl Fn(usize, usize) + Sync) -> Vec<(Job, Outcome)> {
+///
+/// # Errors
+/// The settings do not pass [`Options::check`]; nothing has run then.
+pub fn run(
+    options: &Options,
+    progress: impl Fn(usize, usize) + Sync,
+) -> Result<Vec<(Job, Outcome)>, SweepError> {
+    options.check()?;
     let (i, n) = options.shard;
-    let mine: Vec<Job> = jobs(options.seeds).into_iter().filter(|j| j.index % n == i).collect();
+    let mine: Vec<Job> =
+        (i..total_jobs(options.seeds)).step_by(n).filter_map(|index| Job::at(index, options.seeds)).collect();
     let total = mine.len();
     let outcomes = parallel_map(
         &mine,
@@ -219,16 +303,71 @@ pub fn run(options: &Options, progress: impl Fn(usize, usize) + Sync) -> Vec<(Jo
         |j| run_job(j, options.base_seed, options.iterations),
         |d| progress(d, total),
     );
-    mine.into_iter().zip(outcomes).collect()
+    Ok(mine.into_iter().zip(outcomes).collect())
 }
 
 /// The per-run CSV header (what shards write and `--merge` reads).
 pub const RUNS_HEADER: &str = "index,axis,level,estimator,filter,controller,run,success,iterations_to_1pc,final_translation_m,final_rotation_deg,path_deviation_m,peak_linear_m_per_s,peak_angular_deg_per_s";
 
-/// One line per run, in index order.
+/// What a runs file was made from: its first line, so that shards of different sweeps are not
+/// merged.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Provenance {
+    /// Runs per cell.
+    pub seeds: usize,
+    /// Base seed.
+    pub base_seed: u64,
+    /// Iterations per run.
+    pub iterations: usize,
+    /// `(i, n)`.
+    pub shard: (usize, usize),
+}
+
+impl Provenance {
+    /// The provenance of a sweep's options.
+    #[must_use]
+    pub fn of(options: &Options) -> Self {
+        Self {
+            seeds: options.seeds,
+            base_seed: options.base_seed,
+            iterations: options.iterations,
+            shard: options.shard,
+        }
+    }
+
+    fn line(&self) -> String {
+        format!(
+            "# pbvs robustness runs v1: pbvs {} seeds={} base_seed={} iterations={} shard={}/{}",
+            env!("CARGO_PKG_VERSION"),
+            self.seeds,
+            self.base_seed,
+            self.iterations,
+            self.shard.0,
+            self.shard.1
+        )
+    }
+
+    fn parse(line: &str) -> Option<Self> {
+        let rest = line.strip_prefix("# pbvs robustness runs v1: pbvs ")?;
+        let (version, rest) = rest.split_once(' ')?;
+        if version != env!("CARGO_PKG_VERSION") {
+            return None;
+        }
+        let mut fields = rest.split(' ');
+        let mut next = |key: &str| fields.next()?.strip_prefix(key)?.strip_prefix('=').map(str::to_owned);
+        let seeds = next("seeds")?.parse().ok()?;
+        let base_seed = next("base_seed")?.parse().ok()?;
+        let iterations = next("iterations")?.parse().ok()?;
+        let shard = next("shard")?;
+        let (i, n) = shard.split_once('/')?;
+        Some(Self { seeds, base_seed, iterations, shard: (i.parse().ok()?, n.parse().ok()?) })
+    }
+}
+
+/// One line per run, in index order, after the provenance line and the header.
 #[must_use]
-pub fn runs_csv(results: &[(Job, Outcome)]) -> String {
-    let mut out = format!("{RUNS_HEADER}\n");
+pub fn runs_csv(provenance: &Provenance, results: &[(Job, Outcome)]) -> String {
+    let mut out = format!("{}\n{RUNS_HEADER}\n", provenance.line());
     for (j, o) in results {
         let _ = writeln!(
             out,
@@ -236,9 +375,9 @@ pub fn runs_csv(results: &[(Job, Outcome)]) -> String {
             j.index,
             j.axis.name(),
             j.level,
-            value_name(j.estimator),
-            value_name(j.filter),
-            value_name(j.controller),
+            j.estimator.name(),
+            j.filter.name(),
+            j.controller.name(),
             j.run,
             u8::from(o.success),
             o.iterations_to_1_percent.map_or(String::new(), |n| n.to_string()),
@@ -252,60 +391,116 @@ pub fn runs_csv(results: &[(Job, Outcome)]) -> String {
     out
 }
 
-fn parse_kind<T: clap::ValueEnum>(s: &str) -> Option<T> {
-    T::from_str(s, true).ok()
+fn parse_optional(s: &str) -> Result<Option<usize>, ()> {
+    if s.is_empty() { Ok(None) } else { s.parse().map(Some).map_err(|_| ()) }
 }
 
-/// Reads shards' per-run CSVs back, checking that together they are one whole sweep (every
-/// index once). Returns the runs in index order.
+/// Reads shards' per-run CSVs back, checking that together they are one whole sweep: the same
+/// provenance (version, seeds, base seed, iterations, shard count), every shard once, every row
+/// the job its index names, `success` 0 or 1, every run once. Returns the runs in index order
+/// and the merged provenance (shard 0/1).
 ///
 /// # Errors
-/// A line that does not parse, a repeated or missing run, a header that is not [`RUNS_HEADER`].
-pub fn merge(texts: &[(String, String)]) -> Result<Vec<(Job, Outcome)>, String> {
+/// The first inconsistency, naming the file and line.
+pub fn merge(texts: &[(String, String)]) -> Result<(Provenance, Vec<(Job, Outcome)>), String> {
     let mut all: BTreeMap<usize, (Job, Outcome)> = BTreeMap::new();
+    let mut common: Option<Provenance> = None;
+    let mut shards_seen = std::collections::BTreeSet::new();
     for (name, text) in texts {
         let mut lines = text.lines();
+        let provenance = lines.next().and_then(Provenance::parse).ok_or_else(|| {
+            format!("{name}: not a robustness runs file of this pbvs version (its first line differs)")
+        })?;
         if lines.next() != Some(RUNS_HEADER) {
             return Err(format!("{name}: not a robustness runs file (its header differs)"));
         }
+        match common {
+            None => common = Some(provenance),
+            Some(c)
+                if (c.seeds, c.base_seed, c.iterations, c.shard.1)
+                    != (
+                        provenance.seeds,
+                        provenance.base_seed,
+                        provenance.iterations,
+                        provenance.shard.1,
+                    ) =>
+            {
+                return Err(format!(
+                    "{name} is from another sweep (seeds {}, base seed {}, {} iterations, {} shards) than the \
+                     first file (seeds {}, base seed {}, {} iterations, {} shards)",
+                    provenance.seeds,
+                    provenance.base_seed,
+                    provenance.iterations,
+                    provenance.shard.1,
+                    c.seeds,
+                    c.base_seed,
+                    c.iterations,
+                    c.shard.1
+                ));
+            }
+            Some(_) => {}
+        }
+        if !shards_seen.insert(provenance.shard.0) {
+            return Err(format!("{name}: shard {}/{} appears twice", provenance.shard.0, provenance.shard.1));
+        }
         for (n, line) in lines.enumerate() {
-            let bad = || format!("{name}, line {}: cannot read `{line}`", n + 2);
+            let bad = || format!("{name}, line {}: cannot read `{line}`", n + 3);
             let f: Vec<&str> = line.split(',').collect();
             if f.len() != 14 {
                 return Err(bad());
             }
             let num = |i: usize| f[i].parse::<f64>().map_err(|_| bad());
-            let job = Job {
-                index: f[0].parse().map_err(|_| bad())?,
-                axis: Axis::parse(f[1]).ok_or_else(bad)?,
-                level: num(2)?,
-                estimator: parse_kind(f[3]).ok_or_else(bad)?,
-                filter: parse_kind(f[4]).ok_or_else(bad)?,
-                controller: parse_kind(f[5]).ok_or_else(bad)?,
-                run: f[6].parse().map_err(|_| bad())?,
+            let index: usize = f[0].parse().map_err(|_| bad())?;
+            let job = Job::at(index, provenance.seeds)
+                .ok_or_else(|| format!("{name}: run {index} is not in this sweep"))?;
+            if index % provenance.shard.1 != provenance.shard.0 {
+                return Err(format!(
+                    "{name}: run {index} does not belong to shard {}/{}",
+                    provenance.shard.0, provenance.shard.1
+                ));
+            }
+            let fields_match = Axis::parse(f[1]) == Some(job.axis)
+                && num(2)?.to_bits() == job.level.to_bits()
+                && EstimatorKind::from_name(f[3]) == Some(job.estimator)
+                && FilterKind::from_name(f[4]) == Some(job.filter)
+                && ControllerKind::from_name(f[5]) == Some(job.controller)
+                && f[6].parse::<usize>().ok() == Some(job.run);
+            if !fields_match {
+                return Err(format!(
+                    "{name}, line {}: run {index} does not describe the job of that index",
+                    n + 3
+                ));
+            }
+            let success = match f[7] {
+                "0" => false,
+                "1" => true,
+                other => {
+                    return Err(format!("{name}, line {}: success must be 0 or 1, got `{other}`", n + 3));
+                }
             };
             let outcome = Outcome {
-                success: f[7] == "1",
-                iterations_to_1_percent: if f[8].is_empty() {
-                    None
-                } else {
-                    Some(f[8].parse().map_err(|_| bad())?)
-                },
+                success,
+                iterations_to_1_percent: parse_optional(f[8]).map_err(|()| bad())?,
                 final_translation_m: num(9)?,
                 final_rotation_deg: num(10)?,
                 path_deviation_m: num(11)?,
                 peak_linear_m_per_s: num(12)?,
                 peak_angular_deg_per_s: num(13)?,
             };
-            if all.insert(job.index, (job, outcome)).is_some() {
-                return Err(format!("{name}: run {} appears twice", job.index));
+            if all.insert(index, (job, outcome)).is_some() {
+                return Err(format!("{name}: run {index} appears twice"));
             }
         }
     }
-    if let Some(missing) = (0..all.len()).find(|i| !all.contains_key(i)) {
+    let provenance = common.ok_or("no runs file to merge")?;
+    if let Some(missing) = (0..provenance.shard.1).find(|i| !shards_seen.contains(i)) {
+        return Err(format!("shard {missing}/{} is missing: merge every shard", provenance.shard.1));
+    }
+    let total = total_jobs(provenance.seeds);
+    if let Some(missing) = (0..total).find(|i| !all.contains_key(i)) {
         return Err(format!("run {missing} is missing: merge every shard"));
     }
-    Ok(all.into_values().collect())
+    Ok((Provenance { shard: (0, 1), ..provenance }, all.into_values().collect()))
 }
 
 /// One cell: axis × level × estimator × filter × controller.
@@ -391,7 +586,7 @@ fn combinations<'a>(
 }
 
 fn combination_name(c: &(EstimatorKind, FilterKind, ControllerKind)) -> String {
-    format!("{}+{}+{}", value_name(c.0), value_name(c.1), value_name(c.2))
+    format!("{}+{}+{}", c.0.name(), c.1.name(), c.2.name())
 }
 
 /// The cells as CSV.
@@ -454,7 +649,7 @@ pub fn table(cells: &[Cell]) -> String {
 }
 
 /// Writes `cells.csv` and one figure per axis (success rate and final error against the level)
-/// into `dir`.
+/// into `dir`, each file atomically.
 ///
 /// # Errors
 /// A file cannot be written.
@@ -466,7 +661,7 @@ pub fn write(cells: &[Cell], dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
     let mut written = Vec::new();
     let path = dir.join("cells.csv");
-    std::fs::write(&path, cells_csv(cells)).map_err(|e| io(&path, e))?;
+    crate::output::write(&path, cells_csv(cells).as_bytes()).map_err(|e| io(&path, e))?;
     written.push(path);
     for axis in Axis::ALL {
         let mine: Vec<&Cell> = cells.iter().filter(|c| c.axis == axis).collect();
@@ -509,4 +704,44 @@ pub fn write(cells: &[Cell], dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
         }
     }
     Ok(written)
+}
+
+/// What [`bench`] measured.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BenchResult {
+    /// Episodes run.
+    pub episodes: usize,
+    /// Steps in all.
+    pub steps: usize,
+    /// Wall-clock time (s).
+    pub seconds: f64,
+    /// Threads used.
+    pub threads: usize,
+}
+
+/// Times 10,000 episodes of 200 steps (POSIT + the non-linear law, 0.5 px, experiments 1 and 2
+/// alternately) on `threads` threads.
+#[must_use]
+pub fn bench(threads: usize, progress: impl Fn(usize) + Sync) -> BenchResult {
+    let start = std::time::Instant::now();
+    let episodes: Vec<u64> = (0..10_000).collect();
+    let steps: Vec<usize> = super::parallel_map(
+        &episodes,
+        threads,
+        |&i| {
+            let mut s = if i % 2 == 0 { Scenario::experiment_1() } else { Scenario::experiment_2() };
+            s.sensor.noise_px = 0.5;
+            s.sensor.seed = i;
+            s.iterations = 200;
+            let mut servo = s.build().expect("the bench scenarios are valid");
+            servo.run_streaming(s.stop_rule(), |_| std::ops::ControlFlow::Continue(())).steps
+        },
+        progress,
+    );
+    BenchResult {
+        episodes: episodes.len(),
+        steps: steps.iter().sum(),
+        seconds: start.elapsed().as_secs_f64(),
+        threads: threads.clamp(1, super::MAX_THREADS),
+    }
 }

@@ -9,9 +9,50 @@
 
 use std::path::{Path, PathBuf};
 
-use pbvs_control::Episode;
+use pbvs_control::{Episode, StepRecord};
+use pbvs_core::{PbvsState, Twist, nalgebra::Vector3};
 
 use crate::plot::{Panel, PlotError, Series, draw};
+
+/// What the run figures draw, kept step by step: 15 numbers a step, not the whole records.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Trace {
+    /// The true `x` of every state (`X_0 … X_N`), when the plant has ground truth.
+    pub true_x: Vec<Vector3<f64>>,
+    /// The estimated `(x, y)` of every step (`None` where there was no estimate).
+    pub estimated: Vec<Option<(Vector3<f64>, Vector3<f64>)>>,
+    /// The commanded twist of every step.
+    pub twists: Vec<Twist>,
+}
+
+impl Trace {
+    /// Adds a step.
+    pub fn push(&mut self, step: &StepRecord) {
+        if let Some(t) = &step.true_state {
+            self.true_x.push(t.x);
+        }
+        self.estimated.push(step.estimated_state.map(|e| (e.x, e.y)));
+        self.twists.push(step.twist);
+    }
+
+    /// Adds the state after the last step.
+    pub fn finish(&mut self, final_true_state: Option<&PbvsState>) {
+        if let Some(t) = final_true_state {
+            self.true_x.push(t.x);
+        }
+    }
+
+    /// The trace of a whole episode.
+    #[must_use]
+    pub fn of(episode: &Episode) -> Self {
+        let mut t = Self::default();
+        for s in &episode.steps {
+            t.push(s);
+        }
+        t.finish(episode.final_true_state.as_ref());
+        t
+    }
+}
 
 fn series(label: &str, points: impl Iterator<Item = (f64, f64)>) -> Series {
     Series { label: label.to_owned(), points: points.collect() }
@@ -19,13 +60,18 @@ fn series(label: &str, points: impl Iterator<Item = (f64, f64)>) -> Series {
 
 /// The three figures' panels: `[(file stem, title, panels)]`.
 #[must_use]
-pub fn run_panels(episode: &Episode, name: &str) -> Vec<(&'static str, String, Vec<Panel>)> {
-    let truth: Vec<_> = episode.true_states().map(|s| s.x).collect();
-    let first = truth[0];
-    let goal = pbvs_core::nalgebra::Vector3::zeros();
+pub fn run_panels(trace: &Trace, name: &str) -> Vec<(&'static str, String, Vec<Panel>)> {
+    // The true path when the plant knows it, else the measured one.
+    let (path_points, label): (Vec<Vector3<f64>>, &str) = if trace.true_x.is_empty() {
+        (trace.estimated.iter().flatten().map(|e| e.0).collect(), "camera path (measured)")
+    } else {
+        (trace.true_x.clone(), "camera path")
+    };
+    let first = path_points.first().copied().unwrap_or_else(Vector3::zeros);
+    let goal = Vector3::zeros();
     let path = |a: usize, b: usize, label: &str| {
         vec![
-            series(label, truth.iter().map(|x| (x[a], x[b]))),
+            series(label, path_points.iter().map(|x| (x[a], x[b]))),
             series("straight line to the goal", [(first[a], first[b]), (goal[a], goal[b])].into_iter()),
         ]
     };
@@ -34,24 +80,20 @@ pub fn run_panels(episode: &Episode, name: &str) -> Vec<(&'static str, String, V
             title: "seen from above".into(),
             x_label: "x (m), desired camera frame".into(),
             y_label: "z (m)".into(),
-            series: path(0, 2, "camera path"),
+            series: path(0, 2, label),
             equal_axes: true,
         },
         Panel {
             title: "seen from the side".into(),
             x_label: "y (m), desired camera frame".into(),
             y_label: "z (m)".into(),
-            series: path(1, 2, "camera path"),
+            series: path(1, 2, label),
             equal_axes: true,
         },
     ];
     let k = |i: usize| i as f64;
-    let measured = |f: fn(&pbvs_core::PbvsState) -> f64| {
-        episode
-            .steps
-            .iter()
-            .enumerate()
-            .map(move |(i, s)| (k(i), s.estimated_state.as_ref().map_or(f64::NAN, f)))
+    let measured = |f: fn(&(Vector3<f64>, Vector3<f64>)) -> f64| {
+        trace.estimated.iter().enumerate().map(move |(i, s)| (k(i), s.as_ref().map_or(f64::NAN, f)))
     };
     let state = vec![
         Panel {
@@ -59,9 +101,9 @@ pub fn run_panels(episode: &Episode, name: &str) -> Vec<(&'static str, String, V
             x_label: "iteration".into(),
             y_label: "x (m)".into(),
             series: vec![
-                series("x₁", measured(|s| s.x.x)),
-                series("x₂", measured(|s| s.x.y)),
-                series("x₃", measured(|s| s.x.z)),
+                series("x₁", measured(|s| s.0.x)),
+                series("x₂", measured(|s| s.0.y)),
+                series("x₃", measured(|s| s.0.z)),
             ],
             equal_axes: false,
         },
@@ -70,16 +112,14 @@ pub fn run_panels(episode: &Episode, name: &str) -> Vec<(&'static str, String, V
             x_label: "iteration".into(),
             y_label: "y".into(),
             series: vec![
-                series("y₁", measured(|s| s.y.x)),
-                series("y₂", measured(|s| s.y.y)),
-                series("y₃", measured(|s| s.y.z)),
+                series("y₁", measured(|s| s.1.x)),
+                series("y₂", measured(|s| s.1.y)),
+                series("y₃", measured(|s| s.1.z)),
             ],
             equal_axes: false,
         },
     ];
-    let twist = |f: fn(&pbvs_core::Twist) -> f64| {
-        episode.steps.iter().enumerate().map(move |(i, s)| (k(i), f(&s.twist)))
-    };
+    let twist = |f: fn(&Twist) -> f64| trace.twists.iter().enumerate().map(move |(i, u)| (k(i), f(u)));
     let control = vec![
         Panel {
             title: "V: linear velocity of the camera (camera frame)".into(),
@@ -111,18 +151,22 @@ pub fn run_panels(episode: &Episode, name: &str) -> Vec<(&'static str, String, V
     ]
 }
 
-/// Writes the run's figures into `dir` (created if needed), each as PNG and SVG.
+/// The figures [`write_run_figures`] writes into a directory, as `(stem, extension)`.
+pub const RUN_FIGURES: [&str; 3] = ["trajectory", "state", "control"];
+
+/// Writes the run's figures into `dir` (created if needed), each as PNG and SVG; each file
+/// appears only once drawn whole.
 ///
 /// # Errors
 /// The directory or a file cannot be written, or the run has no step to draw.
-pub fn write_run_figures(episode: &Episode, name: &str, dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
-    std::fs::create_dir_all(dir)
-        .map_err(|e| PlotError::Backend { path: dir.display().to_string(), message: e.to_string() })?;
-    if episode.steps.is_empty() {
+pub fn write_run_figures(trace: &Trace, name: &str, dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
+    if trace.twists.is_empty() {
         return Err(PlotError::Empty("the run has no steps".into()));
     }
+    std::fs::create_dir_all(dir)
+        .map_err(|e| PlotError::Backend { path: dir.display().to_string(), message: e.to_string() })?;
     let mut written = Vec::new();
-    for (stem, title, panels) in run_panels(episode, name) {
+    for (stem, title, panels) in run_panels(trace, name) {
         for ext in ["png", "svg"] {
             let path = dir.join(format!("{stem}.{ext}"));
             draw(&path, &title, &panels)?;

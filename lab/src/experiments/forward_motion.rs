@@ -1,0 +1,760 @@
+//! `pbvs experiment forward-motion`: is the 3-D sensor noisier when the camera moves towards the
+//! target (the paper's experiment 2) than away from it (experiment 1), and which mechanism makes
+//! it so?
+//!
+//! Both experiments run under the same sensor model over many seeds. For each run the residual of
+//! the estimate against the truth at the control instant, `r_k = ẑ_k − z_k` (the target's depth
+//! `Z` and each component of the orientation feature `y`), is detrended by a centred 9-sample
+//! moving average, which removes slow errors (the lag of a latency, a filter's bias), and its RMS
+//! over the fast first part of the motion ([`EARLY_WINDOW`]) is that run's noise. Per
+//! experiment: the mean over seeds with a 95 % interval; the ratio exp 2 / exp 1 with its
+//! interval (delta method on the log). Pixel noise alone already gives a ratio above 1, because
+//! experiment 2 starts far (depth noise ∝ Z², orientation ∝ Z); a mechanism reproduces the
+//! *dynamic* effect the paper describes when it raises the ratio above that geometric one: the
+//! excess `ratio / ratio(pixel noise alone)`. The method is written out in
+//! `docs/forward-motion-method.md`.
+//!
+//! The result is typed ([`Study`], [`Verdict`]); the report's prose is rendered from it
+//! ([`Verdict::text`]), each sentence from the numbers it states.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use pbvs_control::{Episode, StopRule};
+use pbvs_core::{PbvsState, Pose};
+
+use crate::{EstimatorKind, FilterKind, Scenario, SensorConfig};
+
+use super::{mean_ci95, parallel_map};
+
+/// First and last (exclusive) iteration of the window the noise is measured over.
+pub const EARLY_WINDOW: (usize, usize) = (4, 29);
+/// Half-width of the detrending moving average (samples).
+pub const DETREND_HALF_WIDTH: usize = 4;
+/// The pixel-noise floor every configuration shares (px).
+pub const FLOOR_PX: f64 = 0.2;
+
+/// An estimate with its 95 % interval.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Interval {
+    /// The estimate.
+    pub value: f64,
+    /// Lower bound.
+    pub low: f64,
+    /// Upper bound.
+    pub high: f64,
+}
+
+impl Interval {
+    /// Whether the whole interval is above 1.
+    #[must_use]
+    pub fn above_one(&self) -> bool {
+        self.low > 1.0
+    }
+
+    /// Whether the interval contains 1.
+    #[must_use]
+    pub fn contains_one(&self) -> bool {
+        self.low <= 1.0 && self.high >= 1.0
+    }
+
+    fn text(&self) -> String {
+        format!("{:.2} ({:.2}–{:.2})", self.value, self.low, self.high)
+    }
+}
+
+/// A quantity whose noise is measured.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Quantity {
+    /// The target's depth `Z` (m).
+    Z,
+    /// `y₁`, the first component of the orientation feature.
+    Y1,
+    /// `y₂`.
+    Y2,
+    /// `y₃`.
+    Y3,
+}
+
+impl Quantity {
+    /// Every quantity, in report order.
+    pub const ALL: [Quantity; 4] = [Quantity::Z, Quantity::Y1, Quantity::Y2, Quantity::Y3];
+
+    /// Its name in tables and files.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Z => "Z",
+            Self::Y1 => "y1",
+            Self::Y2 => "y2",
+            Self::Y3 => "y3",
+        }
+    }
+
+    /// Whether it is a component of `y`.
+    #[must_use]
+    pub fn is_orientation(self) -> bool {
+        self != Self::Z
+    }
+}
+
+/// A configuration of the study: what is switched on beside the pixel-noise floor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Mechanism {
+    /// Pixel noise alone: the geometric reference.
+    PixelNoise,
+    /// + 40 ms of latency.
+    Latency,
+    /// + 0–20 ms of jitter.
+    Jitter,
+    /// + a 40 ms exposure: the barycentre of the path, no extra noise.
+    PlainSmear,
+    /// + smear-dependent centroid noise, κ = 0.1 over a 40 ms exposure.
+    SmearNoise,
+    /// + interlaced fields 20 ms apart (20 ms exposure).
+    Interlace,
+    /// + threshold clipping of up to 30 % of a 40 ms smear at each end.
+    Clipping,
+    /// LM PnP instead of POSIT.
+    Lm,
+    /// The feature EKF instead of POSIT.
+    Ekf,
+    /// POSIT with the CV Kalman filter.
+    CvKalman,
+    /// Every sensor mechanism together.
+    All,
+}
+
+impl Mechanism {
+    /// Every configuration, in report order.
+    pub const ALL: [Mechanism; 11] = [
+        Mechanism::PixelNoise,
+        Mechanism::Latency,
+        Mechanism::Jitter,
+        Mechanism::PlainSmear,
+        Mechanism::SmearNoise,
+        Mechanism::Interlace,
+        Mechanism::Clipping,
+        Mechanism::Lm,
+        Mechanism::Ekf,
+        Mechanism::CvKalman,
+        Mechanism::All,
+    ];
+
+    /// Its label in tables.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::PixelNoise => "pixel noise 0.2 px (alone)",
+            Self::Latency => "+ latency 40 ms",
+            Self::Jitter => "+ jitter 0–20 ms",
+            Self::PlainSmear => "+ exposure 40 ms (plain smear)",
+            Self::SmearNoise => "+ smear noise κ = 0.1, 40 ms",
+            Self::Interlace => "+ interlaced fields, 20 ms",
+            Self::Clipping => "+ threshold clipping 30 %, 40 ms",
+            Self::Lm => "estimator lm",
+            Self::Ekf => "estimator ekf",
+            Self::CvKalman => "posit + cv-kalman",
+            Self::All => "all: latency, jitter, smear noise, interlace, clipping",
+        }
+    }
+
+    /// A single sensor mechanism on top of the floor (not an estimator, a filter, or all).
+    #[must_use]
+    pub fn is_single_sensor_mechanism(self) -> bool {
+        matches!(
+            self,
+            Self::Latency
+                | Self::Jitter
+                | Self::PlainSmear
+                | Self::SmearNoise
+                | Self::Interlace
+                | Self::Clipping
+        )
+    }
+
+    /// Whether it adds centroid noise that grows with motion blur.
+    #[must_use]
+    pub fn blurs_centroids(self) -> bool {
+        matches!(self, Self::SmearNoise | Self::Interlace | Self::Clipping | Self::All)
+    }
+
+    /// The sensor, estimator and filter of this configuration.
+    #[must_use]
+    pub fn setup(self) -> (SensorConfig, EstimatorKind, FilterKind) {
+        let floor = SensorConfig { noise_px: FLOOR_PX, ..SensorConfig::default() };
+        let posit = |sensor| (sensor, EstimatorKind::Posit, FilterKind::None);
+        match self {
+            Self::PixelNoise => posit(floor),
+            Self::Latency => posit(SensorConfig { latency_ms: 40.0, ..floor }),
+            Self::Jitter => posit(SensorConfig { jitter_ms: 20.0, ..floor }),
+            Self::PlainSmear => posit(SensorConfig { exposure_ms: 40.0, ..floor }),
+            Self::SmearNoise => posit(SensorConfig { exposure_ms: 40.0, smear_noise_per_px: 0.1, ..floor }),
+            Self::Interlace => posit(SensorConfig { exposure_ms: 20.0, interlaced: true, ..floor }),
+            Self::Clipping => posit(SensorConfig { exposure_ms: 40.0, threshold_clip: 0.3, ..floor }),
+            Self::Lm => (floor, EstimatorKind::Lm, FilterKind::None),
+            Self::Ekf => (floor, EstimatorKind::Ekf, FilterKind::None),
+            Self::CvKalman => (floor, EstimatorKind::Posit, FilterKind::CvKalman),
+            Self::All => posit(SensorConfig {
+                latency_ms: 40.0,
+                jitter_ms: 10.0,
+                exposure_ms: 40.0,
+                smear_noise_per_px: 0.1,
+                interlaced: true,
+                threshold_clip: 0.2,
+                ..floor
+            }),
+        }
+    }
+}
+
+/// The study's settings.
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// Runs per experiment and configuration.
+    pub seeds: usize,
+    /// Base seed: run `i` of configuration `c` and experiment `e` uses a seed derived from it.
+    pub base_seed: u64,
+    /// Iterations per run.
+    pub iterations: usize,
+    /// Worker threads.
+    pub threads: usize,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self { seeds: 200, base_seed: 1, iterations: 60, threads: super::available_threads() }
+    }
+}
+
+/// Mean noise of one quantity in one experiment, with the half-width of its 95 % interval.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Noise {
+    /// Mean over seeds.
+    pub mean: f64,
+    /// 95 % half-width.
+    pub ci: f64,
+}
+
+/// One configuration × quantity.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Row {
+    /// The configuration.
+    pub mechanism: Mechanism,
+    /// `Z` (m) or `y1`–`y3`.
+    pub quantity: Quantity,
+    /// Experiment 1 (moving away).
+    pub exp1: Noise,
+    /// Experiment 2 (moving towards).
+    pub exp2: Noise,
+    /// exp 2 / exp 1 and its 95 % interval.
+    pub ratio: Interval,
+}
+
+/// What one configuration does to the ratio exp 2 / exp 1.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Finding {
+    /// The configuration.
+    pub mechanism: Mechanism,
+    /// exp 2 / exp 1 in Z.
+    pub ratio_z: Interval,
+    /// The geometric mean over y's components of exp 2 / exp 1.
+    pub ratio_y: Interval,
+    /// `ratio_z` over the pixel-noise floor's (runs are independent: log-variances add).
+    pub excess_z: Interval,
+    /// `ratio_y` over the floor's.
+    pub excess_y: Interval,
+}
+
+impl Finding {
+    /// Significantly above geometry in both Z and y.
+    #[must_use]
+    pub fn above_geometry(&self) -> bool {
+        self.excess_z.above_one() && self.excess_y.above_one()
+    }
+
+    /// Indistinguishable from the floor in both Z and y.
+    #[must_use]
+    pub fn neutral(&self) -> bool {
+        self.excess_z.contains_one() && self.excess_y.contains_one()
+    }
+}
+
+/// The facts of the motion the verdict's explanation rests on, measured on the example runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MotionFacts {
+    /// Peak commanded |Ω| (°/s) and its iteration, experiment 1 then 2.
+    pub peak_angular: [(f64, usize); 2],
+    /// The target's depth at the start (m), experiment 1 then 2.
+    pub start_depth_m: [f64; 2],
+}
+
+/// The verdict, as numbers; [`Verdict::text`] renders it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Verdict {
+    /// exp 2 / exp 1 with pixel noise alone, in Z and in y: geometry.
+    pub geometric: (Interval, Interval),
+    /// Every other configuration.
+    pub findings: Vec<Finding>,
+    /// The single sensor mechanism that raises the ratio most above geometry in both Z and y,
+    /// if any does significantly.
+    pub reproducing: Option<Mechanism>,
+    /// The motion the explanation rests on.
+    pub motion: MotionFacts,
+}
+
+/// The study's result.
+#[derive(Clone, Debug)]
+pub struct Study {
+    /// Every configuration × quantity.
+    pub rows: Vec<Row>,
+    /// The verdict, computed from the rows.
+    pub verdict: Verdict,
+    /// Settings used.
+    pub options: Options,
+    /// Wall-clock time (s).
+    pub seconds: f64,
+    /// One run of each experiment under the all-mechanisms sensor, for the overlay figure:
+    /// `(experiment, Z residual per iteration, y residual norm per iteration)`.
+    pub example: Vec<(u8, Vec<f64>, Vec<f64>)>,
+}
+
+/// SplitMix64's finaliser: a bijection of `u64` that scatters neighbouring inputs.
+#[must_use]
+pub fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The seed of run `run` of configuration `config`, experiment `experiment`: independent streams
+/// for different base seeds (the base is mixed on its own first), the same whatever the thread
+/// count.
+#[must_use]
+pub fn seed_of(base: u64, config: usize, experiment: u8, run: usize) -> u64 {
+    mix(mix(base) ^ ((config as u64) << 40 | u64::from(experiment) << 32 | run as u64))
+}
+
+fn c_from_o_of(state: &PbvsState, cd_from_o: &Pose) -> Pose {
+    let cd_from_c =
+        Pose::from_parts(state.x.into(), pbvs_core::nalgebra::UnitQuaternion::from_matrix(&state.rotation));
+    cd_from_c.inverse() * cd_from_o
+}
+
+/// Residuals `[Z, y1, y2, y3]` per iteration (NaN where the estimate failed).
+fn residuals(episode: &Episode, cd_from_o: &Pose) -> Vec<[f64; 4]> {
+    episode
+        .steps
+        .iter()
+        .map(|s| match (&s.estimate, &s.estimated_state, &s.true_state) {
+            (Some(e), Some(x), Some(t)) => {
+                let truth = c_from_o_of(t, cd_from_o);
+                [e.c_from_o.translation.z - truth.translation.z, x.y.x - t.y.x, x.y.y - t.y.y, x.y.z - t.y.z]
+            }
+            _ => [f64::NAN; 4],
+        })
+        .collect()
+}
+
+/// RMS of the detrended residual over [`EARLY_WINDOW`], per quantity.
+#[must_use]
+pub fn window_noise(r: &[[f64; 4]]) -> [f64; 4] {
+    let mut out = [f64::NAN; 4];
+    let (a, b) = EARLY_WINDOW;
+    for (q, slot) in out.iter_mut().enumerate() {
+        let (mut sum, mut n) = (0.0, 0.0);
+        for k in a..b.min(r.len().saturating_sub(DETREND_HALF_WIDTH)) {
+            let window = &r[k - DETREND_HALF_WIDTH..=k + DETREND_HALF_WIDTH];
+            let trend = window.iter().map(|v| v[q]).sum::<f64>() / window.len() as f64;
+            let d = r[k][q] - trend;
+            if d.is_finite() {
+                sum += d * d;
+                n += 1.0;
+            }
+        }
+        if n > 0.0 {
+            *slot = (sum / n).sqrt();
+        }
+    }
+    out
+}
+
+fn scenario(experiment: u8, mechanism: Mechanism, seed: u64, iterations: usize) -> Scenario {
+    let mut s = if experiment == 1 { Scenario::experiment_1() } else { Scenario::experiment_2() };
+    let (sensor, estimator, filter) = mechanism.setup();
+    s.sensor = SensorConfig { seed, ..sensor };
+    s.estimator.kind = estimator;
+    s.filter.kind = filter;
+    s.iterations = iterations;
+    s
+}
+
+/// # Panics
+/// A study scenario that does not validate: a bug (they are the paper's experiments).
+fn episode(experiment: u8, mechanism: Mechanism, seed: u64, iterations: usize) -> (Scenario, Episode) {
+    let s = scenario(experiment, mechanism, seed, iterations);
+    let episode = s.build().expect("the study's scenarios are valid").run(StopRule::iterations(iterations));
+    (s, episode)
+}
+
+fn one_run(experiment: u8, mechanism: Mechanism, seed: u64, iterations: usize) -> Vec<[f64; 4]> {
+    let (s, episode) = episode(experiment, mechanism, seed, iterations);
+    residuals(&episode, &s.desired.to_pose())
+}
+
+/// The fewest iterations a study accepts: the noise window plus the detrending half-width.
+pub const MIN_ITERATIONS: usize = EARLY_WINDOW.1 + DETREND_HALF_WIDTH;
+
+/// Runs the study.
+///
+/// # Panics
+/// `options.iterations` below [`MIN_ITERATIONS`] (the CLI refuses it).
+#[must_use]
+pub fn run(options: &Options, progress: impl Fn(usize, usize) + Sync) -> Study {
+    assert!(options.iterations >= MIN_ITERATIONS, "too few iterations for the window");
+    let start = std::time::Instant::now();
+    let configs = Mechanism::ALL;
+    let jobs: Vec<(usize, u8, usize)> = (0..configs.len())
+        .flat_map(|c| [1u8, 2].into_iter().flat_map(move |e| (0..options.seeds).map(move |i| (c, e, i))))
+        .collect();
+    let total = jobs.len();
+    let noises = parallel_map(
+        &jobs,
+        options.threads,
+        |&(c, e, i)| {
+            window_noise(&one_run(e, configs[c], seed_of(options.base_seed, c, e, i), options.iterations))
+        },
+        |done| progress(done, total),
+    );
+    let mut rows = Vec::new();
+    for (c, &mechanism) in configs.iter().enumerate() {
+        for (q, &quantity) in Quantity::ALL.iter().enumerate() {
+            let pick = |e: u8| -> Vec<f64> {
+                jobs.iter()
+                    .zip(&noises)
+                    .filter(|((jc, je, _), n)| *jc == c && *je == e && n[q].is_finite())
+                    .map(|(_, n)| n[q])
+                    .collect()
+            };
+            let (m1, h1) = mean_ci95(&pick(1));
+            let (m2, h2) = mean_ci95(&pick(2));
+            let ratio = m2 / m1;
+            let se = ((h1 / 1.96 / m1).powi(2) + (h2 / 1.96 / m2).powi(2)).sqrt();
+            rows.push(Row {
+                mechanism,
+                quantity,
+                exp1: Noise { mean: m1, ci: h1 },
+                exp2: Noise { mean: m2, ci: h2 },
+                ratio: Interval {
+                    value: ratio,
+                    low: ratio * (-1.96 * se).exp(),
+                    high: ratio * (1.96 * se).exp(),
+                },
+            });
+        }
+    }
+    let all = configs.len() - 1;
+    let mut example = Vec::new();
+    let mut motion = MotionFacts { peak_angular: [(0.0, 0); 2], start_depth_m: [0.0; 2] };
+    for e in [1u8, 2] {
+        let (s, run) = episode(e, configs[all], seed_of(options.base_seed, all, e, 0), options.iterations);
+        let r = residuals(&run, &s.desired.to_pose());
+        example.push((
+            e,
+            r.iter().map(|v| v[0]).collect(),
+            r.iter().map(|v| (v[1] * v[1] + v[2] * v[2] + v[3] * v[3]).sqrt()).collect(),
+        ));
+        let peak = run
+            .steps
+            .iter()
+            .map(|st| (st.twist.angular.norm().to_degrees(), st.k))
+            .fold((0.0, 0), |best, x| if x.0 > best.0 { x } else { best });
+        motion.peak_angular[usize::from(e - 1)] = peak;
+        motion.start_depth_m[usize::from(e - 1)] = s.initial.z_m;
+    }
+    let verdict = verdict(&rows, motion);
+    Study { rows, verdict, options: options.clone(), seconds: start.elapsed().as_secs_f64(), example }
+}
+
+/// exp 2 / exp 1 of one configuration: in Z, and the geometric mean over y's components.
+fn ratios(rows: &[Row], mechanism: Mechanism) -> (Interval, Interval) {
+    let nan = Interval { value: f64::NAN, low: f64::NAN, high: f64::NAN };
+    let z =
+        rows.iter().find(|r| r.mechanism == mechanism && r.quantity == Quantity::Z).map_or(nan, |r| r.ratio);
+    let ys: Vec<&Row> =
+        rows.iter().filter(|r| r.mechanism == mechanism && r.quantity.is_orientation()).collect();
+    let g =
+        |f: fn(&Interval) -> f64| (ys.iter().map(|r| f(&r.ratio).ln()).sum::<f64>() / ys.len() as f64).exp();
+    (z, Interval { value: g(|i| i.value), low: g(|i| i.low), high: g(|i| i.high) })
+}
+
+/// `r / floor` with the interval of independent estimates (log-variances add).
+fn excess(r: Interval, floor: Interval) -> Interval {
+    let se = |x: Interval| (x.high / x.low).ln() / (2.0 * 1.96);
+    let e = r.value / floor.value;
+    let s = (se(r).powi(2) + se(floor).powi(2)).sqrt();
+    Interval { value: e, low: e * (-1.96 * s).exp(), high: e * (1.96 * s).exp() }
+}
+
+/// The verdict from the rows: the geometric ratio of pixel noise alone, each configuration's
+/// excess over it, and the single sensor mechanism that raises it most in both Z and y.
+#[must_use]
+pub fn verdict(rows: &[Row], motion: MotionFacts) -> Verdict {
+    let geometric = ratios(rows, Mechanism::PixelNoise);
+    let findings: Vec<Finding> = Mechanism::ALL[1..]
+        .iter()
+        .map(|&mechanism| {
+            let (ratio_z, ratio_y) = ratios(rows, mechanism);
+            Finding {
+                mechanism,
+                ratio_z,
+                ratio_y,
+                excess_z: excess(ratio_z, geometric.0),
+                excess_y: excess(ratio_y, geometric.1),
+            }
+        })
+        .collect();
+    let reproducing = findings
+        .iter()
+        .filter(|f| f.mechanism.is_single_sensor_mechanism() && f.above_geometry())
+        .max_by(|a, b| {
+            a.excess_z.value.min(a.excess_y.value).total_cmp(&b.excess_z.value.min(b.excess_y.value))
+        })
+        .map(|f| f.mechanism);
+    Verdict { geometric, findings, reproducing, motion }
+}
+
+impl Verdict {
+    /// The finding of one configuration.
+    #[must_use]
+    pub fn finding(&self, mechanism: Mechanism) -> Option<&Finding> {
+        self.findings.iter().find(|f| f.mechanism == mechanism)
+    }
+
+    /// The verdict in words: each sentence states the numbers it rests on, and is printed only
+    /// when they hold.
+    #[must_use]
+    pub fn text(&self) -> String {
+        let mut text = String::new();
+        let (z0, y0) = self.geometric;
+        let [d1, d2] = self.motion.start_depth_m;
+        let _ = writeln!(
+            text,
+            "With pixel noise alone, experiment 2's early noise is {}× experiment 1's in Z and {}× in y \
+             (95 % intervals): {}; experiment 2 starts at {d2:.2} m and experiment 1 at {d1:.2} m, and \
+             depth noise grows as Z², orientation noise as Z.",
+            z0.text(),
+            y0.text(),
+            if z0.above_one() {
+                "geometry alone makes its start noisier"
+            } else {
+                "no significant difference"
+            },
+        );
+        let describe = |f: &Finding| {
+            format!(
+                "exp 2 / exp 1 = {} in Z and {} in y, {}× and {}× the geometric ratio",
+                f.ratio_z.text(),
+                f.ratio_y.text(),
+                f.excess_z.text(),
+                f.excess_y.text()
+            )
+        };
+        match self.reproducing.and_then(|m| self.finding(m)) {
+            None => {
+                let _ = writeln!(
+                    text,
+                    "No single sensor mechanism raises the ratio significantly above that geometric one in \
+                     both Z and y: in this simulation the paper's forward-motion disturbance is not \
+                     reproduced beyond geometry by any one of them."
+                );
+            }
+            Some(best) => {
+                let _ = writeln!(
+                    text,
+                    "Of the sensor mechanisms switched on one at a time, **{}** raises it most, significantly \
+                     in both Z and y: {}.",
+                    best.mechanism.name(),
+                    describe(best)
+                );
+                let [(w1, k1), (w2, k2)] = self.motion.peak_angular;
+                if best.mechanism.blurs_centroids() && k1 < EARLY_WINDOW.1 && k2 < EARLY_WINDOW.1 && d2 > d1 {
+                    let _ = writeln!(
+                        text,
+                        "It adds centroid noise that grows with motion blur. The camera turns fastest at the \
+                         start of each run (peak |Ω| {w1:.1}°/s at iteration {k1} in experiment 1, {w2:.1}°/s \
+                         at {k2} in experiment 2), and only experiment 2 is far from the target then \
+                         ({d2:.2} m against {d1:.2} m), where the same centroid noise costs more depth (∝ Z²) \
+                         and orientation (∝ Z)."
+                    );
+                }
+                let others: Vec<String> = self
+                    .findings
+                    .iter()
+                    .filter(|f| {
+                        f.mechanism != best.mechanism
+                            && f.mechanism.is_single_sensor_mechanism()
+                            && f.above_geometry()
+                    })
+                    .map(|f| format!("{} ({})", f.mechanism.name(), describe(f)))
+                    .collect();
+                if !others.is_empty() {
+                    let _ = writeln!(text, "Also significant alone: {}.", others.join("; "));
+                }
+            }
+        }
+        if let Some(plain) = self.finding(Mechanism::PlainSmear)
+            && plain.neutral()
+        {
+            let _ = writeln!(
+                text,
+                "A plain smear (the barycentre of the path, no extra noise) only delays the image by half an \
+                 exposure: its excess, {}× in Z and {}× in y, contains 1.",
+                plain.excess_z.text(),
+                plain.excess_y.text()
+            );
+        }
+        for f in
+            self.findings.iter().filter(|f| !f.mechanism.is_single_sensor_mechanism() && f.above_geometry())
+        {
+            let _ = writeln!(
+                text,
+                "Also above geometry in both Z and y: {}: {}.",
+                f.mechanism.name(),
+                describe(f)
+            );
+        }
+        let neutral: Vec<&str> =
+            self.findings.iter().filter(|f| f.neutral()).map(|f| f.mechanism.name()).collect();
+        if !neutral.is_empty() {
+            let _ = writeln!(
+                text,
+                "Indistinguishable from pixel noise alone (the excess interval contains 1 in Z and y): {}.",
+                neutral.join("; ")
+            );
+        }
+        text
+    }
+}
+
+/// The table: one line per configuration × quantity.
+#[must_use]
+pub fn table(study: &Study) -> String {
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "{:<54} {:<3} {:>22} {:>22} {:>22}",
+        "configuration", "", "exp 1 (away) ±95 %", "exp 2 (towards) ±95 %", "exp 2 / exp 1 (95 %)"
+    );
+    for r in &study.rows {
+        let scale = 1e3; // mm for Z, 1e-3 for y
+        let unit = if r.quantity == Quantity::Z { "mm" } else { "e-3" };
+        let _ = writeln!(
+            out,
+            "{:<54} {:<3} {:>14.3} ± {:<5.3} {:>14.3} ± {:<5.3} {:>8.2} ({:.2}–{:.2}) {unit}",
+            r.mechanism.name(),
+            r.quantity.name(),
+            r.exp1.mean * scale,
+            r.exp1.ci * scale,
+            r.exp2.mean * scale,
+            r.exp2.ci * scale,
+            r.ratio.value,
+            r.ratio.low,
+            r.ratio.high
+        );
+    }
+    out
+}
+
+/// The files [`write`] puts into its directory.
+pub const FILES: [&str; 4] = ["overlay.png", "overlay.svg", "forward-motion.csv", "forward-motion.md"];
+
+/// Writes `forward-motion.md`, `forward-motion.csv` and the overlay figure into `dir`, each
+/// atomically.
+///
+/// # Errors
+/// A file cannot be written.
+pub fn write(study: &Study, dir: &Path, command: &str) -> Result<Vec<PathBuf>, crate::plot::PlotError> {
+    use crate::plot::{Panel, PlotError, Series, draw};
+    let io = |path: &Path, e: std::io::Error| PlotError::Backend {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    let mut written = Vec::new();
+    let series = |e: u8, values: &[f64], scale: f64| Series {
+        label: if e == 1 { "exp 1 (moving away)".into() } else { "exp 2 (moving towards)".into() },
+        points: values.iter().enumerate().map(|(k, v)| (k as f64, v * scale)).collect(),
+    };
+    let panels = vec![
+        Panel {
+            title: "Z: estimated − true depth (all mechanisms on)".into(),
+            x_label: "iteration".into(),
+            y_label: "error (mm)".into(),
+            series: study.example.iter().map(|(e, z, _)| series(*e, z, 1e3)).collect(),
+            equal_axes: false,
+        },
+        Panel {
+            title: "y: ‖estimated − true‖ (all mechanisms on)".into(),
+            x_label: "iteration".into(),
+            y_label: "error (×1e-3)".into(),
+            series: study.example.iter().map(|(e, _, y)| series(*e, y, 1e3)).collect(),
+            equal_axes: false,
+        },
+    ];
+    for ext in ["png", "svg"] {
+        let path = dir.join(format!("overlay.{ext}"));
+        draw(&path, "forward-motion study: experiments 1 and 2 overlaid (Figs 5, 8)", &panels)?;
+        written.push(path);
+    }
+    let mut csv = String::from(
+        "configuration,quantity,exp1_mean,exp1_ci95,exp2_mean,exp2_ci95,ratio,ratio_lo,ratio_hi\n",
+    );
+    for r in &study.rows {
+        let _ = writeln!(
+            csv,
+            "{},{},{:e},{:e},{:e},{:e},{},{},{}",
+            r.mechanism.name().replace(',', ";"),
+            r.quantity.name(),
+            r.exp1.mean,
+            r.exp1.ci,
+            r.exp2.mean,
+            r.exp2.ci,
+            r.ratio.value,
+            r.ratio.low,
+            r.ratio.high
+        );
+    }
+    let path = dir.join("forward-motion.csv");
+    crate::output::write(&path, csv.as_bytes()).map_err(|e| io(&path, e))?;
+    written.push(path);
+    let o = &study.options;
+    let dt = Scenario::experiment_1().dt_secs;
+    let md = format!(
+        "# Forward-motion noise study\n\n`{command}` — {} runs per experiment and configuration, {} iterations, \
+         base seed {}, {:.1} s on {} threads.\n\n\
+         Noise: RMS over iterations {}–{} (t ≈ {:.2}–{:.2} s at T = {} ms, the fast start of the motion) of the \
+         residual against the truth at the control instant, detrended by a centred {}-sample moving average. Z in \
+         mm, y in units of 1e-3. Intervals: 95 % (normal approximation over seeds; the ratio's by the delta \
+         method on its logarithm).\n\n## Verdict\n\n{}\n## Table\n\n```text\n{}```\n\n\
+         ![experiments 1 and 2 overlaid](overlay.png)\n\nThe numbers are also in `forward-motion.csv`.\n",
+        o.seeds,
+        o.iterations,
+        o.base_seed,
+        study.seconds,
+        o.threads,
+        EARLY_WINDOW.0,
+        EARLY_WINDOW.1 - 1,
+        EARLY_WINDOW.0 as f64 * dt,
+        (EARLY_WINDOW.1 - 1) as f64 * dt,
+        dt * 1e3,
+        2 * DETREND_HALF_WIDTH + 1,
+        study.verdict.text(),
+        table(study)
+    );
+    let path = dir.join("forward-motion.md");
+    crate::output::write(&path, md.as_bytes()).map_err(|e| io(&path, e))?;
+    written.push(path);
+    Ok(written)
+}
