@@ -1,12 +1,8 @@
 //! Shared inputs of the criterion benches: seeded scenes, observations and noise.
 
-use pbvs_core::{
-    LedPoint, LedTarget, Observation, PinholeIntrinsics, Pose, Situation, Timestamp,
-    nalgebra::{Point3, Translation3, UnitQuaternion, Vector3},
-};
+use pbvs_core::{LedTarget, Observation, PinholeIntrinsics, Pose, Situation, nalgebra::Point3, testing};
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 
 /// The paper's start (0.5 m, frontal) and goal (1.2 m, rpy 15/−15/−30°) situations.
 pub const NEAR: Situation = Situation::new(0.0, 0.0, 0.5, 0.0, 0.0, 0.0);
@@ -37,42 +33,12 @@ pub fn target(n: usize) -> LedTarget {
 /// The observation of every LED of `target` from `c_from_o`, with N(0, σ²) pixel noise.
 #[must_use]
 pub fn observe(target: &LedTarget, c_from_o: &Pose, sigma_px: f64, rng: &mut impl Rng) -> Observation {
-    let k = PinholeIntrinsics::default();
-    let points = target
-        .points_in_object()
-        .iter()
-        .enumerate()
-        .map(|(id, p)| {
-            let uv = k.project(&(c_from_o * p)).expect("in front");
-            let (a, b): (f64, f64) = (StandardNormal.sample(rng), StandardNormal.sample(rng));
-            LedPoint {
-                id: Some(id as u32),
-                uv: pbvs_core::nalgebra::Point2::new(uv.x + sigma_px * a, uv.y + sigma_px * b),
-            }
-        })
-        .collect();
-    Observation { stamp: Timestamp(0), points, ground_truth_c_from_o: Some(*c_from_o) }
+    let clean = testing::observe(&PinholeIntrinsics::default(), target, c_from_o);
+    testing::with_noise(&clean, sigma_px, rng)
 }
 
-/// Seeded random poses at 0.4–1.5 m, rotations up to 40°, as in the accuracy target.
+/// Seeded random poses at 0.4–1.5 m, rotations up to 40° ([`testing::random_c_from_o`]).
 #[must_use]
 pub fn random_poses(n: usize, seed: u64) -> Vec<Pose> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    (0..n)
-        .map(|_| {
-            let z = rng.random_range(0.4..1.5);
-            let axis = Vector3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            )
-            .try_normalize(1e-3)
-            .unwrap_or_else(Vector3::z);
-            let angle = rng.random_range(0.0..40f64.to_radians());
-            Pose::from_parts(
-                Translation3::new(rng.random_range(-0.1..0.1) * z, rng.random_range(-0.1..0.1) * z, z),
-                UnitQuaternion::from_scaled_axis(axis * angle),
-            )
-        })
-        .collect()
+    testing::random_poses(n, &mut ChaCha8Rng::seed_from_u64(seed))
 }

@@ -208,6 +208,7 @@ struct ImportArgs {
 }
 
 #[derive(clap::Args, Debug)]
+#[command(allow_negative_numbers = true)]
 struct EvaluateArgs {
     /// MCAP logs to replay.
     #[arg(required = true, value_name = "LOG.mcap")]

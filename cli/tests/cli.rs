@@ -415,3 +415,300 @@ fn run_plot_draws_the_papers_figures() {
         "the directory /proc/nonexistent does not exist",
     );
 }
+
+/// Runs `pbvs` under a shell with its virtual memory limited to `kib` KiB.
+fn pbvs_limited(kib: u64, args: &[&str]) -> Output {
+    let quoted: Vec<String> = args.iter().map(|a| format!("'{a}'")).collect();
+    Command::new("sh")
+        .arg("-c")
+        .arg(format!("ulimit -v {kib} && exec '{}' {}", env!("CARGO_BIN_EXE_pbvs"), quoted.join(" ")))
+        .output()
+        .expect("spawn sh")
+}
+
+#[test]
+fn hostile_thread_counts_are_refused_not_a_panic() {
+    // `--threads 100000` used to panic ("failed to spawn thread").
+    for command in [["experiment", "robustness"], ["experiment", "forward-motion"]] {
+        let o = pbvs(&[command[0], command[1], "--threads", "100000", "--out", temp("t").to_str().unwrap()]);
+        assert_usage_error(&o, "100000");
+        assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
+    }
+}
+
+#[test]
+fn memory_grows_with_what_is_kept() {
+    // A two-million-step run keeps no steps: it fits in 600 MB of address space (it used to
+    // reserve ~1 KB per iteration up front, 2 GB here, and abort).
+    let o = pbvs_limited(600_000, &["run", "--iterations", "2000000"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("2000000 iterations"), "{}", stdout(&o));
+    // A sweep too large for one process, or sharded into more shards than runs, is refused at
+    // once (the second used to build 288 M jobs to run one).
+    let out = temp("rb-huge");
+    let o = pbvs_limited(
+        600_000,
+        &["experiment", "robustness", "--seeds", "1000000", "--out", out.to_str().unwrap()],
+    );
+    assert_usage_error(&o, "split the sweep");
+    let o = pbvs_limited(
+        600_000,
+        &[
+            "experiment",
+            "robustness",
+            "--seeds",
+            "1000000",
+            "--shard",
+            "0/100000000000",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert_usage_error(&o, "at most one shard per run");
+}
+
+fn config(name: &str, text: &str) -> std::path::PathBuf {
+    let path = temp(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn values_outside_the_models_validity_are_refused_with_their_key() {
+    let cases = [
+        // ~185 s per frame before: the iteration settings are bounded.
+        (
+            "iter.toml",
+            "[estimator]\nmax_iterations = 4294967295\ntolerance = 1e-12\n",
+            "estimator.max_iterations",
+        ),
+        ("tol.toml", "[estimator]\ntolerance = 1e-300\n", "estimator.tolerance"),
+        // A gain whose squared speed overflows used to give a zero twist and rc 0.
+        ("gain.toml", "[controller]\ngain = 1e155\n", "controller.gain"),
+        // A desired pose 1e200 m away printed "iterations to 1 % 0" and "final error inf m".
+        ("far.toml", "[desired]\nx_m = 1e200\n", "desired"),
+        // Extra or non-numeric array elements were accepted and dropped.
+        ("pp.toml", "[sensor]\nprincipal_point_error_px = [5, 0, 999]\n", "sensor.principal_point_error_px"),
+        (
+            "junk.toml",
+            "[sensor]\nprincipal_point_error_px = [5, \"junk\"]\n",
+            "sensor.principal_point_error_px",
+        ),
+        ("he.toml", "[robot]\nhand_eye_rotation_deg = [1, 2]\n", "robot.hand_eye_rotation_deg"),
+        ("roll.toml", "[initial]\nroll_deg = 1e300\n", "initial.roll_deg"),
+    ];
+    for (name, text, key) in cases {
+        let o = pbvs(&["run", "--config", config(name, text).to_str().unwrap()]);
+        assert_usage_error(&o, key);
+    }
+    assert_usage_error(&pbvs(&["run", "--gain", "1e155"]), "controller.gain");
+    assert_usage_error(&pbvs(&["run", "--gain", "25"]), "must be below 2");
+}
+
+#[test]
+fn a_start_at_the_goal_is_reached_at_once() {
+    // It used to print "not reached" for every residual.
+    let path =
+        config("at-goal.toml", "[initial]\nz_m = 1.2\nroll_deg = 15.0\npitch_deg = -15.0\nyaw_deg = -30.0\n");
+    let o = pbvs(&["run", "--config", path.to_str().unwrap(), "--iterations", "20"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    for label in ["iterations to 10 %", "iterations to 1 %", "iterations to 1 mm"] {
+        let line = out.lines().find(|l| l.starts_with(label)).unwrap();
+        assert!(line.contains("0 (already there at the start)"), "{line}");
+    }
+}
+
+#[test]
+fn outputs_are_checked_first_and_never_lost() {
+    // An existing CSV keeps its contents when the run is refused for another output (it used
+    // to be emptied before the run).
+    let csv = temp("keep.csv");
+    std::fs::write(&csv, "precious\n").unwrap();
+    let not_a_dir = temp("plain-file");
+    std::fs::write(&not_a_dir, "").unwrap();
+    let o = pbvs(&["run", "--csv", csv.to_str().unwrap(), "--plot", not_a_dir.to_str().unwrap()]);
+    assert_usage_error(&o, "is a file, expected a directory");
+    let o = pbvs(&["run", "--csv", csv.to_str().unwrap(), "--record", "/nonexistent/dir/x.mcap"]);
+    assert_usage_error(&o, "does not exist");
+    assert_eq!(std::fs::read_to_string(&csv).unwrap(), "precious\n");
+    // The same path for two outputs is refused (it gave an unreadable log and rc 0).
+    let same = temp("same.out");
+    let o = pbvs(&["run", "--csv", same.to_str().unwrap(), "--record", same.to_str().unwrap()]);
+    assert_usage_error(&o, "are the same file");
+    assert!(!same.exists());
+    // Written when complete, with no temporary file left behind.
+    let o = pbvs(&["run", "--iterations", "10", "--csv", csv.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(&csv).unwrap().lines().count(), 11);
+    let dir = csv.parent().unwrap();
+    let leftovers: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(Result::ok)
+        .filter(|e| e.file_name().to_string_lossy().contains(".pbvs-"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
+#[test]
+fn evaluate_checks_outputs_first_and_keeps_the_good_logs() {
+    let (a, b) = (temp("ev-a"), temp("ev-b"));
+    std::fs::create_dir_all(&a).unwrap();
+    std::fs::create_dir_all(&b).unwrap();
+    let (la, lb) = (a.join("x.mcap"), b.join("x.mcap"));
+    for (log, seed) in [(&la, "1"), (&lb, "2")] {
+        let o = pbvs(&[
+            "run",
+            "--iterations",
+            "30",
+            "--noise-px",
+            "0.3",
+            "--seed",
+            seed,
+            "--record",
+            log.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    // Two logs named x.mcap: two figures, not one written twice.
+    let png = temp("ev.png");
+    let o = pbvs(&[
+        "evaluate",
+        la.to_str().unwrap(),
+        lb.to_str().unwrap(),
+        "--filter",
+        "none",
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for name in ["ev-1-x.png", "ev-2-x.png"] {
+        assert_eq!(&std::fs::read(temp(name)).unwrap()[1..4], b"PNG", "{name}");
+    }
+    // A bad --out is refused before any log is evaluated: no table.
+    let o = pbvs(&["evaluate", la.to_str().unwrap(), "--out", temp("rows.txt").to_str().unwrap()]);
+    assert_usage_error(&o, ".csv or .json");
+    assert!(stdout(&o).is_empty(), "{}", stdout(&o));
+    // One bad log among good ones: the table and --out keep the good ones; the exit code says
+    // one failed.
+    let junk = temp("junk-log.mcap");
+    std::fs::write(&junk, b"not a log").unwrap();
+    let json = temp("good-rows.json");
+    let o = pbvs(&[
+        "evaluate",
+        la.to_str().unwrap(),
+        junk.to_str().unwrap(),
+        "--estimator",
+        "posit",
+        "--filter",
+        "none",
+        "--out",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("junk-log.mcap") && stderr(&o).contains("1 of 2 logs"), "{}", stderr(&o));
+    let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(rows.as_array().unwrap().len(), 2, "posit + the smoother of the good log");
+    // A smoother noise that is not a positive number is refused (it only warned, rc 0).
+    for sigma in ["0", "-1", "nan"] {
+        assert_usage_error(
+            &pbvs(&["evaluate", la.to_str().unwrap(), "--smoother-sigma-px", sigma]),
+            "--smoother-sigma-px",
+        );
+    }
+}
+
+#[test]
+fn error_messages_say_each_cause_once() {
+    // `(os error 2): … (os error 2)` before.
+    let o = pbvs(&["run", "--config", "/nonexistent/scenario.toml"]);
+    assert_eq!(stderr(&o).matches("os error 2").count(), 1, "{}", stderr(&o));
+    let o = pbvs(&["inspect", "/nonexistent.mcap"]);
+    assert_eq!(stderr(&o).matches("os error 2").count(), 1, "{}", stderr(&o));
+    // This one said "io: No such file or directory (os error 2): No such file or directory (os
+    // error 2)"; the output is now checked first, and named once.
+    let csv = temp("one.csv");
+    std::fs::write(&csv, "stamp_ns,led_id,u_px,v_px\n0,0,1,2\n").unwrap();
+    let o = pbvs(&["dataset", "import-csv", csv.to_str().unwrap(), "--out", "/nonexistent/x.mcap"]);
+    assert_usage_error(&o, "/nonexistent/x.mcap");
+    assert!(stderr(&o).matches("/nonexistent").count() <= 2 && !stderr(&o).contains("): "), "{}", stderr(&o));
+}
+
+#[test]
+fn import_csv_refuses_stamps_and_targets_it_cannot_represent() {
+    // 5e18 ns was written as sec = 705032704 (a u32 wrap) with the message time at 5e18.
+    let csv = temp("late.csv");
+    std::fs::write(&csv, "stamp_ns,led_id,u_px,v_px\n5000000000000000000,0,100,100\n").unwrap();
+    let out = temp("late.mcap");
+    let o = pbvs(&["dataset", "import-csv", csv.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_usage_error(&o, "line 2");
+    assert!(stderr(&o).contains("u32"), "{}", stderr(&o));
+    // Coplanar, collinear or repeated LEDs: every frame would be Degenerate.
+    std::fs::write(&csv, tracks_csv()).unwrap();
+    for (name, points, needle) in [
+        ("flat.csv", "x_m,y_m,z_m\n0,0,0\n0.1,0,0\n0.1,0.1,0\n0,0.1,0\n", "coplanar"),
+        ("line.csv", "x_m,y_m,z_m\n0,0,0\n0.1,0,0\n0.2,0,0\n0.3,0,0\n", "collinear"),
+        ("twice.csv", "x_m,y_m,z_m\n0,0,0\n0.1,0,0\n0,0.1,0\n0,0,0\n0,0,0.1\n", "same place"),
+    ] {
+        let target = temp(name);
+        std::fs::write(&target, points).unwrap();
+        let o = pbvs(&[
+            "dataset",
+            "import-csv",
+            csv.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--target-points",
+            target.to_str().unwrap(),
+        ]);
+        assert_usage_error(&o, needle);
+    }
+    assert!(!out.exists(), "nothing is written for a refused import");
+}
+
+/// Spawns `pbvs run` with a long recording, waits until it is streaming, sends `signal`, and
+/// checks that the log is complete, the table printed and the exit code 128 + n.
+fn interrupted_run(signal: &str, code: i32) {
+    let log = temp(&format!("interrupted-{signal}.mcap"));
+    let _ = std::fs::remove_file(&log);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_pbvs"))
+        .args(["run", "--iterations", "10000000", "--noise-px", "0.2", "--record", log.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The recorder flushes a chunk every 25 frames to its temporary file; wait for some.
+    let dir = log.parent().unwrap().to_path_buf();
+    let start = std::time::Instant::now();
+    let streaming = || {
+        std::fs::read_dir(&dir).unwrap().filter_map(Result::ok).any(|e| {
+            let n = e.file_name().to_string_lossy().into_owned();
+            n.starts_with(&format!(".interrupted-{signal}.pbvs-"))
+                && e.metadata().is_ok_and(|m| m.len() > 100_000)
+        })
+    };
+    while !streaming() {
+        if start.elapsed().as_secs() > 60 {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the run did not start recording");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let status =
+        Command::new("kill").args([&format!("-{signal}"), &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(code), "{}", stderr(&o));
+    assert!(stdout(&o).contains("stopped by                        interrupted"), "{}", stdout(&o));
+    let bytes = std::fs::read(&log).expect("the log is at its path");
+    let episode = pbvs_datasets::read_episode(&bytes).unwrap();
+    assert!(episode.truncated.is_none(), "the log was finished with its summary: {:?}", episode.truncated);
+    assert!(episode.observations.len() >= 25, "{}", episode.observations.len());
+}
+
+#[test]
+fn sigint_and_sigterm_finish_the_log_and_print_the_table() {
+    interrupted_run("INT", 130);
+    interrupted_run("TERM", 143);
+}

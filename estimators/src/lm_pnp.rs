@@ -288,17 +288,10 @@ impl PoseEstimator for LmPnp {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pbvs_core::{LedPoint, Situation, Twist, nalgebra::Vector3};
+    use pbvs_core::{Situation, Twist, nalgebra::Vector3};
 
     fn observe(c_from_o: &Pose) -> Observation {
-        let k = PinholeIntrinsics::default();
-        let points = LedTarget::default()
-            .points_in_object()
-            .iter()
-            .enumerate()
-            .map(|(id, p)| LedPoint { id: Some(id as u32), uv: k.project(&(c_from_o * p)).unwrap() })
-            .collect();
-        Observation { points, ..Default::default() }
+        pbvs_core::testing::observe(&PinholeIntrinsics::default(), &LedTarget::default(), c_from_o)
     }
 
     #[test]

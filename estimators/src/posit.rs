@@ -339,17 +339,10 @@ impl PoseEstimator for Posit {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pbvs_core::{LedPoint, Situation};
+    use pbvs_core::Situation;
 
     fn observe(c_from_o: &Pose, target: &LedTarget) -> Observation {
-        let k = PinholeIntrinsics::default();
-        let points = target
-            .points_in_object()
-            .iter()
-            .enumerate()
-            .map(|(id, p)| LedPoint { id: Some(id as u32), uv: k.project(&(c_from_o * p)).unwrap() })
-            .collect();
-        Observation { points, ..Default::default() }
+        pbvs_core::testing::observe(&PinholeIntrinsics::default(), target, c_from_o)
     }
 
     #[test]
@@ -374,7 +367,7 @@ mod tests {
         let mut posit = Posit::new(PinholeIntrinsics::default(), target.clone()).max_iterations(1);
         match posit.estimate(&observe(&truth, &target)) {
             Err(EstimateError::NotConverged { iterations: 1, best, .. }) => {
-                // POS alone is a few centimetres off at 0.5 m (posit.md: ~26 mm from a vertex reference)
+                // POS alone (scaled orthography about the centroid) is millimetres to centimetres off
                 let err = (best.c_from_o.translation.vector - truth.translation.vector).norm();
                 assert!(err > 1e-3 && err < 0.1, "{err}");
             }

@@ -35,7 +35,7 @@ pub fn project_with_jacobian(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pbvs_core::{Twist, nalgebra::Vector3, twist_from_vector};
+    use pbvs_core::twist_from_vector;
 
     #[test]
     fn jacobian_matches_finite_differences() {
@@ -51,7 +51,6 @@ mod tests {
             let fd = (plus - minus) / (2.0 * h);
             assert!((fd - j.column(axis)).norm() < 1e-5, "axis {axis}: {fd} vs {}", j.column(axis));
         }
-        let _ = Twist::new(Vector3::zeros(), Vector3::zeros());
         assert!(project_with_jacobian(&k, &Point3::new(0.0, 0.0, -1.0)).is_none());
     }
 }

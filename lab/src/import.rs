@@ -77,3 +77,24 @@ pub fn import_csv(
     file.commit()?;
     Ok(frames.len())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_io_error_is_named_once_in_the_chain() {
+        let csv = "stamp_ns,led_id,u_px,v_px\n0,0,1,2\n";
+        let out = Path::new("/nonexistent-pbvs-dir/x.mcap");
+        let e =
+            import_csv(csv, "t.csv", &PinholeIntrinsics::default(), &LedTarget::default(), out).unwrap_err();
+        // What a `{:#}` printer shows: the message, then every source.
+        let mut chain = e.to_string();
+        let mut source = std::error::Error::source(&e);
+        while let Some(s) = source {
+            chain += &format!(": {s}");
+            source = s.source();
+        }
+        assert_eq!(chain.matches("os error 2").count(), 1, "{chain}");
+    }
+}

@@ -164,7 +164,40 @@ fn lm_covariance_is_consistent() {
     // Residual-based σ² over 2n − 6 = 2 dof is unbiased but noisy: it exists and is positive.
     let e = LmPnp::new(k(), target()).estimate(&with_noise(&clean, 0.5, &mut rng)).unwrap();
     assert!(e.covariance.unwrap().diagonal().iter().all(|v| *v > 0.0));
-    assert!(e.condition_number.unwrap() >= 1.0);
+}
+
+/// The 2-norm condition number of the Marquardt-scaled information `S = D^{-1/2} H D^{-1/2}` at
+/// `c_from_o`, computed independently of LM (from the projection Jacobians and an eigen
+/// decomposition).
+fn scaled_condition(c_from_o: &Pose) -> f64 {
+    let mut h = Matrix6::zeros();
+    for p in target().points_in_object() {
+        let (_, j) = pbvs_estimators::project_with_jacobian(&k(), &(c_from_o * p)).unwrap();
+        h += j.transpose() * j;
+    }
+    let d = h.diagonal().map(f64::sqrt);
+    let s = Matrix6::from_fn(|i, j| h[(i, j)] / (d[i] * d[j]));
+    let e = s.symmetric_eigenvalues();
+    e.max() / e.min()
+}
+
+#[test]
+fn lm_reports_the_condition_of_its_information_matrix() {
+    // LM's figure is the Frobenius condition ‖S‖_F‖S⁻¹‖_F, between κ₂ and 6κ₂ of the same S; and it
+    // grows where the pose is less determined (a smaller, farther target image).
+    let mut previous = 0.0;
+    for z in [0.5, 1.0, 2.0, 4.0] {
+        let truth = Situation::new(0.0, 0.02, z, 10.0, 10.0, -20.0).to_pose();
+        let e = LmPnp::new(k(), target()).estimate(&observe(&k(), &target(), &truth)).unwrap();
+        let reported = e.condition_number.unwrap();
+        let kappa2 = scaled_condition(&e.c_from_o);
+        assert!(
+            reported >= kappa2 * (1.0 - 1e-9) && reported <= 6.0 * kappa2 * (1.0 + 1e-9),
+            "z {z}: {reported} vs κ₂ {kappa2}"
+        );
+        assert!(reported > previous, "z {z}: {reported} after {previous}");
+        previous = reported;
+    }
 }
 
 fn static_run(

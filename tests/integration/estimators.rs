@@ -26,15 +26,72 @@ proptest! {
         prop_assert!(est.reprojection_rms_px < 1e-6);
     }
 
+    /// The order of the points is not information (`Observation` says so): on noisy pixels,
+    /// every one of the 24 orders of the four LEDs gives the same pose to 1e-9. (With the first
+    /// point as DeMenthon's reference, 3,2,1,0 against 0,1,2,3 moved the translation by 0.4 mm
+    /// median at 0.5 px.)
     #[test]
-    fn posit_is_independent_of_point_order(c_from_o in arb_c_from_o(), rot in 0usize..4) {
+    fn posit_is_independent_of_point_order(c_from_o in arb_c_from_o(), seed in 0u64..1_000_000) {
+        use rand::SeedableRng;
         let k = PinholeIntrinsics::default();
-        let mut obs = observe(&k, &LedTarget::default(), &c_from_o);
-        obs.points.rotate_left(rot);
-        let est = posit().estimate(&obs).unwrap();
-        let (dt, dr) = pose_error(&est.c_from_o, &c_from_o);
-        prop_assert!(dt <= 1e-9 && dr <= 1e-9);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let obs = pbvs_core::testing::with_noise(&observe(&k, &LedTarget::default(), &c_from_o), 0.5, &mut rng);
+        let reference = posit().estimate(&obs).unwrap();
+        for order in permutations(4) {
+            let mut shuffled = obs.clone();
+            shuffled.points = order.iter().map(|&i| obs.points[i]).collect();
+            let est = posit().estimate(&shuffled).unwrap();
+            let (dt, dr) = pose_error(&est.c_from_o, &reference.c_from_o);
+            prop_assert!(dt <= 1e-9 && dr <= 1e-9, "order {order:?}: {dt:e} m, {dr:e} rad");
+            prop_assert_eq!(est.iterations, reference.iterations);
+        }
     }
+}
+
+/// Every permutation of `0..n`.
+fn permutations(n: usize) -> Vec<Vec<usize>> {
+    if n == 0 {
+        return vec![Vec::new()];
+    }
+    let mut out = Vec::new();
+    for p in permutations(n - 1) {
+        for i in 0..=p.len() {
+            let mut q = p.clone();
+            q.insert(i, n - 1);
+            out.push(q);
+        }
+    }
+    out
+}
+
+#[test]
+fn posit_cost_is_linear_in_the_number_of_leds() {
+    // A complexity guard, not a speed target: a million LEDs. With the quadratic duplicate-id
+    // scan it took 7.8 s at 100,000 LEDs (so ~13 min here); linear, it takes about a second.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let n = 1_000_000;
+    let points: Vec<Point3<f64>> = (0..n)
+        .map(|_| {
+            Point3::new(
+                rng.random_range(-0.15..0.15),
+                rng.random_range(-0.15..0.15),
+                rng.random_range(-0.15..0.15),
+            )
+        })
+        .collect();
+    let target = LedTarget::from_points(points).centred();
+    let c_from_o = Situation::new(0.01, -0.02, 1.0, 10.0, -5.0, 20.0).to_pose();
+    let k = PinholeIntrinsics::new(800.0, 800.0, 384.0, 288.0);
+    let obs = observe(&k, &target, &c_from_o);
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let est = Posit::new(k, target).estimate(&obs);
+        let _ = tx.send(est);
+    });
+    let est = rx.recv_timeout(std::time::Duration::from_secs(120)).expect("POSIT on 1e6 LEDs finishes");
+    let (dt, dr) = pose_error(&est.unwrap().c_from_o, &c_from_o);
+    assert!(dt < 1e-9 && dr < 1e-9, "{dt:e} {dr:e}");
 }
 
 fn papers_near_observation() -> Observation {

@@ -197,6 +197,16 @@ fn actuator_lag_is_first_order() {
     let before = p.truth().w_from_c.translation.x;
     p.step(&Twist::new(Vector3::new(v, 0.0, 0.0), Vector3::zeros()), DT).unwrap();
     assert!(((p.truth().w_from_c.translation.x - before) - v * DT).abs() < 1e-9, "steady state");
+    // A very long lag barely moves the robot: x(T) ≈ v T²/(2τ). With 1 − e^(−h/τ) computed
+    // directly it rounded to 0 for τ ≥ ~1e15 s and the robot moved as with no lag at all.
+    for tau in [1e3, 1e15, 1e18] {
+        let robot = RobotModel { actuator_lag_s: tau, ..RobotModel::default() };
+        let mut p = plant(SensorModel::default(), robot, 0);
+        p.step(&Twist::new(Vector3::new(v, 0.0, 0.0), Vector3::zeros()), DT).unwrap();
+        let x = p.truth().w_from_c.translation.x;
+        let expected = v * DT * DT / (2.0 * tau);
+        assert!(x >= 0.0 && x <= 1.1 * expected + 1e-300, "τ = {tau}: moved {x} m, expected ≈ {expected}");
+    }
 }
 
 #[test]
