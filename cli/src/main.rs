@@ -359,7 +359,17 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), Failure> {
         out: args.out.clone(),
         plot: args.plot.clone(),
     };
-    let result = pbvs_lab::evaluate::run(&options).map_err(usage)?;
+    let bar = indicatif::ProgressBar::new(1);
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{msg} {bar:40} {percent} %, eta {eta}") {
+        bar.set_style(style);
+    }
+    let result = pbvs_lab::evaluate::run(&options, &mut |p| {
+        bar.set_length(p.total as u64);
+        bar.set_position(p.done as u64);
+        bar.set_message(format!("{}: {}", p.log, p.stage));
+    });
+    bar.finish_and_clear();
+    let result = result.map_err(usage)?;
     for w in &result.warnings {
         eprintln!("pbvs: warning: {w}");
     }

@@ -218,6 +218,16 @@ pub fn twists_per_frame(log: &Episode) -> Option<Vec<Twist>> {
 /// without it the velocity states must follow the camera, and the prior is looser (1e-2).
 #[must_use]
 pub fn reference(log: &Episode, smoother: Option<Smoother>) -> Reference {
+    reference_with_progress(log, smoother, &mut |_, _| {})
+}
+
+/// As [`reference`], calling `progress(frames smoothed, frames)` as the smoother's windows finish.
+#[must_use]
+pub fn reference_with_progress(
+    log: &Episode,
+    smoother: Option<Smoother>,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Reference {
     let truth: Vec<Option<Pose>> = log.observations.iter().map(|o| o.ground_truth_c_from_o).collect();
     let mut out = Reference {
         kind: ReferenceKind::None,
@@ -233,7 +243,7 @@ pub fn reference(log: &Episode, smoother: Option<Smoother>) -> Reference {
             .process_noise(ProcessNoise::uniform(q))
             .label_prior(log.observations.first().and_then(|o| o.ground_truth_c_from_o));
         let start = Instant::now();
-        let result = smoother.smooth(&log.observations, twists.as_deref());
+        let result = smoother.smooth_with_progress(&log.observations, twists.as_deref(), progress);
         out.smoother_time_us = start.elapsed().as_secs_f64() * 1e6;
         match result {
             Ok(t)
@@ -632,6 +642,20 @@ impl Options {
     }
 }
 
+/// How far an evaluation is: in `log`, `done` of `total` work units (frames smoothed, then
+/// frames replayed per combination).
+#[derive(Clone, Copy, Debug)]
+pub struct Progress<'a> {
+    /// The log's name.
+    pub log: &'a str,
+    /// `smoother` or `replay`.
+    pub stage: &'static str,
+    /// Units done.
+    pub done: usize,
+    /// Units in all for this log.
+    pub total: usize,
+}
+
 /// One log that could not be evaluated.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct LogFailure {
@@ -668,6 +692,7 @@ pub fn evaluate_log(
     path: &std::path::Path,
     options: &Options,
     warnings: &mut Vec<String>,
+    progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<Vec<EvaluationRow>, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("reading: {e}"))?;
     let log = pbvs_datasets::read_episode(&bytes).map_err(|e| e.to_string())?;
@@ -686,15 +711,24 @@ pub fn evaluate_log(
         }
         _ => None,
     };
-    let reference = reference(&log, smoother);
+    let frames = log.observations.len();
+    let combos = options.estimators.len() * options.filters.len();
+    // Work units: the smoother's frames, then each combination's frames.
+    let total = frames * (combos + usize::from(smoother.is_some()));
+    let name_ref = name.as_str();
+    let reference = reference_with_progress(&log, smoother, &mut |done, _| {
+        progress(Progress { log: name_ref, stage: "smoother", done, total });
+    });
     if let Some(w) = &reference.warning {
         warnings.push(format!("{}: {w}", path.display()));
     }
     let noise = pixel_noise_of(&log, options.pixel_noise_px);
     let mut rows = Vec::new();
+    let base = if options.smoother { frames } else { 0 };
     for &e in &options.estimators {
         for &f in &options.filters {
             rows.push(evaluate(&name, &log, e, f, &reference, noise)?);
+            progress(Progress { log: &name, stage: "replay", done: base + rows.len() * frames, total });
         }
     }
     rows.extend(smoother_row(&name, &log, &reference, noise));
@@ -706,12 +740,12 @@ pub fn evaluate_log(
 ///
 /// # Errors
 /// An [`EvaluateError`] before any log is read.
-pub fn run(options: &Options) -> Result<Evaluation, EvaluateError> {
+pub fn run(options: &Options, progress: &mut dyn FnMut(Progress<'_>)) -> Result<Evaluation, EvaluateError> {
     options.check()?;
     let mut out = Evaluation::default();
     let figures = options.plot.as_ref().map(|p| plot_paths(p, &options.logs));
     for (i, path) in options.logs.iter().enumerate() {
-        let rows = match evaluate_log(path, options, &mut out.warnings) {
+        let rows = match evaluate_log(path, options, &mut out.warnings, progress) {
             Ok(rows) => rows,
             Err(message) => {
                 out.failures.push(LogFailure { log: path.display().to_string(), message });

@@ -57,17 +57,20 @@ mod prior;
 pub use error::SmootherError;
 
 use pbvs_core::{
-    LedTarget, Matrix12, Observation, PinholeIntrinsics, Pose, PoseEstimator, ProcessNoise, Timestamp, Twist,
-    nalgebra::{Matrix6, Point2, Point3, Vector6},
-    twist_from_vector,
+    LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimator, ProcessNoise, Timestamp, Twist,
+    nalgebra::Vector6, twist_from_vector,
 };
-use pbvs_estimators::{LedMatcher, LmPnp, PixelNoiseEstimate, project_with_jacobian};
+use pbvs_estimators::{LedMatcher, LmPnp, PixelNoiseEstimate};
 
-use normal::{BlockTridiagonal, Normal};
-use prior::Vector12;
+use normal::{Frame, Model, State};
 
 /// The floor of the estimated pixel noise (px).
 pub const MIN_ESTIMATED_PIXEL_STD: f64 = 1e-3;
+
+/// Default core length of a window (frames).
+pub const DEFAULT_WINDOW_FRAMES: usize = 2000;
+/// Default overlap on each side of a window (frames).
+pub const DEFAULT_OVERLAP_FRAMES: usize = 200;
 
 /// One frame of the smoothed trajectory.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -112,6 +115,8 @@ pub struct Trajectory {
     pub pixel_chi2_per_point: Option<f64>,
     /// The pixel noise σ the fit used (px): the one set, or the estimated one.
     pub pixel_std_px: f64,
+    /// Windows the log was solved in (1: the whole log at once).
+    pub windows: usize,
 }
 
 /// The batch smoother's settings.
@@ -124,23 +129,30 @@ pub struct Smoother {
     huber_k: Option<f64>,
     max_iterations: usize,
     label_prior: Option<Pose>,
+    window_frames: usize,
+    overlap_frames: usize,
 }
 
-struct Frame {
-    stamp: Timestamp,
-    secs: f64,
-    /// Usable points with their model points.
-    points: Vec<(Point3<f64>, Point2<f64>)>,
-    /// Per-frame LM PnP on those points (4 at least), the starting pose, and its RMS (px).
-    initial: Option<(Pose, f64)>,
-    /// Camera twist held from this frame to the next, `[v; ω]`.
-    u: Vector6<f64>,
+/// One window of a long log: the frames it is solved on, and the core it keeps.
+#[derive(Clone, Debug, PartialEq, Eq)]
+struct Window {
+    solve: std::ops::Range<usize>,
+    keep: std::ops::Range<usize>,
 }
 
-#[derive(Clone)]
-struct State {
-    poses: Vec<Pose>,
-    velocities: Vec<Vector6<f64>>,
+/// Cores of `window` frames tiling `0..n`, each solved with `overlap` more frames on each side
+/// (clipped to the log); a log of at most `window + 2·overlap` frames is one window.
+fn windows(n: usize, window: usize, overlap: usize) -> Vec<Window> {
+    if n <= window + 2 * overlap {
+        return vec![Window { solve: 0..n, keep: 0..n }];
+    }
+    (0..n)
+        .step_by(window)
+        .map(|s| {
+            let e = (s + window).min(n);
+            Window { solve: s.saturating_sub(overlap)..(e + overlap).min(n), keep: s..e }
+        })
+        .collect()
 }
 
 impl Smoother {
@@ -156,7 +168,27 @@ impl Smoother {
             huber_k: Some(3.0),
             max_iterations: 50,
             label_prior: None,
+            window_frames: DEFAULT_WINDOW_FRAMES,
+            overlap_frames: DEFAULT_OVERLAP_FRAMES,
         }
+    }
+
+    /// Long logs are solved in windows of this many frames, each with
+    /// [`Smoother::overlap_frames`] more on each side whose states are discarded: the memory is
+    /// that of one window, whatever the length of the log. Default: 2000 (160 s at 80 ms).
+    #[must_use]
+    pub fn window_frames(mut self, frames: usize) -> Self {
+        self.window_frames = frames.max(1);
+        self
+    }
+
+    /// Frames solved on each side of a window's core and then discarded. Default: 200 (16 s at
+    /// 80 ms), where a frame's influence on the core has decayed far below round-off on the
+    /// shipped servo runs (`docs/smoother.md` gives the measured accuracy).
+    #[must_use]
+    pub fn overlap_frames(mut self, frames: usize) -> Self {
+        self.overlap_frames = frames;
+        self
     }
 
     /// Standard deviation of the LED centroids (px), which weighs the pixels against the prior;
@@ -212,6 +244,19 @@ impl Smoother {
         observations: &[Observation],
         camera_twists: Option<&[Twist]>,
     ) -> Result<Trajectory, SmootherError> {
+        self.smooth_with_progress(observations, camera_twists, &mut |_, _| {})
+    }
+
+    /// As [`Smoother::smooth`], calling `progress(frames done, frames)` after each window.
+    ///
+    /// # Errors
+    /// As [`Smoother::smooth`].
+    pub fn smooth_with_progress(
+        &self,
+        observations: &[Observation],
+        camera_twists: Option<&[Twist]>,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Trajectory, SmootherError> {
         self.check_settings()?;
         if observations.is_empty() {
             return Err(SmootherError::Empty);
@@ -222,48 +267,32 @@ impl Smoother {
             return Err(SmootherError::TwistCount { frames: observations.len(), twists: t.len() });
         }
         let (frames, skipped_points, unlabelled_frames) = self.prepare(observations, camera_twists)?;
-        let mut state = self.initial_state(&frames)?;
+        let start = self.initial_state(&frames)?;
         let sigma = self.pixel_std_px.unwrap_or_else(|| estimated_pixel_std(&frames));
-        let mut current = self.linearise(&frames, &state, sigma).ok_or(SmootherError::NoInitialPose)?;
-        let initial_cost = current.cost;
-        let mut solver =
-            BlockTridiagonal::new(frames.len()).ok_or(SmootherError::Singular { iteration: 0 })?;
-        let (mut lambda, mut iterations, mut converged) = (1e-6, 0, false);
-        'outer: while iterations < self.max_iterations {
-            iterations += 1;
-            loop {
-                let step =
-                    solver.solve(&current, lambda).ok_or(SmootherError::Singular { iteration: iterations });
-                let step = match step {
-                    Ok(s) => s,
-                    Err(e) if lambda > 1e8 => return Err(e),
-                    Err(_) => {
-                        lambda *= 10.0;
-                        continue;
-                    }
-                };
-                let candidate = apply(&state, &step);
-                match self.linearise(&frames, &candidate, sigma) {
-                    Some(next) if next.cost <= current.cost => {
-                        let decrease = (current.cost - next.cost) / current.cost.max(f64::MIN_POSITIVE);
-                        let step_max = step.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-                        state = candidate;
-                        current = next;
-                        lambda = (lambda * 0.1).max(1e-12);
-                        if decrease < 1e-12 || step_max < 1e-12 {
-                            converged = true;
-                            break 'outer;
-                        }
-                        break;
-                    }
-                    _ if lambda > 1e8 => {
-                        // No damped step lowers the cost: a minimum to working precision.
-                        converged = true;
-                        break 'outer;
-                    }
-                    _ => lambda *= 10.0,
-                }
+        let model = Model {
+            intrinsics: &self.intrinsics,
+            huber_k: self.huber_k,
+            process_noise: &self.process_noise,
+            sigma,
+        };
+        let initial_cost = model.cost(&frames, &start);
+        if !initial_cost.is_finite() {
+            return Err(SmootherError::NoInitialPose);
+        }
+        let windows = windows(frames.len(), self.window_frames, self.overlap_frames);
+        let mut state = start.clone();
+        let (mut iterations, mut converged) = (0, true);
+        for w in &windows {
+            let solved =
+                model.solve(&frames[w.solve.clone()], start.slice(w.solve.clone()), self.max_iterations)?;
+            let offset = w.keep.start - w.solve.start;
+            for (k, frame) in w.keep.clone().enumerate() {
+                state.poses[frame] = solved.state.poses[offset + k];
+                state.velocities[frame] = solved.state.velocities[offset + k];
             }
+            iterations = iterations.max(solved.iterations);
+            converged &= solved.converged;
+            progress(w.keep.end, frames.len());
         }
         let frames_out = frames
             .iter()
@@ -283,40 +312,20 @@ impl Smoother {
                 }
             })
             .collect();
-        let (prior, pixels) = self.chi2(&frames, &state, sigma);
+        let (prior, intervals, pixels, points) = model.chi2_sums(&frames, &state);
         Ok(Trajectory {
             pixel_std_px: sigma,
-            prior_chi2_per_interval: prior,
-            pixel_chi2_per_point: pixels,
+            prior_chi2_per_interval: (intervals > 0).then(|| prior / intervals as f64),
+            pixel_chi2_per_point: (points > 0).then(|| pixels / points as f64),
             frames: frames_out,
             iterations,
             initial_cost,
-            final_cost: current.cost,
+            final_cost: model.cost(&frames, &state),
             converged,
             skipped_points,
             unlabelled_frames,
+            windows: windows.len(),
         })
-    }
-
-    /// `(prior χ² per interval, pixel χ² per point)` at `state`.
-    fn chi2(&self, frames: &[Frame], state: &State, sigma: f64) -> (Option<f64>, Option<f64>) {
-        let (mut prior, mut pixels, mut points) = (0.0, 0.0, 0usize);
-        for k in 0..frames.len().saturating_sub(1) {
-            let dt = frames[k + 1].secs - frames[k].secs;
-            let (t0, t1) = (&state.poses[k], &state.poses[k + 1]);
-            let e = prior::residual(t0, &state.velocities[k], t1, &state.velocities[k + 1], &frames[k].u, dt);
-            prior += e.dot(&(self.process_noise.information(dt) * e));
-        }
-        for (f, t) in frames.iter().zip(&state.poses) {
-            for (p, uv) in &f.points {
-                if let Some(q) = self.intrinsics.project(&(t * p)) {
-                    pixels += (q - uv).norm_squared() / (sigma * sigma);
-                    points += 1;
-                }
-            }
-        }
-        let intervals = frames.len().saturating_sub(1);
-        ((intervals > 0).then(|| prior / intervals as f64), (points > 0).then(|| pixels / points as f64))
     }
 
     fn check_settings(&self) -> Result<(), SmootherError> {
@@ -442,56 +451,6 @@ impl Smoother {
         velocities.push(velocities.last().copied().unwrap_or_else(Vector6::zeros));
         Ok(State { poses, velocities })
     }
-
-    /// Cost, gradient and Gauss–Newton Hessian at `state`; `None` when an LED falls behind the
-    /// camera (infinite cost).
-    fn linearise(&self, frames: &[Frame], state: &State, sigma: f64) -> Option<Normal> {
-        let n = frames.len();
-        let mut normal = Normal {
-            cost: 0.0,
-            diag: vec![Matrix12::zeros(); n],
-            below: vec![Matrix12::zeros(); n.saturating_sub(1)],
-            g: vec![Vector12::zeros(); n],
-        };
-        for (k, f) in frames.iter().enumerate() {
-            let t = &state.poses[k];
-            let (mut h, mut g) = (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros());
-            for (p, uv) in &f.points {
-                let (uv_hat, j) = project_with_jacobian(&self.intrinsics, &(t * p))?;
-                let r = (uv_hat - uv.coords) / sigma;
-                let s = r.norm();
-                let (rho, weight) = match self.huber_k {
-                    Some(kh) if s > kh => (kh * s - 0.5 * kh * kh, kh / s),
-                    _ => (0.5 * s * s, 1.0),
-                };
-                normal.cost += rho;
-                let jw = j / sigma;
-                h += jw.transpose() * jw * weight;
-                g += jw.transpose() * r * weight;
-            }
-            let mut d = normal.diag[k].fixed_view_mut::<6, 6>(0, 0);
-            d += h;
-            let mut gk = normal.g[k].fixed_rows_mut::<6>(0);
-            gk += g;
-        }
-        for k in 0..n.saturating_sub(1) {
-            let dt = frames[k + 1].secs - frames[k].secs;
-            let (t0, t1) = (&state.poses[k], &state.poses[k + 1]);
-            let (w0, w1) = (&state.velocities[k], &state.velocities[k + 1]);
-            let e = prior::residual(t0, w0, t1, w1, &frames[k].u, dt);
-            let (j0, j1) = prior::jacobians(t0, t1, &frames[k].u, dt);
-            let w = self.process_noise.information(dt);
-            let we = w * e;
-            normal.cost += 0.5 * e.dot(&we);
-            let (wj0, wj1) = (w * j0, w * j1);
-            normal.diag[k] += j0.transpose() * wj0;
-            normal.diag[k + 1] += j1.transpose() * wj1;
-            normal.below[k] += j1.transpose() * wj0;
-            normal.g[k] += j0.transpose() * we;
-            normal.g[k + 1] += j1.transpose() * we;
-        }
-        normal.cost.is_finite().then_some(normal)
-    }
 }
 
 /// `σ̂` over the per-frame LM fits ([`PixelNoiseEstimate`]), floored at
@@ -504,17 +463,4 @@ fn estimated_pixel_std(frames: &[Frame]) -> f64 {
         }
     }
     estimate.std_px().map_or(0.5, |s| s.max(MIN_ESTIMATED_PIXEL_STD))
-}
-
-/// `T_k ← exp(δ_k)·T_k`, `w_k ← w_k + δw_k`.
-fn apply(state: &State, step: &[f64]) -> State {
-    let mut next = state.clone();
-    for (k, (t, w)) in next.poses.iter_mut().zip(next.velocities.iter_mut()).enumerate() {
-        let s = &step[12 * k..12 * k + 12];
-        let d = Vector6::from_column_slice(&s[..6]);
-        *t = twist_from_vector(&d).exp(1.0) * *t;
-        t.rotation.renormalize();
-        *w += Vector6::from_column_slice(&s[6..]);
-    }
-    next
 }

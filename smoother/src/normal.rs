@@ -20,9 +20,56 @@ use faer::{
         },
     },
 };
-use pbvs_core::Matrix12;
+use pbvs_core::{
+    Matrix12, PinholeIntrinsics, Pose, ProcessNoise, Timestamp,
+    nalgebra::{Matrix6, Point2, Point3, Vector6},
+    twist_from_vector,
+};
+use pbvs_estimators::project_with_jacobian;
 
-use crate::prior::Vector12;
+use crate::SmootherError;
+use crate::prior::{self, Vector12};
+
+/// One prepared frame.
+pub(crate) struct Frame {
+    pub stamp: Timestamp,
+    pub secs: f64,
+    /// Usable points with their model points.
+    pub points: Vec<(Point3<f64>, Point2<f64>)>,
+    /// Per-frame LM PnP on those points (4 at least), the starting pose, and its RMS (px).
+    pub initial: Option<(Pose, f64)>,
+    /// Camera twist held from this frame to the next, `[v; ω]`.
+    pub u: Vector6<f64>,
+}
+
+/// Every frame's pose and velocity.
+#[derive(Clone)]
+pub(crate) struct State {
+    pub poses: Vec<Pose>,
+    pub velocities: Vec<Vector6<f64>>,
+}
+
+impl State {
+    /// The frames `range` of this state.
+    pub fn slice(&self, range: std::ops::Range<usize>) -> Self {
+        Self { poses: self.poses[range.clone()].to_vec(), velocities: self.velocities[range].to_vec() }
+    }
+}
+
+/// The cost's settings: camera, robust loss, motion prior, pixel noise.
+pub(crate) struct Model<'a> {
+    pub intrinsics: &'a PinholeIntrinsics,
+    pub huber_k: Option<f64>,
+    pub process_noise: &'a ProcessNoise,
+    pub sigma: f64,
+}
+
+/// What the Gauss–Newton loop reached on one set of frames.
+pub(crate) struct Solved {
+    pub state: State,
+    pub iterations: usize,
+    pub converged: bool,
+}
 
 /// The normal equations, block-wise: `diag[k]` is block (k, k), `below[k]` is block (k+1, k).
 pub(crate) struct Normal {
@@ -123,4 +170,163 @@ impl BlockTridiagonal {
         let step: Vec<f64> = (0..dim).map(|i| rhs[(i, 0)]).collect();
         step.iter().all(|v| v.is_finite()).then_some(step)
     }
+}
+
+impl Model<'_> {
+    /// Cost, gradient and Gauss–Newton Hessian at `state`; `None` when an LED falls behind the
+    /// camera (infinite cost).
+    pub fn linearise(&self, frames: &[Frame], state: &State) -> Option<Normal> {
+        let sigma = self.sigma;
+        let n = frames.len();
+        let mut normal = Normal {
+            cost: 0.0,
+            diag: vec![Matrix12::zeros(); n],
+            below: vec![Matrix12::zeros(); n.saturating_sub(1)],
+            g: vec![Vector12::zeros(); n],
+        };
+        for (k, f) in frames.iter().enumerate() {
+            let t = &state.poses[k];
+            let (mut h, mut g) = (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros());
+            for (p, uv) in &f.points {
+                let (uv_hat, j) = project_with_jacobian(self.intrinsics, &(t * p))?;
+                let r = (uv_hat - uv.coords) / sigma;
+                let s = r.norm();
+                let (rho, weight) = match self.huber_k {
+                    Some(kh) if s > kh => (kh * s - 0.5 * kh * kh, kh / s),
+                    _ => (0.5 * s * s, 1.0),
+                };
+                normal.cost += rho;
+                let jw = j / sigma;
+                h += jw.transpose() * jw * weight;
+                g += jw.transpose() * r * weight;
+            }
+            let mut d = normal.diag[k].fixed_view_mut::<6, 6>(0, 0);
+            d += h;
+            let mut gk = normal.g[k].fixed_rows_mut::<6>(0);
+            gk += g;
+        }
+        for k in 0..n.saturating_sub(1) {
+            let dt = frames[k + 1].secs - frames[k].secs;
+            let (t0, t1) = (&state.poses[k], &state.poses[k + 1]);
+            let (w0, w1) = (&state.velocities[k], &state.velocities[k + 1]);
+            let e = prior::residual(t0, w0, t1, w1, &frames[k].u, dt);
+            let (j0, j1) = prior::jacobians(t0, t1, &frames[k].u, dt);
+            let w = self.process_noise.information(dt);
+            let we = w * e;
+            normal.cost += 0.5 * e.dot(&we);
+            let (wj0, wj1) = (w * j0, w * j1);
+            normal.diag[k] += j0.transpose() * wj0;
+            normal.diag[k + 1] += j1.transpose() * wj1;
+            normal.below[k] += j1.transpose() * wj0;
+            normal.g[k] += j0.transpose() * we;
+            normal.g[k + 1] += j1.transpose() * we;
+        }
+        normal.cost.is_finite().then_some(normal)
+    }
+
+    /// `(prior χ² per interval, pixel χ² per point)` at `state`, and the prior's and pixels'
+    /// sums with the interval and point counts (for combining windows).
+    pub fn chi2_sums(&self, frames: &[Frame], state: &State) -> (f64, usize, f64, usize) {
+        let (mut prior, mut pixels, mut points) = (0.0, 0.0, 0usize);
+        for k in 0..frames.len().saturating_sub(1) {
+            let dt = frames[k + 1].secs - frames[k].secs;
+            let (t0, t1) = (&state.poses[k], &state.poses[k + 1]);
+            let e = prior::residual(t0, &state.velocities[k], t1, &state.velocities[k + 1], &frames[k].u, dt);
+            prior += e.dot(&(self.process_noise.information(dt) * e));
+        }
+        for (f, t) in frames.iter().zip(&state.poses) {
+            for (p, uv) in &f.points {
+                if let Some(q) = self.intrinsics.project(&(t * p)) {
+                    pixels += (q - uv).norm_squared() / (self.sigma * self.sigma);
+                    points += 1;
+                }
+            }
+        }
+        (prior, frames.len().saturating_sub(1), pixels, points)
+    }
+
+    /// The cost `F` at `state` (∞ when an LED is behind the camera), without the normal
+    /// equations: O(1) memory.
+    pub fn cost(&self, frames: &[Frame], state: &State) -> f64 {
+        let mut cost = 0.0;
+        for (f, t) in frames.iter().zip(&state.poses) {
+            for (p, uv) in &f.points {
+                let Some(q) = self.intrinsics.project(&(t * p)) else { return f64::INFINITY };
+                let s = (q - uv).norm() / self.sigma;
+                cost += match self.huber_k {
+                    Some(kh) if s > kh => kh * s - 0.5 * kh * kh,
+                    _ => 0.5 * s * s,
+                };
+            }
+        }
+        let (prior, ..) = self.chi2_sums(frames, state);
+        cost + 0.5 * prior
+    }
+
+    /// Gauss–Newton with Levenberg damping from `state` on `frames`.
+    ///
+    /// # Errors
+    /// [`SmootherError::NoInitialPose`] when the start puts an LED behind the camera;
+    /// [`SmootherError::Singular`] when the damped equations stay indefinite.
+    pub fn solve(
+        &self,
+        frames: &[Frame],
+        mut state: State,
+        max_iterations: usize,
+    ) -> Result<Solved, SmootherError> {
+        let mut current = self.linearise(frames, &state).ok_or(SmootherError::NoInitialPose)?;
+        let mut solver =
+            BlockTridiagonal::new(frames.len()).ok_or(SmootherError::Singular { iteration: 0 })?;
+        let (mut lambda, mut iterations, mut converged) = (1e-6, 0, false);
+        'outer: while iterations < max_iterations {
+            iterations += 1;
+            loop {
+                let step =
+                    solver.solve(&current, lambda).ok_or(SmootherError::Singular { iteration: iterations });
+                let step = match step {
+                    Ok(s) => s,
+                    Err(e) if lambda > 1e8 => return Err(e),
+                    Err(_) => {
+                        lambda *= 10.0;
+                        continue;
+                    }
+                };
+                let candidate = apply(&state, &step);
+                match self.linearise(frames, &candidate) {
+                    Some(next) if next.cost <= current.cost => {
+                        let decrease = (current.cost - next.cost) / current.cost.max(f64::MIN_POSITIVE);
+                        let step_max = step.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                        state = candidate;
+                        current = next;
+                        lambda = (lambda * 0.1).max(1e-12);
+                        if decrease < 1e-12 || step_max < 1e-12 {
+                            converged = true;
+                            break 'outer;
+                        }
+                        break;
+                    }
+                    _ if lambda > 1e8 => {
+                        // No damped step lowers the cost: a minimum to working precision.
+                        converged = true;
+                        break 'outer;
+                    }
+                    _ => lambda *= 10.0,
+                }
+            }
+        }
+        Ok(Solved { state, iterations, converged })
+    }
+}
+
+/// `T_k ← exp(δ_k)·T_k`, `w_k ← w_k + δw_k`.
+fn apply(state: &State, step: &[f64]) -> State {
+    let mut next = state.clone();
+    for (k, (t, w)) in next.poses.iter_mut().zip(next.velocities.iter_mut()).enumerate() {
+        let s = &step[12 * k..12 * k + 12];
+        let d = Vector6::from_column_slice(&s[..6]);
+        *t = twist_from_vector(&d).exp(1.0) * *t;
+        t.rotation.renormalize();
+        *w += Vector6::from_column_slice(&s[6..]);
+    }
+    next
 }

@@ -239,3 +239,36 @@ fn bad_input_gives_typed_errors() {
     assert!(dt < 5e-3);
     let _ = Timestamp(0);
 }
+
+#[test]
+fn windows_match_the_whole_log_smoother() {
+    // A long log is solved in windows with overlaps, so the memory is one window's. On a
+    // 3000-frame servo run at 0.5 px, windows of 1000 frames give the poses of the whole-log
+    // solution to within the bounds below (measured: 1.6e-9 m / 1.3e-6 rad with 50 frames of
+    // overlap, 1.2e-12 m / 9.6e-10 rad with 100, 2e-16 m / 9e-16 rad with 200, the default).
+    let (frames, twists) = run(2, 0.5, 17, 3000);
+    let whole = smoother().window_frames(10_000).smooth(&frames, Some(&twists)).unwrap();
+    assert_eq!(whole.windows, 1);
+    for (overlap, bound_m, bound_rad) in [(50, 1e-8, 1e-5), (100, 1e-11, 1e-8), (200, 1e-14, 1e-13)] {
+        let windowed =
+            smoother().window_frames(1000).overlap_frames(overlap).smooth(&frames, Some(&twists)).unwrap();
+        assert_eq!(windowed.windows, 3);
+        let (mut dt, mut dr) = (0.0f64, 0.0f64);
+        for (a, b) in whole.frames.iter().zip(&windowed.frames) {
+            let (t, r) = pose_error(&a.c_from_o, &b.c_from_o);
+            dt = dt.max(t);
+            dr = dr.max(r);
+        }
+        assert!(
+            dt < bound_m && dr < bound_rad,
+            "overlap {overlap}: max |Δt| {dt:.3e} m, max |Δθ| {dr:.3e} rad"
+        );
+        // The whole-log solution is the minimum; the windows' stitched one is above it by
+        // 5e-8 relative with 50 frames of overlap, 4e-14 with 100.
+        let excess = (windowed.final_cost - whole.final_cost) / whole.final_cost;
+        assert!(
+            excess > -1e-14 && excess < 10.0 * bound_m.max(1e-13),
+            "overlap {overlap}: cost excess {excess:e}"
+        );
+    }
+}
