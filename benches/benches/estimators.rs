@@ -44,6 +44,17 @@ fn posit(c: &mut Criterion) {
         });
     }
     g.finish();
+    // Large targets: the cost per frame is linear in the LEDs (pairing included).
+    let mut g = c.benchmark_group("posit-large");
+    g.sample_size(10);
+    for n in [1_000, 10_000, 100_000] {
+        let obs = observe(&target(n), &FAR.to_pose(), 0.5, &mut rng);
+        let mut posit = Posit::new(k, target(n));
+        g.bench_with_input(BenchmarkId::new("1.2m-0.5px", n), &n, |b, _| {
+            b.iter(|| posit.estimate(black_box(&obs)))
+        });
+    }
+    g.finish();
 }
 
 fn lm(c: &mut Criterion) {

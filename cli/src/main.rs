@@ -223,7 +223,7 @@ struct EvaluateArgs {
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
     /// Draw each log's errors over time to FILE.png or FILE.svg (with several logs:
-    /// FILE-<log>.png, one per log).
+    /// FILE-LOG.png, one per log).
     #[arg(long, value_name = "FILE.png")]
     plot: Option<PathBuf>,
     /// Skip the batch smoother (no smoother row; logs without ground truth get no reference).

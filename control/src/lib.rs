@@ -18,7 +18,7 @@
 //! let c_from_o = Situation::new(0.0, 0.0, 0.5, 0.0, 0.0, 0.0).to_pose();
 //! let mut law = NonlinearPbvs::new(cd_from_o).gain(0.5);
 //! let out = law.command(&PoseEstimate::from_pose(Timestamp(0), c_from_o), 0.08)?;
-//! assert!((out.twist.linear.norm() - 0.378).abs() < 1e-3);        // pbvs-nonlinear.md §4
+//! assert!((out.twist.linear.norm() - 0.378).abs() < 1e-3);        // docs/control-law.md
 //! assert!((out.twist.angular.norm().to_degrees() - 20.0).abs() < 0.1);
 //! # Ok::<(), pbvs_core::ControlError>(())
 //! ```

@@ -1,5 +1,5 @@
 //! The seed paper's non-linear PBVS law, with the corrected closed form of `A⁻¹`
-//! (`shared/reference/pbvs-nonlinear.md` §2–§4).
+//! (derived in `docs/control-law.md`; Martinet & Gallice 1999, eqs. 9, 11–13).
 //!
 //! ```text
 //! X = (x, y),  x = t(cd_from_c),  [y]× = (Rᵀ − R)/2,  R = R(cd_from_c),  c = cos θ = (tr R − 1)/2

@@ -1,5 +1,6 @@
-//! A Wilson-style Cartesian PD on the pose error (Wilson, Williams Hulls & Bell, IEEE TRA 1996, as
-//! described in `shared/reference/ekf-wilson.md` §3), for comparison with the paper's law.
+//! A Wilson-style Cartesian PD on the pose error (Wilson, Williams Hulls & Bell, IEEE TRA 1996:
+//! a PD on the estimated relative pose), for comparison with the paper's law. Its sampled-loop
+//! stability bound is derived in `docs/control-law.md`.
 //!
 //! ```text
 //! e = (x, θu(R)),  (R, x) = cd_from_c                       [m, rad]

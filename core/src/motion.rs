@@ -57,16 +57,21 @@ impl ProcessNoise {
     /// `Q(Δ)`, the covariance added over an interval of `dt_secs`.
     #[must_use]
     pub fn covariance(&self, dt_secs: f64) -> Matrix12 {
-        let dt = dt_secs;
         let mut q = Matrix12::zeros();
+        self.add_covariance(dt_secs, &mut q);
+        q
+    }
+
+    /// `p += Q(Δ)`, touching only `Q`'s 24 non-zero entries (a predict step's hot path).
+    pub fn add_covariance(&self, dt_secs: f64, p: &mut Matrix12) {
+        let dt = dt_secs;
         for i in 0..6 {
             let qi = self.psd(i);
-            q[(i, i)] = qi * dt * dt * dt / 3.0;
-            q[(i, i + 6)] = qi * dt * dt / 2.0;
-            q[(i + 6, i)] = qi * dt * dt / 2.0;
-            q[(i + 6, i + 6)] = qi * dt;
+            p[(i, i)] += qi * dt * dt * dt / 3.0;
+            p[(i, i + 6)] += qi * dt * dt / 2.0;
+            p[(i + 6, i)] += qi * dt * dt / 2.0;
+            p[(i + 6, i + 6)] += qi * dt;
         }
-        q
     }
 
     /// `Q(Δ)⁻¹` in closed form (`dt_secs > 0`).

@@ -59,6 +59,13 @@ impl From<(u32, [f64; 2])> for LedPoint {
     }
 }
 
+/// A slice's element: `&(id, [u, v])`, `&LedPoint`, … (anything `Copy` that converts).
+impl<T: Copy + Into<LedPoint>> From<&T> for LedPoint {
+    fn from(point: &T) -> Self {
+        (*point).into()
+    }
+}
+
 impl From<Point2<f64>> for LedPoint {
     fn from(uv: Point2<f64>) -> Self {
         Self { id: None, uv }
@@ -74,6 +81,8 @@ impl From<Point2<f64>> for LedPoint {
 /// let observation = Observation::new(Timestamp(40_000_000), points);
 /// assert_eq!(observation.points.len(), 4);
 /// assert_eq!(observation.points[2].id, Some(2));
+/// let first_three = Observation::new(Timestamp(40_000_000), &points[..3]);
+/// assert_eq!(first_three.points.len(), 3);
 /// ```
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct Observation {

@@ -1,7 +1,7 @@
 //! The tolerant linear reader.
 //!
-//! It never reads the summary section (whose lengths the mcap crate trusts: a 919-byte file made
-//! it reserve 3.4 GB, `shared/reference/rust-ecosystem.md`). Instead it walks the top-level records
+//! It never reads the summary section (whose lengths the mcap crate trusts: a 919-byte file can
+//! make it reserve 3.4 GB). Instead it walks the top-level records
 //! itself, checking every declared length against the bytes that remain and every chunk's
 //! uncompressed size against [`MAX_CHUNK_EXPANSION`] × its compressed size, then hands the checked
 //! prefix to mcap's linear reader with `IgnoreEndMagic`.

@@ -1,5 +1,5 @@
-//! A Wilson-style EKF over image features (Wilson, Williams Hulls & Bell, IEEE TRA 1996; see
-//! `shared/reference/ekf-wilson.md`): 12 states, relative pose and its velocity under a
+//! A Wilson-style EKF over image features (Wilson, Williams Hulls & Bell, IEEE TRA 1996; derived
+//! in `docs/ekf.md`): 12 states, relative pose and its velocity under a
 //! constant-velocity model, measured directly by the pixel coordinates of the LEDs visible in the
 //! frame. It keeps estimating through frames with 3, 2, 1 or even no LED, where every per-frame
 //! PnP must fail.

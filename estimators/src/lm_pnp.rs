@@ -1,5 +1,5 @@
 //! Iterative PnP: Levenberg–Marquardt on SE(3) minimising the pixel reprojection error
-//! (`shared/reference/pnp-lm.md`).
+//! (`docs/lm-pnp.md`).
 //!
 //! ```text
 //! p_c,i = T · P_i,          T = c_from_o

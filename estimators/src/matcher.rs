@@ -18,7 +18,7 @@
 //! The regular tetrahedron makes the first frame hopeless without a prior: its 12 rotational
 //! symmetries are 12 even relabellings that fit exactly, and the 12 odd relabellings give the
 //! depth-reversed **mirror** pose, which fits within a fraction of a pixel at 1.2 m
-//! (`shared/reference/posit.md` §3). So the matcher needs a prior to start (the robot knows
+//! (`docs/posit.md`). So the matcher needs a prior to start (the robot knows
 //! roughly where it starts), reports the best and second-best costs, and, for 4 points on a
 //! 4-LED target, the mirror pose and its best (LM) reprojection error, so a user can see how close
 //! the wrong answer is.

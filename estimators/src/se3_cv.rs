@@ -64,7 +64,8 @@ impl Se3Cv {
         next.fixed_view_mut::<6, 6>(0, 6).copy_from(&new_pv);
         next.fixed_view_mut::<6, 6>(6, 0).copy_from(&new_pv.transpose());
         next.fixed_view_mut::<6, 6>(6, 6).copy_from(&p_vv);
-        self.p = next + q.covariance(dt);
+        q.add_covariance(dt, &mut next);
+        self.p = next;
     }
 
     /// Applies a correction `δ` (12-vector) and symmetrises `P`.

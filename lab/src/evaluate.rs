@@ -221,7 +221,7 @@ pub fn reference(log: &Episode, smoother: Option<Smoother>) -> Reference {
     reference_with_progress(log, smoother, &mut |_, _| {})
 }
 
-/// As [`reference`], calling `progress(frames smoothed, frames)` as the smoother's windows finish.
+/// As [`reference()`], calling `progress(frames smoothed, frames)` as the smoother's windows finish.
 #[must_use]
 pub fn reference_with_progress(
     log: &Episode,

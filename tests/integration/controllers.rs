@@ -91,7 +91,7 @@ fn pure_rotation_run(theta_deg: f64, policy: SingularityPolicy) -> (StopReason, 
 
 #[test]
 fn large_rotations_converge_with_the_default_policy() {
-    // pbvs-nonlinear.md §6: the bare law overshoots from 89.5° and converges to the half-turn from
+    // docs/control-law.md, "Near the singularities": the bare law overshoots from 89.5° and converges to the half-turn from
     // anything beyond 90°. With the θu switch every start converges to θ = 0.
     for theta in [60.0, 88.0, 89.5, 91.0, 100.0, 150.0, 179.0, 180.0] {
         let (stop, final_theta) = pure_rotation_run(theta, SingularityPolicy::default());

@@ -50,7 +50,8 @@ fn a_close_prior_recovers_the_labels() {
 
 #[test]
 fn the_mirror_pose_fits_within_a_fraction_of_a_pixel_at_1_2_m() {
-    // posit.md §3: the best odd relabelling fits to 0.32 px at 1.2 m (f = 1000 px there; 800 here).
+    // docs/posit.md: the best odd relabelling (the mirror pose) fits within a fraction of a pixel
+    // at 1.2 m.
     let truth = Situation::new(0.0, 0.0, 1.2, 15.0, -15.0, -30.0).to_pose();
     let obs = observe(&k(), &LedTarget::default(), &truth);
     let mut matcher = LedMatcher::new(k(), LedTarget::default()).with_prior(truth);

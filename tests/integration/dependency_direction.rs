@@ -1,5 +1,5 @@
-//! The sibling crates depend on `pbvs_core` only (STYLE.md §3); the smoother on core and the
-//! estimators.
+//! The sibling crates depend on `pbvs_core` only (none on another, so each is usable alone); the
+//! smoother on core and the estimators; the application library on the layers below it.
 
 /// The `pbvs_*` dependencies a manifest names.
 fn internal_dependencies(crate_dir: &str) -> Vec<String> {
@@ -23,4 +23,14 @@ fn siblings_depend_on_core_only() {
     // The batch smoother sits one layer up: it starts from the estimators' per-frame poses.
     assert_eq!(internal_dependencies("smoother"), ["pbvs_core", "pbvs_estimators"]);
     assert!(internal_dependencies("core").is_empty(), "core depends on no pbvs crate");
+    // The application library uses the layers below and never the binary's crate; the binary,
+    // the tests, the benches and the examples sit on top, and nothing depends on the binary.
+    let lab = internal_dependencies("lab");
+    assert!(!lab.contains(&"pbvs_cli".to_owned()) && lab.contains(&"pbvs_smoother".to_owned()), "{lab:?}");
+    for top in ["tests", "benches", "examples", "lab"] {
+        assert!(
+            !internal_dependencies(top).contains(&"pbvs_cli".to_owned()),
+            "{top} depends on the binary's crate"
+        );
+    }
 }

@@ -1,4 +1,4 @@
-//! The plant's sensor and robot imperfections (issue 5): each one's physics, checked alone.
+//! The plant's sensor and robot imperfections: each one's physics, checked alone.
 
 use pbvs_core::{
     LedTarget, Observation, PinholeIntrinsics, Plant, Pose, PoseEstimator, Situation, Twist,

@@ -667,7 +667,7 @@ pub fn table(study: &Study) -> String {
     out
 }
 
-/// The files [`write`] puts into its directory.
+/// The files [`write()`] puts into its directory.
 pub const FILES: [&str; 4] = ["overlay.png", "overlay.svg", "forward-motion.csv", "forward-motion.md"];
 
 /// Writes `forward-motion.md`, `forward-motion.csv` and the overlay figure into `dir`, each

@@ -706,7 +706,7 @@ pub fn write(cells: &[Cell], dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
     Ok(written)
 }
 
-/// What [`bench`] measured.
+/// What [`bench()`] measured.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BenchResult {
     /// Episodes run.
