@@ -496,6 +496,11 @@ fn values_outside_the_models_validity_are_refused_with_their_key() {
         ),
         ("he.toml", "[robot]\nhand_eye_rotation_deg = [1, 2]\n", "robot.hand_eye_rotation_deg"),
         ("roll.toml", "[initial]\nroll_deg = 1e300\n", "initial.roll_deg"),
+        // A period below a nanosecond never advanced the clock; a run past the log's u32
+        // seconds or a latency of 1e297 s overflowed the plant's clock.
+        ("dt.toml", "dt_secs = 1e-300\n", "dt_secs"),
+        ("long.toml", "iterations = 10000000\ndt_secs = 1000.0\n[controller]\ngain = 1e-6\n", "iterations"),
+        ("lat.toml", "[sensor]\nlatency_ms = 1e300\n", "sensor.latency_ms: 1e300"),
     ];
     for (name, text, key) in cases {
         let o = pbvs(&["run", "--config", config(name, text).to_str().unwrap()]);

@@ -193,6 +193,12 @@ pub enum PlantError {
         /// The rejected period.
         dt_secs: f64,
     },
+    /// The plant's nanosecond clock would overflow.
+    #[error("the plant's clock at {time_ns} ns cannot advance further")]
+    ClockOverflow {
+        /// The clock (ns).
+        time_ns: u64,
+    },
 }
 
 impl PlantError {
@@ -202,6 +208,7 @@ impl PlantError {
         match self {
             Self::NonFiniteCommand => "non_finite_command",
             Self::InvalidPeriod { .. } => "invalid_period",
+            Self::ClockOverflow { .. } => "clock_overflow",
         }
     }
 }

@@ -200,16 +200,7 @@ impl Twist {
     #[must_use]
     pub fn log(pose: &Pose) -> Self {
         let phi = theta_u(&pose.rotation);
-        let theta2 = phi.norm_squared();
-        let theta = theta2.sqrt();
-        let c = if theta < 1e-4 {
-            1.0 / 12.0 + theta2 / 720.0
-        } else {
-            1.0 / theta2 - (1.0 + theta.cos()) / (2.0 * theta * theta.sin())
-        };
-        let k = skew(&phi);
-        let v_inv = Matrix3::identity() - k * 0.5 + k * k * c;
-        Self::new(v_inv * pose.translation.vector, phi)
+        Self::new(so3_left_jacobian_inverse(&phi) * pose.translation.vector, phi)
     }
 
     /// The left Jacobian `𝒥(ξ)` of SE(3) at this twist taken as `ξ = [ρ; φ]` (see the module
@@ -250,16 +241,7 @@ impl Twist {
     pub fn exp(&self, dt_secs: f64) -> Pose {
         let phi = self.angular * dt_secs;
         let rho = self.linear * dt_secs;
-        let theta2 = phi.norm_squared();
-        let theta = theta2.sqrt();
-        let (a, b) = if theta < 1e-4 {
-            // Taylor series; truncation error below 1e-20 at θ = 1e-4.
-            (0.5 - theta2 / 24.0, 1.0 / 6.0 - theta2 / 120.0)
-        } else {
-            ((1.0 - theta.cos()) / theta2, (theta - theta.sin()) / (theta2 * theta))
-        };
-        let k = skew(&phi);
-        let jacobian = Matrix3::identity() + k * a + k * k * b;
+        let jacobian = so3_left_jacobian(&phi);
         Isometry3::from_parts(Translation3::from(jacobian * rho), UnitQuaternion::from_scaled_axis(phi))
     }
 }
@@ -269,6 +251,7 @@ fn so3_left_jacobian(phi: &Vector3<f64>) -> Matrix3<f64> {
     let theta2 = phi.norm_squared();
     let theta = theta2.sqrt();
     let (a, b) = if theta < 1e-4 {
+        // Taylor series; truncation error below 1e-20 at θ = 1e-4.
         (0.5 - theta2 / 24.0, 1.0 / 6.0 - theta2 / 120.0)
     } else {
         ((1.0 - theta.cos()) / theta2, (theta - theta.sin()) / (theta2 * theta))

@@ -230,10 +230,15 @@ impl RobotConfig {
 pub(crate) fn model_error(e: ModelError) -> ScenarioError {
     match e {
         ModelError::Sensor { field, value, domain } => {
-            bad(SensorConfig::key(field), format!("{value} is out of its domain: it must be {domain}"))
+            let key = SensorConfig::key(field);
+            // The model is in SI; the key in ms or mm where its name says so.
+            let shown = if key.ends_with("_ms") || key.ends_with("_mm") { value * 1e3 } else { value };
+            bad(key, format!("{} is out of its domain: it must be {domain}", num(shown)))
         }
         ModelError::Robot { field, value, domain } => {
-            bad(RobotConfig::key(field), format!("{value} is out of its domain: it must be {domain}"))
+            let key = RobotConfig::key(field);
+            let shown = if key.ends_with("_ms") || key.ends_with("_mm") { value * 1e3 } else { value };
+            bad(key, format!("{} is out of its domain: it must be {domain}", num(shown)))
         }
         _ => bad("scenario", e.to_string()),
     }
@@ -245,6 +250,13 @@ pub const MAX_ESTIMATOR_ITERATIONS: u32 = 1000;
 pub const ESTIMATOR_TOLERANCE_RANGE: (f64, f64) = (1e-15, 1e-2);
 /// The longest run a scenario accepts (iterations): 9.3 days at 80 ms.
 pub const MAX_ITERATIONS: usize = 10_000_000;
+/// The longest simulated time a scenario accepts (s): within the logs' `u32` seconds.
+pub const MAX_DURATION_S: f64 = 4.0e9;
+
+/// A number for a message: plain when readable, else in exponent form.
+fn num(v: f64) -> String {
+    if v != 0.0 && !(1e-4..1e6).contains(&v.abs()) { format!("{v:e}") } else { format!("{v}") }
+}
 
 /// `[estimator]`.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
@@ -492,11 +504,28 @@ impl Scenario {
         let non_negative = |key: &str, v: f64| {
             if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(bad(key, format!("must be ≥ 0, got {v}"))) }
         };
-        positive("dt_secs", self.dt_secs)?;
+        if !(self.dt_secs >= 1e-6 && self.dt_secs <= 3600.0) {
+            return Err(bad(
+                "dt_secs",
+                format!("must be between 1 µs and 3600 s (stamps are in ns), got {}", num(self.dt_secs)),
+            ));
+        }
         if self.iterations == 0 || self.iterations > MAX_ITERATIONS {
             return Err(bad(
                 "iterations",
                 format!("must be in 1..={MAX_ITERATIONS}, got {}", self.iterations),
+            ));
+        }
+        let duration = self.iterations as f64 * self.dt_secs;
+        if duration > MAX_DURATION_S {
+            return Err(bad(
+                "iterations",
+                format!(
+                    "{} iterations of {} s last {} s, beyond the log format's time range ({MAX_DURATION_S:e} s)",
+                    self.iterations,
+                    num(self.dt_secs),
+                    num(duration)
+                ),
             ));
         }
         positive("camera.focal_px", self.camera.focal_px)?;
@@ -630,9 +659,11 @@ impl Scenario {
             return Err(bad(
                 "controller.gain",
                 format!(
-                    "K·T = {} × {} s = {kt} must be below {limit} for the sampled loop to converge \
+                    "K·T = {} × {} s = {} must be below {limit} for the sampled loop to converge \
                      (each period scales the error by 1 − K·T)",
-                    c.gain, self.dt_secs
+                    num(c.gain),
+                    num(self.dt_secs),
+                    num(kt)
                 ),
             ));
         }

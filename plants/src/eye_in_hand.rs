@@ -284,7 +284,8 @@ impl<R: Rng> SimulatedEyeInHand<R> {
 
 impl<R: Rng> Plant for SimulatedEyeInHand<R> {
     /// # Errors
-    /// `NonFiniteCommand` or `InvalidPeriod`; the robot does not move then.
+    /// `NonFiniteCommand`, `InvalidPeriod`, or `ClockOverflow` (the nanosecond clock would pass
+    /// `u64::MAX`, 584 years); the robot does not move then.
     fn step(&mut self, camera_twist: &Twist, dt_secs: f64) -> Result<(), PlantError> {
         if !(dt_secs.is_finite() && dt_secs > 0.0) {
             return Err(PlantError::InvalidPeriod { dt_secs });
@@ -292,6 +293,9 @@ impl<R: Rng> Plant for SimulatedEyeInHand<R> {
         if !camera_twist.is_finite() {
             return Err(PlantError::NonFiniteCommand);
         }
+        let Some(next_ns) = self.time_ns.checked_add(Timestamp::from_secs(dt_secs).0) else {
+            return Err(PlantError::ClockOverflow { time_ns: self.time_ns });
+        };
         let target = self.robot.executed(camera_twist);
         let t0 = self.time_ns as f64 * 1e-9;
         let tau = self.robot.actuator_lag_s;
@@ -325,7 +329,7 @@ impl<R: Rng> Plant for SimulatedEyeInHand<R> {
         while self.history.len() > 1 && self.history.get(1).is_some_and(|s| s.t0 < keep_after) {
             self.history.pop_front();
         }
-        self.time_ns += Timestamp::from_secs(dt_secs).0;
+        self.time_ns = next_ns;
         Ok(())
     }
 

@@ -34,4 +34,4 @@ mod eye_in_hand;
 mod realism;
 
 pub use eye_in_hand::{SimulatedEyeInHand, TwistHold};
-pub use realism::{ModelError, RobotField, RobotModel, SensorField, SensorModel};
+pub use realism::{MAX_SENSOR_TIME_S, ModelError, RobotField, RobotModel, SensorField, SensorModel};

@@ -3,6 +3,9 @@
 
 use pbvs_core::{Pose, Twist, adjoint, twist_from_vector};
 
+/// The longest latency, jitter, exposure or field offset a sensor model accepts (s).
+pub const MAX_SENSOR_TIME_S: f64 = 3600.0;
+
 /// A field of [`SensorModel`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[allow(missing_docs)]
@@ -148,8 +151,9 @@ impl Default for SensorModel {
 }
 
 impl SensorModel {
-    /// Checks every parameter's domain: times, noises and errors finite and ≥ 0, the clip in
-    /// [0, ½], the focal error above −½, the principal-point error finite.
+    /// Checks every parameter's domain: times, noises and errors finite and ≥ 0, times at most
+    /// [`MAX_SENSOR_TIME_S`], the clip in [0, ½], the focal error above −½, the principal-point
+    /// error finite.
     ///
     /// # Errors
     /// [`ModelError::Sensor`] naming the first field out of its domain.
@@ -171,6 +175,15 @@ impl SensorModel {
         }
         if self.threshold_clip > 0.5 {
             return bad(SensorField::ThresholdClip, self.threshold_clip, "at most 0.5");
+        }
+        let times = [
+            (self.latency_s, SensorField::LatencyS),
+            (self.jitter_s, SensorField::JitterS),
+            (self.exposure_s, SensorField::ExposureS),
+            (self.field_offset_s, SensorField::FieldOffsetS),
+        ];
+        if let Some(&(v, field)) = times.iter().find(|(v, _)| *v > MAX_SENSOR_TIME_S) {
+            return bad(field, v, "at most 3600 s (the plant keeps the motion history it spans)");
         }
         if !(self.focal_scale_error.is_finite() && self.focal_scale_error > -0.5) {
             return bad(SensorField::FocalScaleError, self.focal_scale_error, "finite and > −0.5");

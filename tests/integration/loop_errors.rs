@@ -88,3 +88,38 @@ fn the_stop_rule_ends_a_converged_run_early() {
     let before = episode.steps[episode.steps.len() - 2].control.unwrap();
     assert!(before.translation_error_m >= 1e-3 || before.rotation_error_rad >= 1e-3);
 }
+
+/// A plant that steps and observes but has no ground truth: a real robot and camera.
+struct RealRobot(SimulatedEyeInHand<ChaCha8Rng>);
+
+impl Plant for RealRobot {
+    fn step(&mut self, twist: &Twist, dt_secs: f64) -> Result<(), PlantError> {
+        self.0.step(twist, dt_secs)
+    }
+    fn observe(&mut self) -> Result<Observation, PlantError> {
+        let mut o = self.0.observe()?;
+        o.ground_truth_c_from_o = None;
+        Ok(o)
+    }
+}
+
+#[test]
+fn a_plant_without_ground_truth_runs_and_records_none() {
+    let episode = ServoLoop::new(
+        RealRobot(sim()),
+        pbvs_estimators::Posit::new(PinholeIntrinsics::default(), LedTarget::default()),
+        Passthrough::default(),
+        law(),
+    )
+    .run(StopRule::iterations(150));
+    assert!(matches!(episode.stop, StopReason::MaxIterations));
+    assert!(episode.steps.iter().all(|s| s.true_state.is_none() && s.estimated_state.is_some()));
+    assert!(episode.final_true_state.is_none() && episode.true_states().next().is_none());
+    let summary = pbvs_control::EpisodeSummary::of(&episode);
+    assert!(summary.x0_true.is_none() && summary.final_translation_error_m.is_none());
+    assert!(summary.iterations_to_1_percent.is_none() && summary.max_path_deviation_m.is_none());
+    assert_eq!((summary.iterations, summary.estimator_failures), (150, 0));
+    // It servoes all the same: the estimated error has come down from 0.76 m.
+    let last = episode.steps.last().unwrap().control.unwrap();
+    assert!(last.translation_error_m < 0.01, "{}", last.translation_error_m);
+}

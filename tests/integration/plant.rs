@@ -106,3 +106,20 @@ fn pixel_noise_is_seeded_gaussian_with_the_requested_sigma() {
     assert_eq!(a, b);
     assert_ne!(a.points, c.points);
 }
+
+#[test]
+fn the_clock_refuses_to_overflow() {
+    // Steps of 1e9 s pass u64 nanoseconds (1.8e10 s) after 18: the plant refuses the step, keeps
+    // its state, and does not panic or wrap around.
+    let mut p = plant(Situation::new(0.0, 0.0, 1.0, 0.0, 0.0, 0.0).to_pose(), 0);
+    let mut last = 0;
+    let error = loop {
+        match p.step(&Twist::zero(), 1e9) {
+            Ok(()) => last = p.truth().stamp.0,
+            Err(e) => break e,
+        }
+    };
+    assert!(matches!(error, PlantError::ClockOverflow { time_ns } if time_ns == last), "{error:?}");
+    assert_eq!(p.truth().stamp.0, last);
+    assert_eq!(error.kind(), "clock_overflow");
+}
