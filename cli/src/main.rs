@@ -13,7 +13,6 @@ use anyhow::Context as _;
 use clap::builder::{PossibleValuesParser, TypedValueParser as _};
 use clap::{Parser, Subcommand};
 use pbvs_control::StopReason;
-use pbvs_core::{LedTarget, PinholeIntrinsics};
 use pbvs_lab::experiments::{forward_motion as fm, robustness as rb};
 use pbvs_lab::{ControllerKind, EstimatorKind, FilterKind, Kind, Scenario};
 
@@ -400,20 +399,24 @@ fn threads(requested: Option<usize>) -> usize {
 }
 
 fn forward_motion(args: &ForwardMotionArgs) -> Result<(), Failure> {
-    pbvs_lab::output::check_dir(&args.out).map_err(usage)?;
     let options = fm::Options {
         seeds: args.seeds as usize,
         base_seed: args.seed,
         iterations: args.iterations as usize,
         threads: threads(args.threads),
     };
+    let command = format!(
+        "pbvs experiment forward-motion --seeds {} --seed {} --iterations {}",
+        args.seeds, args.seed, args.iterations
+    );
     let last = AtomicUsize::new(0);
-    let study = fm::run(&options, |done, total| {
+    let (study, files) = fm::study_into(&options, &args.out, &command, |done, total| {
         let decile = done * 10 / total;
         if last.fetch_max(decile, Ordering::Relaxed) < decile {
             eprint!("\rpbvs: {done}/{total} runs");
         }
-    });
+    })
+    .map_err(usage)?;
     eprintln!();
     print!("{}", fm::table(&study));
     println!();
@@ -424,13 +427,6 @@ fn forward_motion(args: &ForwardMotionArgs) -> Result<(), Failure> {
         study.seconds,
         options.threads
     );
-    let command = format!(
-        "pbvs experiment forward-motion --seeds {} --seed {} --iterations {}",
-        args.seeds, args.seed, args.iterations
-    );
-    let files = fm::write(&study, &args.out, &command)
-        .with_context(|| format!("writing {}", args.out.display()))
-        .map_err(usage)?;
     for f in files {
         eprintln!("pbvs: wrote {}", f.display());
     }
@@ -455,7 +451,6 @@ fn parse_shard(text: &str) -> Result<(usize, usize), Failure> {
 
 fn robustness(args: &RobustnessArgs) -> Result<(), Failure> {
     let threads = threads(args.threads);
-    pbvs_lab::output::check_dir(&args.out).map_err(usage)?;
     if args.bench {
         let bar = progress_bar(10_000);
         let b = rb::bench(threads, |_| bar.inc(1));
@@ -472,12 +467,7 @@ fn robustness(args: &RobustnessArgs) -> Result<(), Failure> {
         );
         return Ok(());
     }
-    let write = |path: &std::path::Path, text: &str| {
-        pbvs_lab::output::write(path, text.as_bytes())
-            .with_context(|| format!("writing {}", path.display()))
-            .map_err(usage)
-    };
-    let (provenance, results) = if args.merge.is_empty() {
+    let output = if args.merge.is_empty() {
         let shard = match &args.shard {
             None => (0, 1),
             Some(text) => parse_shard(text)?,
@@ -490,91 +480,51 @@ fn robustness(args: &RobustnessArgs) -> Result<(), Failure> {
             shard,
         };
         options.check().map_err(usage)?;
-        std::fs::create_dir_all(&args.out)
-            .with_context(|| format!("creating {}", args.out.display()))
-            .map_err(usage)?;
         let bar = progress_bar(options.shard_jobs());
-        let start = std::time::Instant::now();
-        let results = rb::run(&options, |_, _| bar.inc(1)).map_err(usage)?;
+        let output = rb::sweep(&options, &args.out, |_, _| bar.inc(1));
         bar.finish_and_clear();
+        let output = output.map_err(usage)?;
         eprintln!(
             "pbvs: {} runs of {} iterations in {:.1} s on {threads} threads",
-            results.len(),
-            options.iterations,
-            start.elapsed().as_secs_f64()
+            output.runs, options.iterations, output.seconds
         );
-        let provenance = rb::Provenance::of(&options);
-        if args.shard.is_some() {
-            let path = args.out.join(format!("runs-{}-of-{}.csv", shard.0, shard.1));
-            write(&path, &rb::runs_csv(&provenance, &results))?;
+        if shard.1 > 1 {
             println!(
                 "{}: shard {}/{}, {} runs; merge every shard with --merge",
-                path.display(),
+                output.written[0].display(),
                 shard.0,
                 shard.1,
-                results.len()
+                output.runs
             );
             return Ok(());
         }
-        (provenance, results)
+        output
     } else {
-        let mut texts = Vec::new();
-        for p in &args.merge {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("reading {}", p.display()))
-                .map_err(usage)?;
-            texts.push((p.display().to_string(), text));
-        }
-        std::fs::create_dir_all(&args.out)
-            .with_context(|| format!("creating {}", args.out.display()))
-            .map_err(usage)?;
-        rb::merge(&texts).map_err(|m| usage(anyhow::anyhow!(m)))?
+        rb::merge_files(&args.merge, &args.out).map_err(usage)?
     };
-    write(&args.out.join("runs.csv"), &rb::runs_csv(&provenance, &results))?;
-    let cells = rb::cells(&results);
-    print!("{}", rb::table(&cells));
-    let files = rb::write(&cells, &args.out).map_err(usage)?;
-    for f in files {
+    print!("{}", output.table);
+    for f in &output.written {
         eprintln!("pbvs: wrote {}", f.display());
     }
     Ok(())
 }
 
 fn import_csv(args: &ImportArgs) -> Result<(), Failure> {
-    pbvs_lab::output::check_file(&args.out, &[]).map_err(usage)?;
-    let read = |p: &PathBuf| {
-        std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display())).map_err(usage)
+    use pbvs_lab::import::{ImportOptions, TargetSource, import};
+    let options = ImportOptions {
+        csv: args.csv.clone(),
+        out: args.out.clone(),
+        fx: args.fx,
+        fy: args.fy,
+        cx: args.cx,
+        cy: args.cy,
+        size: (args.width, args.height),
+        target: match &args.target_points {
+            Some(p) => TargetSource::Points(p.clone()),
+            None => TargetSource::Tetrahedron { edge_m: args.target_edge_m },
+        },
     };
-    let mut k = PinholeIntrinsics::new(args.fx, args.fy.unwrap_or(args.fx), 0.0, 0.0)
-        .with_image_size(args.width, args.height);
-    k.cx = args.cx.unwrap_or(f64::from(args.width) / 2.0);
-    k.cy = args.cy.unwrap_or(f64::from(args.height) / 2.0);
-    if !k.is_valid() {
-        return Err(usage(anyhow::anyhow!(
-            "invalid camera: focal lengths must be positive, the principal point finite, the image size \
-             positive (fx {}, fy {}, cx {}, cy {}, {} × {})",
-            k.fx,
-            k.fy,
-            k.cx,
-            k.cy,
-            args.width,
-            args.height
-        )));
-    }
-    let target = match &args.target_points {
-        Some(p) => pbvs_lab::import::parse_target_points(&read(p)?)
-            .with_context(|| format!("{}", p.display()))
-            .map_err(usage)?,
-        None if args.target_edge_m > 0.0 && args.target_edge_m.is_finite() => {
-            LedTarget::tetrahedron(args.target_edge_m)
-        }
-        None => return Err(usage(anyhow::anyhow!("--target-edge-m must be positive"))),
-    };
-    let csv = read(&args.csv)?;
-    let source = args.csv.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-    let frames = pbvs_lab::import::import_csv(&csv, &source, &k, &target, &args.out)
-        .with_context(|| format!("{} → {}", args.csv.display(), args.out.display()))
-        .map_err(usage)?;
+    let frames = import(&options).map_err(usage)?;
     println!("{}: {frames} images from {}", args.out.display(), args.csv.display());
     Ok(())
 }

@@ -78,6 +78,111 @@ pub fn import_csv(
     Ok(frames.len())
 }
 
+/// The LED model of an import.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TargetSource {
+    /// A regular tetrahedron of this edge (m), centred, ids as pbvs numbers them.
+    Tetrahedron {
+        /// Edge (m).
+        edge_m: f64,
+    },
+    /// LEDs from a CSV file (`x_m,y_m,z_m`, id = row index).
+    Points(std::path::PathBuf),
+}
+
+/// What `pbvs dataset import-csv` is asked to do.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImportOptions {
+    /// The tracks (`stamp_ns,led_id,u_px,v_px`).
+    pub csv: std::path::PathBuf,
+    /// The log to write.
+    pub out: std::path::PathBuf,
+    /// Focal length along u (px).
+    pub fx: f64,
+    /// Focal length along v (px); `None`: `fx`.
+    pub fy: Option<f64>,
+    /// Principal point u (px); `None`: the image centre.
+    pub cx: Option<f64>,
+    /// Principal point v (px); `None`: the image centre.
+    pub cy: Option<f64>,
+    /// Image size (px).
+    pub size: (u32, u32),
+    /// The LED model.
+    pub target: TargetSource,
+}
+
+/// Why an import failed (nothing is written then).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ImportError {
+    /// A setting out of its domain.
+    #[error("{0}")]
+    Setting(String),
+    /// The output path.
+    #[error("{0}")]
+    Output(crate::output::OutputError),
+    /// A file could not be read.
+    #[error("reading {path}: {message}")]
+    Read {
+        /// The file.
+        path: String,
+        /// What failed.
+        message: String,
+    },
+    /// A file's contents or the write.
+    #[error("{path}: {error}")]
+    Data {
+        /// The file.
+        path: String,
+        /// The error.
+        error: DatasetError,
+    },
+}
+
+/// Checks the options, reads the target and the tracks, and writes the log; returns the number
+/// of images.
+///
+/// # Errors
+/// An [`ImportError`]; the output path is checked before anything is read.
+pub fn import(options: &ImportOptions) -> Result<usize, ImportError> {
+    crate::output::check_file(&options.out, &[]).map_err(ImportError::Output)?;
+    let (w, h) = options.size;
+    let k = PinholeIntrinsics::new(
+        options.fx,
+        options.fy.unwrap_or(options.fx),
+        options.cx.unwrap_or(f64::from(w) / 2.0),
+        options.cy.unwrap_or(f64::from(h) / 2.0),
+    )
+    .with_image_size(w, h);
+    if !k.is_valid() {
+        return Err(ImportError::Setting(format!(
+            "invalid camera: focal lengths must be positive, the principal point finite, the image size \
+             positive (fx {}, fy {}, cx {}, cy {}, {w} × {h})",
+            k.fx, k.fy, k.cx, k.cy
+        )));
+    }
+    let read = |p: &Path| {
+        std::fs::read_to_string(p)
+            .map_err(|e| ImportError::Read { path: p.display().to_string(), message: e.to_string() })
+    };
+    let target = match &options.target {
+        TargetSource::Points(p) => parse_target_points(&read(p)?)
+            .map_err(|error| ImportError::Data { path: p.display().to_string(), error })?,
+        TargetSource::Tetrahedron { edge_m } if *edge_m > 0.0 && edge_m.is_finite() => {
+            LedTarget::tetrahedron(*edge_m)
+        }
+        TargetSource::Tetrahedron { edge_m } => {
+            return Err(ImportError::Setting(format!("--target-edge-m must be positive, got {edge_m}")));
+        }
+    };
+    let csv = read(&options.csv)?;
+    let source = options.csv.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    import_csv(&csv, &source, &k, &target, &options.out).map_err(|error| ImportError::Data {
+        path: format!("{} → {}", options.csv.display(), options.out.display()),
+        error,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -667,6 +667,25 @@ pub fn table(study: &Study) -> String {
     out
 }
 
+/// Checks `out`, runs the study and writes its report there ([`run`], then [`write()`]).
+///
+/// # Errors
+/// `out` is not a usable directory (checked before any run), or a file cannot be written.
+pub fn study_into(
+    options: &Options,
+    out: &Path,
+    command: &str,
+    progress: impl Fn(usize, usize) + Sync,
+) -> Result<(Study, Vec<PathBuf>), crate::plot::PlotError> {
+    crate::output::check_dir(out).map_err(|e| crate::plot::PlotError::Backend {
+        path: out.display().to_string(),
+        message: e.to_string(),
+    })?;
+    let study = run(options, progress);
+    let written = write(&study, out, command)?;
+    Ok((study, written))
+}
+
 /// The files [`write()`] puts into its directory.
 pub const FILES: [&str; 4] = ["overlay.png", "overlay.svg", "forward-motion.csv", "forward-motion.md"];
 

@@ -745,3 +745,102 @@ pub fn bench(threads: usize, progress: impl Fn(usize) + Sync) -> BenchResult {
         threads: threads.clamp(1, super::MAX_THREADS),
     }
 }
+
+/// What a sweep command wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SweepOutput {
+    /// The runs (this shard's, or the whole sweep's).
+    pub runs: usize,
+    /// The success table (the whole sweep only; empty for a shard).
+    pub table: String,
+    /// Files written, each complete.
+    pub written: Vec<PathBuf>,
+    /// Wall-clock time of the runs (s; 0 for a merge).
+    pub seconds: f64,
+}
+
+/// Why a sweep command failed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SweepCommandError {
+    /// The settings.
+    #[error("{0}")]
+    Sweep(SweepError),
+    /// The output directory.
+    #[error("{0}")]
+    Output(crate::output::OutputError),
+    /// The shards do not make one sweep.
+    #[error("{0}")]
+    Merge(String),
+    /// A file could not be read or written.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file.
+        path: String,
+        /// What failed.
+        message: String,
+    },
+}
+
+fn io_error(path: &Path, e: &dyn std::fmt::Display) -> SweepCommandError {
+    SweepCommandError::Io { path: path.display().to_string(), message: e.to_string() }
+}
+
+/// Runs the sweep (or this shard of it) and writes into `out`: `runs-i-of-n.csv` for a shard;
+/// `runs.csv`, `cells.csv` and the figures for the whole sweep. Settings and the directory are
+/// checked before any run.
+///
+/// # Errors
+/// A [`SweepCommandError`]: settings, directory, or a file that cannot be written.
+pub fn sweep(
+    options: &Options,
+    out: &Path,
+    progress: impl Fn(usize, usize) + Sync,
+) -> Result<SweepOutput, SweepCommandError> {
+    options.check().map_err(SweepCommandError::Sweep)?;
+    crate::output::check_dir(out).map_err(SweepCommandError::Output)?;
+    std::fs::create_dir_all(out).map_err(|e| io_error(out, &e))?;
+    let start = std::time::Instant::now();
+    let results = run(options, progress).map_err(SweepCommandError::Sweep)?;
+    let seconds = start.elapsed().as_secs_f64();
+    let provenance = Provenance::of(options);
+    if options.shard.1 > 1 {
+        let path = out.join(format!("runs-{}-of-{}.csv", options.shard.0, options.shard.1));
+        crate::output::write(&path, runs_csv(&provenance, &results).as_bytes())
+            .map_err(|e| io_error(&path, &e))?;
+        return Ok(SweepOutput { runs: results.len(), table: String::new(), written: vec![path], seconds });
+    }
+    let mut output = finish(&provenance, &results, out)?;
+    output.seconds = seconds;
+    Ok(output)
+}
+
+/// Merges shards' runs files into `out` (`runs.csv`, `cells.csv`, the figures).
+///
+/// # Errors
+/// A [`SweepCommandError`]: a file that cannot be read, shards that are not one sweep
+/// ([`merge`]), or an output that cannot be written.
+pub fn merge_files(paths: &[PathBuf], out: &Path) -> Result<SweepOutput, SweepCommandError> {
+    crate::output::check_dir(out).map_err(SweepCommandError::Output)?;
+    let mut texts = Vec::new();
+    for p in paths {
+        let text = std::fs::read_to_string(p).map_err(|e| io_error(p, &e))?;
+        texts.push((p.display().to_string(), text));
+    }
+    let (provenance, results) = merge(&texts).map_err(SweepCommandError::Merge)?;
+    std::fs::create_dir_all(out).map_err(|e| io_error(out, &e))?;
+    finish(&provenance, &results, out)
+}
+
+fn finish(
+    provenance: &Provenance,
+    results: &[(Job, Outcome)],
+    out: &Path,
+) -> Result<SweepOutput, SweepCommandError> {
+    let path = out.join("runs.csv");
+    crate::output::write(&path, runs_csv(provenance, results).as_bytes()).map_err(|e| io_error(&path, &e))?;
+    let cells = cells(results);
+    let mut written = vec![path];
+    written.extend(write(&cells, out).map_err(|e| io_error(out, &e))?);
+    Ok(SweepOutput { runs: results.len(), table: table(&cells), written, seconds: 0.0 })
+}
