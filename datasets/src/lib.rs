@@ -39,6 +39,7 @@ mod csv;
 mod error;
 mod fast_json;
 mod reader;
+pub mod ros2;
 pub mod schema;
 mod writer;
 
