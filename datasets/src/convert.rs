@@ -58,14 +58,6 @@ pub(crate) fn calibration(k: &PinholeIntrinsics, stamp: Timestamp) -> schema::Ca
     }
 }
 
-pub(crate) fn from_calibration(c: &schema::CameraCalibration) -> Option<PinholeIntrinsics> {
-    let mut k = PinholeIntrinsics::new(c.K[0], c.K[4], c.K[2], c.K[5]);
-    if c.width > 0 || c.height > 0 {
-        k = k.with_image_size(c.width, c.height);
-    }
-    k.is_valid().then_some(k)
-}
-
 pub(crate) fn target(t: &LedTarget) -> schema::LedTarget {
     schema::LedTarget {
         frame_id: "object".into(),

@@ -21,10 +21,23 @@ pub enum DatasetError {
         message: String,
     },
     /// A topic the reader needs is absent.
-    #[error("required topic {topic} is missing")]
+    #[error(
+        "no LED points: no topic {topic} and no other pbvs.LedObservation, pbvs_msgs/msg/LedObservation \
+         or vision_msgs/msg/Detection2DArray topic (map one with --leds-topic)"
+    )]
     MissingTopic {
-        /// The topic.
+        /// The default topic.
         topic: &'static str,
+    },
+    /// A topic mapped to a role (flags, `[topics]`) that cannot feed it.
+    #[error("{role} topic {topic}: {message}")]
+    Mapping {
+        /// The role.
+        role: crate::Role,
+        /// The topic (or, for an ambiguous role, the candidates).
+        topic: String,
+        /// What is wrong.
+        message: String,
     },
     /// A record or chunk claims more bytes than the file can hold.
     #[error("record at byte {offset} claims {claimed} bytes; limit {limit}")]
@@ -91,6 +104,7 @@ impl DatasetError {
             Self::Mcap(_) => "mcap",
             Self::Schema { .. } => "schema",
             Self::MissingTopic { .. } => "missing_topic",
+            Self::Mapping { .. } => "mapping",
             Self::TooLarge { .. } => "too_large",
             Self::CorruptRecord { .. } => "corrupt_record",
             Self::Csv { .. } => "csv",

@@ -92,14 +92,14 @@ impl<'a> Cursor<'a> {
     }
 }
 
-/// The points of a `pbvs.LedObservation` in pbvs's own canonical form, or `None` to defer to
-/// serde_json.
-pub(crate) fn led_points(bytes: &[u8]) -> Option<Vec<LedPoint>> {
+/// The timestamp and points of a `pbvs.LedObservation` in pbvs's own canonical form, or `None`
+/// to defer to serde_json.
+pub(crate) fn led_observation(bytes: &[u8]) -> Option<(crate::schema::Time, Vec<LedPoint>)> {
     let mut c = Cursor { b: bytes, i: 0 };
     c.lit(b"{\"timestamp\":{\"sec\":")?;
-    c.u32()?;
+    let sec = c.u32()?;
     c.lit(b",\"nsec\":")?;
-    c.u32()?;
+    let nsec = c.u32()?;
     c.lit(b"},\"frame_id\":")?;
     c.plain_string()?;
     c.lit(b",\"points\":[")?;
@@ -132,7 +132,12 @@ pub(crate) fn led_points(bytes: &[u8]) -> Option<Vec<LedPoint>> {
         }
     }
     c.lit(b"}")?;
-    (c.i == bytes.len()).then_some(points)
+    (c.i == bytes.len()).then_some((crate::schema::Time { sec, nsec }, points))
+}
+
+#[cfg(test)]
+fn led_points(bytes: &[u8]) -> Option<Vec<LedPoint>> {
+    led_observation(bytes).map(|(_, p)| p)
 }
 
 #[cfg(test)]
@@ -186,6 +191,7 @@ mod tests {
             let expected: Vec<_> = points.iter().map(|(id, u, v)| (*id, u.to_bits(), v.to_bits())).collect();
             prop_assert_eq!(fast(&bytes), Some(expected.clone()));
             prop_assert_eq!(serde(&bytes), Some(expected));
+            prop_assert_eq!(led_observation(&bytes).map(|(t, _)| t), Some(schema::Time { sec, nsec }));
         }
 
         /// Whatever a mutation does, the fast path either defers or agrees with serde_json.

@@ -33,20 +33,29 @@
 //! # Ok::<(), pbvs_datasets::DatasetError>(())
 //! ```
 
+mod assemble;
 mod background;
+pub mod calibration;
 mod convert;
 mod csv;
+mod episode;
 mod error;
 mod fast_json;
+mod ingest;
 mod reader;
 pub mod ros2;
 pub mod schema;
+pub mod tf;
 mod writer;
 
+pub use assemble::STAMP_TOLERANCE_NS;
 pub use background::{BackgroundWriter, StepMessages};
+pub use calibration::{CalibrationError, CameraCalibration, PointModel};
 pub use csv::{CSV_COLUMNS, parse_led_tracks};
+pub use episode::{Calibration, Episode, Frames, ReadWarning, TopicInfo, TopicMap, Truncation, TwistAction};
 pub use error::DatasetError;
-pub use reader::{Episode, MAX_CHUNK_EXPANSION, TopicInfo, Truncation, read_episode};
+pub use ingest::Role;
+pub use reader::{MAX_CHUNK_EXPANSION, read_episode, read_episode_with};
 pub use writer::{EpisodeWriter, EpisodeWriterOptions};
 
 /// Topic names and their schema names.

@@ -8,69 +8,14 @@
 
 use std::collections::{BTreeMap, HashMap};
 
-use pbvs_core::{
-    LedPoint, LedTarget, Observation, PinholeIntrinsics, Pose, Timestamp, Twist, nalgebra::Point2,
-};
-
-use crate::{DatasetError, convert, schema, topics};
+use crate::assemble::{Channel, Event, assemble};
+use crate::episode::{Episode, TopicInfo, TopicMap, Truncation};
+use crate::ingest::{Item, JsonKind, Kind, decode_json};
+use crate::ros2::types::{Ros2Channel, Ros2Kind};
+use crate::{DatasetError, topics};
 
 /// The largest accepted ratio of a chunk's uncompressed to compressed size (plus 1 MiB).
 pub const MAX_CHUNK_EXPANSION: u64 = 64;
-
-/// One topic of a log.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct TopicInfo {
-    /// Schema name.
-    pub schema: String,
-    /// Message encoding.
-    pub message_encoding: String,
-    /// Messages read.
-    pub count: usize,
-}
-
-/// Where a truncated log ended.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Truncation {
-    /// Byte offset of the first incomplete record.
-    pub offset: u64,
-    /// Why reading stopped there.
-    pub reason: String,
-}
-
-/// Everything read from a log.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Episode {
-    /// Metadata records by name.
-    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
-    /// Every topic seen, with its message count (unknown topics included, not decoded).
-    pub topics: BTreeMap<String, TopicInfo>,
-    /// The camera calibration, if logged.
-    pub intrinsics: Option<PinholeIntrinsics>,
-    /// The LED target model, if logged.
-    pub target: Option<LedTarget>,
-    /// Every image's LED points, in log order, with ground truth attached when logged.
-    pub observations: Vec<Observation>,
-    /// Commanded twists.
-    pub twists: Vec<(Timestamp, Twist)>,
-    /// Logged estimates.
-    pub estimates: Vec<schema::PoseEstimate>,
-    /// Set when the file ended early: every complete message before is here.
-    pub truncated: Option<Truncation>,
-}
-
-impl Episode {
-    /// Whether the log carries ground truth.
-    #[must_use]
-    pub fn has_ground_truth(&self) -> bool {
-        self.observations.iter().any(|o| o.ground_truth_c_from_o.is_some())
-    }
-
-    /// First and last image times.
-    #[must_use]
-    pub fn time_span(&self) -> Option<(Timestamp, Timestamp)> {
-        Some((self.observations.first()?.stamp, self.observations.last()?.stamp))
-    }
-}
 
 const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 const OP_FOOTER: u8 = 0x02;
@@ -167,59 +112,6 @@ fn check_chunk_records(body: &[u8]) -> Result<(), DatasetError> {
     Ok(())
 }
 
-struct ChannelInfo {
-    topic: String,
-    schema: String,
-    encoding: String,
-}
-
-/// `pbvs.LedObservation` decoded straight into core points: the checks of
-/// [`schema::LedObservation`] (the same fields, required and typed alike) without its
-/// intermediate vector and its `frame_id` string. Replay is dominated by this message.
-#[derive(serde::Deserialize)]
-struct LedObservationIn<'a> {
-    #[allow(dead_code)]
-    timestamp: schema::Time,
-    #[allow(dead_code)]
-    #[serde(borrow)]
-    frame_id: std::borrow::Cow<'a, str>,
-    points: PointsIn,
-}
-
-struct PointsIn(Vec<LedPoint>);
-
-impl<'de> serde::Deserialize<'de> for PointsIn {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct Visitor;
-        impl<'de> serde::de::Visitor<'de> for Visitor {
-            type Value = PointsIn;
-            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                f.write_str("an array of LED points")
-            }
-            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<PointsIn, A::Error> {
-                let mut points = Vec::with_capacity(seq.size_hint().unwrap_or(4).min(64));
-                while let Some(p) = seq.next_element::<schema::LedPoint>()? {
-                    points.push(LedPoint { id: p.id, uv: Point2::new(p.u, p.v) });
-                }
-                Ok(PointsIn(points))
-            }
-        }
-        d.deserialize_seq(Visitor)
-    }
-}
-
-fn decode<'a, T: serde::Deserialize<'a>>(
-    topic: &str,
-    index: usize,
-    data: &'a [u8],
-) -> Result<T, DatasetError> {
-    serde_json::from_slice(data).map_err(|e| DatasetError::Schema {
-        topic: topic.to_owned(),
-        index,
-        message: e.to_string(),
-    })
-}
-
 /// Checks the length prefixes inside a Schema, Channel, Message or Metadata record against the
 /// record's size; `Err((claimed, available))` for the first that does not fit.
 fn inner_lengths_fit(opcode: u8, data: &[u8]) -> Result<(), (u64, u64)> {
@@ -281,40 +173,58 @@ fn inner_lengths_fit(opcode: u8, data: &[u8]) -> Result<(), (u64, u64)> {
     }
 }
 
-/// Reads a whole log held in memory.
-///
-/// # Errors
-/// * [`DatasetError::Mcap`] for a file that is not MCAP, or a corrupt record before any truncation;
-/// * [`DatasetError::TooLarge`] for a chunk claiming an absurd uncompressed size;
-/// * [`DatasetError::Schema`] for a message that breaks its schema (topic and index named), or a
-///   known topic logged with the wrong schema or encoding;
-/// * [`DatasetError::MissingTopic`] when a complete log has no `/camera/leds` channel.
-pub fn read_episode(bytes: &[u8]) -> Result<Episode, DatasetError> {
-    let (checked, truncated) = check_framing(bytes)?;
-    let mut episode = Episode::default();
-    let mut schemas: HashMap<u16, String> = HashMap::new();
-    let mut channels: HashMap<u16, ChannelInfo> = HashMap::new();
-    let mut truth: HashMap<u64, Pose> = HashMap::new();
-    // Every record, inside chunks too, is bounded: a corrupt length inside a chunk would
-    // otherwise make the decompressor reserve whatever it claims.
-    let limit =
-        (checked as u64).saturating_mul(MAX_CHUNK_EXPANSION).saturating_add(1 << 20).min(1 << 30) as usize;
-    let mut reader = mcap::sans_io::LinearReader::new_with_options(
-        mcap::sans_io::LinearReaderOptions::default()
-            .with_skip_end_magic(true)
-            .with_validate_chunk_crcs(true)
-            .with_record_length_limit(limit),
-    );
-    let mut handle = |record: mcap::records::Record<'_>, episode: &mut Episode| -> Result<(), DatasetError> {
+/// Collects every record of a log: schemas, channels, decoded messages, metadata.
+#[derive(Default)]
+struct Collector {
+    schemas: HashMap<u16, (String, String, Vec<u8>)>,
+    /// Channel id → index in `channels`.
+    ids: HashMap<u16, usize>,
+    channels: Vec<Channel>,
+    metadata: BTreeMap<String, BTreeMap<String, String>>,
+}
+
+/// A channel's kind from its encodings and schema name, or a note saying why it is not read.
+fn kind_of(
+    encoding: &str,
+    schema_encoding: &str,
+    schema: &str,
+    text: &[u8],
+) -> Result<(Kind, Option<Ros2Channel>), String> {
+    match encoding {
+        "json" => JsonKind::of(schema)
+            .map(|k| (Kind::Json(k), None))
+            .ok_or_else(|| format!("JSON schema {schema:?} is not one pbvs reads")),
+        "cdr" => {
+            let Some(kind) = Ros2Kind::of(schema) else {
+                return Err(format!("type {schema} is not one pbvs reads"));
+            };
+            if schema_encoding != "ros2msg" {
+                return Err(format!(
+                    "its schema encoding is {schema_encoding:?}; pbvs reads ros2msg (rosbag2's default)"
+                ));
+            }
+            let text = std::str::from_utf8(text).map_err(|_| "its ros2msg schema is not UTF-8".to_owned())?;
+            let ch = Ros2Channel::new(kind, schema, text)?;
+            Ok((Kind::Ros2(kind), Some(ch)))
+        }
+        other => Err(format!("message encoding {other:?} is not read (pbvs reads json and cdr)")),
+    }
+}
+
+impl Collector {
+    fn record(&mut self, record: mcap::records::Record<'_>) -> Result<(), DatasetError> {
         use mcap::records::Record;
         match record {
-            Record::Schema { header, .. } => {
-                schemas.insert(header.id, header.name);
+            Record::Schema { header, data } => {
+                self.schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
             }
             Record::Channel(c) => {
-                let schema = schemas.get(&c.schema_id).cloned().unwrap_or_default();
-                if let Some((_, expected)) = topics::ALL.iter().find(|(t, _)| *t == c.topic)
-                    && (schema != *expected || c.message_encoding != "json")
+                let (schema, schema_encoding, text) =
+                    self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                let pbvs_topic = topics::ALL.iter().find(|(t, _)| *t == c.topic).map(|(_, s)| *s);
+                if let Some(expected) = pbvs_topic
+                    && c.message_encoding != "cdr"
+                    && (schema != expected || c.message_encoding != "json")
                 {
                     return Err(DatasetError::Schema {
                         topic: c.topic.clone(),
@@ -325,86 +235,139 @@ pub fn read_episode(bytes: &[u8]) -> Result<Episode, DatasetError> {
                         ),
                     });
                 }
-                episode.topics.entry(c.topic.clone()).or_insert(TopicInfo {
-                    schema: schema.clone(),
-                    message_encoding: c.message_encoding.clone(),
-                    count: 0,
+                if let Some(&i) = self.channels.iter().position(|ch| ch.topic == c.topic).as_ref() {
+                    let known = &self.channels[i].info;
+                    if known.schema != schema || known.message_encoding != c.message_encoding {
+                        return Err(DatasetError::Schema {
+                            topic: c.topic.clone(),
+                            index: 0,
+                            message: format!(
+                                "declared twice, as {} ({}) and as {schema} ({})",
+                                known.schema, known.message_encoding, c.message_encoding
+                            ),
+                        });
+                    }
+                    self.ids.insert(c.id, i);
+                    return Ok(());
+                }
+                let (kind, ros2, note, problem) =
+                    match kind_of(&c.message_encoding, &schema_encoding, &schema, &text) {
+                        Ok((k, r)) => (Some(k), r, None, None),
+                        // A known ROS type whose schema cannot be used: a problem if the topic is used.
+                        Err(e) if Ros2Kind::of(&schema).is_some() && c.message_encoding == "cdr" => (
+                            Some(Kind::Ros2(Ros2Kind::of(&schema).expect("checked"))),
+                            None,
+                            None,
+                            Some((0, e)),
+                        ),
+                        Err(e) => (None, None, Some(e), None),
+                    };
+                self.ids.insert(c.id, self.channels.len());
+                self.channels.push(Channel {
+                    strict: pbvs_topic.is_some() && c.message_encoding == "json",
+                    topic: c.topic,
+                    info: TopicInfo {
+                        schema,
+                        message_encoding: c.message_encoding,
+                        count: 0,
+                        role: None,
+                        note,
+                    },
+                    kind,
+                    ros2,
+                    problem,
+                    events: Vec::new(),
+                    frame_id: None,
                 });
-                channels.insert(c.id, ChannelInfo { topic: c.topic, schema, encoding: c.message_encoding });
             }
             Record::Message { header, data } => {
-                let Some(channel) = channels.get(&header.channel_id) else {
+                let Some(&i) = self.ids.get(&header.channel_id) else {
                     return Err(DatasetError::Schema {
                         topic: format!("<channel {}>", header.channel_id),
                         index: 0,
                         message: "message on a channel never declared".into(),
                     });
                 };
-                let info = episode.topics.get_mut(&channel.topic).expect("declared");
-                let index = info.count;
-                info.count += 1;
-                let _ = (&channel.schema, &channel.encoding);
-                let topic = channel.topic.as_str();
-                match topic {
-                    topics::LEDS => {
-                        let points = match crate::fast_json::led_points(&data) {
-                            Some(points) => points,
-                            None => decode::<LedObservationIn<'_>>(topic, index, &data)?.points.0,
-                        };
-                        episode.observations.push(Observation {
-                            stamp: Timestamp(header.log_time),
-                            points,
-                            ground_truth_c_from_o: None,
-                        });
+                let ch = &mut self.channels[i];
+                let index = ch.info.count;
+                ch.info.count += 1;
+                if ch.problem.is_some() {
+                    return Ok(());
+                }
+                let decoded = match (ch.kind, ch.ros2.as_mut()) {
+                    (None, _) => return Ok(()),
+                    (Some(Kind::Json(k)), _) => {
+                        if k == JsonKind::Leds && ch.frame_id.is_none() {
+                            ch.frame_id = json_frame_id(&data);
+                        }
+                        decode_json(k, &data)
                     }
-                    topics::TRUTH => {
-                        let m: schema::PoseInFrame = decode(topic, index, &data)?;
-                        let pose = convert::from_pose(&m.pose).ok_or_else(|| DatasetError::Schema {
-                            topic: topic.to_owned(),
-                            index,
-                            message: "pose is not finite or its quaternion is zero".into(),
-                        })?;
-                        truth.insert(header.log_time, pose);
+                    (Some(Kind::Ros2(_)), Some(r)) => {
+                        let want = ch.frame_id.is_none();
+                        r.decode(&data, want).map(|(stamp, frame, item)| {
+                            if want {
+                                ch.frame_id = frame;
+                            }
+                            (stamp, item)
+                        })
                     }
-                    topics::CALIBRATION => {
-                        let m: schema::CameraCalibration = decode(topic, index, &data)?;
-                        episode.intrinsics =
-                            Some(convert::from_calibration(&m).ok_or_else(|| DatasetError::Schema {
-                                topic: topic.to_owned(),
-                                index,
-                                message: "K must have positive focal lengths and the image a size".into(),
-                            })?);
-                    }
-                    topics::TARGET => {
-                        let m: schema::LedTarget = decode(topic, index, &data)?;
-                        episode.target = Some(convert::from_target(&m));
-                    }
-                    topics::TWIST => {
-                        let m: schema::Twist = decode(topic, index, &data)?;
-                        episode.twists.push((
-                            Timestamp(header.log_time),
-                            Twist::new(convert::from_vec3(&m.linear), convert::from_vec3(&m.angular)),
-                        ));
-                    }
-                    topics::ESTIMATE => episode.estimates.push(decode(topic, index, &data)?),
-                    // checked against their schemas, kept only as counts
-                    topics::ANNOTATIONS | topics::TF => {} // for viewers: counted, not decoded
-                    topics::ESTIMATE_POSE => {
-                        let _: schema::PoseInFrame = decode(topic, index, &data)?;
-                    }
-                    topics::STATE_TRUE | topics::STATE_ESTIMATED => {
-                        let _: schema::State = decode(topic, index, &data)?;
-                    }
-                    _ => {} // unknown topic: counted, not decoded
+                    (Some(Kind::Ros2(_)), None) => return Ok(()),
+                };
+                match decoded {
+                    Ok((_, Item::Checked)) => {}
+                    Ok((stamp, item)) => ch.events.push(Event { log_time: header.log_time, stamp, item }),
+                    Err(message) => ch.problem = Some((index, message)),
                 }
             }
             Record::Metadata(m) => {
-                episode.metadata.insert(m.name, m.metadata);
+                self.metadata.insert(m.name, m.metadata);
             }
             _ => {}
         }
         Ok(())
-    };
+    }
+}
+
+/// The `frame_id` of a pbvs JSON message (the first LED message's names the camera frame).
+fn json_frame_id(data: &[u8]) -> Option<String> {
+    #[derive(serde::Deserialize)]
+    struct Frame {
+        frame_id: String,
+    }
+    serde_json::from_slice::<Frame>(data).ok().map(|f| f.frame_id)
+}
+
+/// Reads a whole log held in memory, with the default topic map.
+///
+/// # Errors
+/// See [`read_episode_with`].
+pub fn read_episode(bytes: &[u8]) -> Result<Episode, DatasetError> {
+    read_episode_with(bytes, &TopicMap::default())
+}
+
+/// Reads a whole log held in memory: a pbvs log (JSON) or a ROS 2 bag (CDR, `ros2msg`
+/// schemas), topics mapped to roles by `map` and the defaults of `docs/log-format.md`.
+///
+/// # Errors
+/// * [`DatasetError::Mcap`] for a file that is not MCAP, or a corrupt record before any truncation;
+/// * [`DatasetError::TooLarge`] for a chunk claiming an absurd uncompressed size;
+/// * [`DatasetError::Schema`] for a message that breaks its schema on a topic pbvs uses (topic
+///   and 0-based index named), or a pbvs topic logged with the wrong schema or encoding;
+/// * [`DatasetError::Mapping`] for a mapped topic that is absent or cannot feed its role;
+/// * [`DatasetError::MissingTopic`] when a complete log has no LED points.
+pub fn read_episode_with(bytes: &[u8], map: &TopicMap) -> Result<Episode, DatasetError> {
+    let (checked, truncated) = check_framing(bytes)?;
+    let mut collector = Collector::default();
+    // Every record, inside chunks too, is bounded: a corrupt length inside a chunk would
+    // otherwise make the decompressor reserve whatever it claims.
+    let limit =
+        (checked as u64).saturating_mul(MAX_CHUNK_EXPANSION).saturating_add(1 << 20).min(1 << 30) as usize;
+    let mut reader = mcap::sans_io::LinearReader::new_with_options(
+        mcap::sans_io::LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(limit),
+    );
     let mut input = &bytes[..checked];
     loop {
         let need = match reader.next_event() {
@@ -419,7 +382,7 @@ pub fn read_episode(bytes: &[u8]) -> Result<Episode, DatasetError> {
                     if let Err((claimed, available)) = inner_lengths_fit(opcode, data) {
                         return Err(DatasetError::CorruptRecord { opcode, claimed, available });
                     }
-                    handle(mcap::parse_record(opcode, data)?, &mut episode)?;
+                    collector.record(mcap::parse_record(opcode, data)?)?;
                 }
                 continue;
             }
@@ -433,14 +396,6 @@ pub fn read_episode(bytes: &[u8]) -> Result<Episode, DatasetError> {
         reader.notify_read(len);
         input = &input[len..];
     }
-    // A complete log without LED observations is an error; a truncated one may have been cut
-    // before its first, and is returned (empty) with its truncation.
-    if truncated.is_none() && !episode.topics.contains_key(topics::LEDS) {
-        return Err(DatasetError::MissingTopic { topic: topics::LEDS });
-    }
-    for obs in &mut episode.observations {
-        obs.ground_truth_c_from_o = truth.get(&obs.stamp.0).copied();
-    }
-    episode.truncated = truncated;
-    Ok(episode)
+    let episode = Episode { metadata: collector.metadata, truncated, ..Episode::default() };
+    assemble(collector.channels, map, episode)
 }

@@ -6,6 +6,7 @@
 
 pub mod cdr;
 pub mod msgdef;
+pub mod types;
 pub mod value;
 
 pub use cdr::{CdrError, CdrReader, CdrWriter};

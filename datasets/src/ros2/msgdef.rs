@@ -206,6 +206,21 @@ fn package_of(name: &str) -> &str {
     name.split('/').next().unwrap_or("")
 }
 
+/// The message types one `.msg` body of type `owner` refers to, `pkg/Type`, in field order.
+///
+/// # Errors
+/// A line that does not parse.
+pub fn referenced_types(owner: &str, text: &str) -> Result<Vec<String>, MsgDefError> {
+    Ok(parse_body(&normalise(owner), text, 1)?
+        .fields
+        .into_iter()
+        .filter_map(|f| match f.base {
+            BaseType::Message(name, _) => Some(name),
+            _ => None,
+        })
+        .collect())
+}
+
 /// Parses one `.msg` body (no `MSG:` lines) of type `owner`; `first_line` numbers the lines.
 fn parse_body(owner: &str, text: &str, first_line: usize) -> Result<MessageDef, MsgDefError> {
     let mut def = MessageDef { name: owner.to_owned(), ..MessageDef::default() };
