@@ -36,7 +36,9 @@ struct Cli {
 enum Command {
     /// Run one closed-loop episode and print the paper's table (default: experiment 1).
     Run(RunArgs),
-    /// Describe MCAP logs: topics, message counts, duration, metadata, ground truth.
+    /// Describe MCAP logs (pbvs logs and ROS 2 bags): which topic feeds what, the camera and
+    /// target pbvs will use, ground truth, duration, metadata, and what the reader did about an
+    /// untidy log.
     Inspect(InspectArgs),
     /// Replay logs' LED points through every chosen estimator × filter and compare them.
     Evaluate(EvaluateArgs),
@@ -91,6 +93,10 @@ struct RunArgs {
     /// Record the run as an MCAP log (docs/log-format.md), streamed as it runs.
     #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
+    /// The recording's format: pbvs's JSON topics, or a ROS 2 bag (CDR, ros2msg schemas,
+    /// standard types; plays with `ros2 bag play`).
+    #[arg(long, value_parser = log_format(), default_value = "json", requires = "record")]
+    format: pbvs_lab::logs::LogFormat,
     /// Draw the paper's figures for the run into DIR (trajectory, state, control; PNG and SVG).
     #[arg(long, value_name = "DIR")]
     plot: Option<PathBuf>,
@@ -105,6 +111,123 @@ enum ExperimentCommand {
     /// estimator × filter × controller: success rate, iterations to 1 %, final error, path
     /// straightness, peak twist; CSV and plots. Parallel, deterministic, shardable.
     Robustness(RobustnessArgs),
+}
+
+/// `json` or `ros2`.
+fn log_format() -> impl clap::builder::TypedValueParser<Value = pbvs_lab::logs::LogFormat> {
+    use pbvs_lab::logs::LogFormat;
+    PossibleValuesParser::new([
+        clap::builder::PossibleValue::new("json").help("pbvs's JSON topics (docs/log-format.md)"),
+        clap::builder::PossibleValue::new("ros2").help("a ROS 2 bag: CDR, ros2msg schemas, standard types"),
+    ])
+    .map(|s| if s == "ros2" { LogFormat::Ros2 } else { LogFormat::Json })
+}
+
+/// How logs are read: topic and frame mapping, and a camera and target for logs without them.
+#[derive(clap::Args, Debug)]
+#[command(next_help_heading = "Reading logs (docs/log-format.md)")]
+struct LogArgs {
+    /// A TOML file whose [topics] table maps topics and frames (keys: leds, calibration,
+    /// target, twist, truth, tf, estimate, camera_frame, object_frame, points_rectified).
+    #[arg(long, value_name = "FILE.toml")]
+    topics: Option<PathBuf>,
+    /// The LED points (pbvs.LedObservation, pbvs_msgs/msg/LedObservation,
+    /// vision_msgs/msg/Detection2DArray).
+    #[arg(long, value_name = "TOPIC")]
+    leds_topic: Option<String>,
+    /// The camera calibration (foxglove.CameraCalibration, sensor_msgs/msg/CameraInfo).
+    #[arg(long, value_name = "TOPIC")]
+    calibration_topic: Option<String>,
+    /// The target model (pbvs.LedTarget, pbvs_msgs/msg/LedTarget).
+    #[arg(long, value_name = "TOPIC")]
+    target_topic: Option<String>,
+    /// The commanded camera twist (pbvs.Twist, geometry_msgs/msg/TwistStamped).
+    #[arg(long, value_name = "TOPIC")]
+    twist_topic: Option<String>,
+    /// Ground truth: the object's pose (foxglove.PoseInFrame, geometry_msgs/msg/PoseStamped).
+    #[arg(long, value_name = "TOPIC")]
+    truth_topic: Option<String>,
+    /// Transform topics, comma-separated (default: every tf2_msgs/msg/TFMessage topic).
+    #[arg(long, value_name = "TOPIC", value_delimiter = ',')]
+    tf_topic: Vec<String>,
+    /// A logged estimate (pbvs.PoseEstimate, pbvs_msgs/msg/PoseEstimate).
+    #[arg(long, value_name = "TOPIC")]
+    estimate_topic: Option<String>,
+    /// The camera's frame in the transforms (default: the LED messages' frame_id).
+    #[arg(long, value_name = "FRAME")]
+    camera_frame: Option<String>,
+    /// The target's frame in the transforms (default: object).
+    #[arg(long, value_name = "FRAME")]
+    object_frame: Option<String>,
+    /// The LED points were detected in the rectified image (P applies, no undistortion).
+    #[arg(long)]
+    points_rectified: bool,
+    /// For logs without a calibration: focal length along u (px).
+    #[arg(long)]
+    fx: Option<f64>,
+    /// … along v (px); default: fx.
+    #[arg(long, requires = "fx")]
+    fy: Option<f64>,
+    /// … principal point u (px); default: the image centre.
+    #[arg(long, requires = "fx")]
+    cx: Option<f64>,
+    /// … principal point v (px); default: the image centre.
+    #[arg(long, requires = "fx")]
+    cy: Option<f64>,
+    /// … image width (px).
+    #[arg(long, requires = "fx", default_value_t = 768)]
+    width: u32,
+    /// … image height (px).
+    #[arg(long, requires = "fx", default_value_t = 576)]
+    height: u32,
+    /// For logs without a target model: a regular tetrahedron of this edge (m), ids as pbvs
+    /// numbers them (docs/log-format.md).
+    #[arg(long, conflicts_with = "target_points")]
+    target_edge_m: Option<f64>,
+    /// … or the LEDs of a CSV file (header x_m,y_m,z_m; id = row index).
+    #[arg(long, value_name = "FILE.csv")]
+    target_points: Option<PathBuf>,
+}
+
+impl LogArgs {
+    fn input(&self) -> anyhow::Result<pbvs_lab::logs::LogInput> {
+        use pbvs_lab::import::TargetSource;
+        use pbvs_lab::logs::{merge_topics, topics_from_toml};
+        let file = match &self.topics {
+            Some(path) => {
+                let text =
+                    std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+                topics_from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+            }
+            None => pbvs_lab::logs::TopicMap::default(),
+        };
+        let flags = pbvs_lab::logs::TopicMap {
+            leds: self.leds_topic.clone(),
+            calibration: self.calibration_topic.clone(),
+            target: self.target_topic.clone(),
+            twist: self.twist_topic.clone(),
+            truth: self.truth_topic.clone(),
+            tf: (!self.tf_topic.is_empty()).then(|| self.tf_topic.clone()),
+            estimate: self.estimate_topic.clone(),
+            camera_frame: self.camera_frame.clone(),
+            object_frame: self.object_frame.clone(),
+            points_rectified: self.points_rectified,
+        };
+        let camera = match self.fx {
+            Some(fx) => {
+                Some(pbvs_lab::import::camera(fx, self.fy, self.cx, self.cy, (self.width, self.height))?)
+            }
+            None => None,
+        };
+        let target = match (&self.target_points, self.target_edge_m) {
+            (Some(p), _) => Some(TargetSource::Points(p.clone())),
+            (None, Some(edge_m)) => Some(TargetSource::Tetrahedron { edge_m }),
+            (None, None) => None,
+        };
+        let input = pbvs_lab::logs::LogInput { topics: merge_topics(file, flags), camera, target };
+        input.target_model().map_err(|e| anyhow::anyhow!(e))?;
+        Ok(input)
+    }
 }
 
 /// Worker threads: 1 to 1024.
@@ -169,6 +292,25 @@ enum DatasetCommand {
     },
     /// Convert LED pixel tracks (CSV: stamp_ns,led_id,u_px,v_px; docs/log-format.md) to a log.
     ImportCsv(ImportArgs),
+    /// Write a log again in the other format (a pbvs log as a ROS 2 bag, or back): the same
+    /// metadata, calibration, target, frames, estimates, twists and states.
+    Convert(Box<ConvertArgs>),
+}
+
+#[derive(clap::Args, Debug)]
+#[command(allow_negative_numbers = true)]
+struct ConvertArgs {
+    /// The log to read (a pbvs log or a ROS 2 bag).
+    #[arg(value_name = "IN.mcap")]
+    input: PathBuf,
+    /// The log to write (replaced once complete).
+    #[arg(value_name = "OUT.mcap")]
+    output: PathBuf,
+    /// The format to write.
+    #[arg(long, value_parser = log_format())]
+    to: pbvs_lab::logs::LogFormat,
+    #[command(flatten)]
+    log: LogArgs,
 }
 
 #[derive(clap::Args, Debug)]
@@ -236,13 +378,18 @@ struct EvaluateArgs {
     /// estimated from each log's per-frame fits.
     #[arg(long)]
     pixel_noise_px: Option<f64>,
+    #[command(flatten)]
+    log: LogArgs,
 }
 
 #[derive(clap::Args, Debug)]
+#[command(allow_negative_numbers = true)]
 struct InspectArgs {
     /// MCAP logs to describe.
     #[arg(required = true, value_name = "LOG.mcap")]
     logs: Vec<PathBuf>,
+    #[command(flatten)]
+    log: LogArgs,
 }
 
 /// A failure with its exit code: 2 for bad input (flags, files), 1 for a run that aborted.
@@ -308,6 +455,7 @@ fn run(args: &RunArgs) -> Result<(), Failure> {
     let outputs = pbvs_lab::run::Outputs {
         csv: args.csv.clone(),
         record: args.record.clone(),
+        record_format: args.format,
         plot: args.plot.clone(),
     };
     let signal = interrupt_flag().map_err(usage)?;
@@ -340,9 +488,10 @@ fn run(args: &RunArgs) -> Result<(), Failure> {
 }
 
 fn inspect(args: &InspectArgs) -> Result<(), Failure> {
+    let input = args.log.input().map_err(usage)?;
     for path in &args.logs {
-        let (size, log) = pbvs_lab::report::read_log(path).map_err(|m| usage(anyhow::anyhow!(m)))?;
-        print!("{}", pbvs_lab::report::inspection(&path.display().to_string(), size, &log));
+        let log = input.read(path).map_err(|m| usage(anyhow::anyhow!("{}: {m}", path.display())))?;
+        print!("{}", pbvs_lab::report::inspection(&path.display().to_string(), &log));
     }
     Ok(())
 }
@@ -357,6 +506,7 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), Failure> {
         pixel_noise_px: args.pixel_noise_px,
         out: args.out.clone(),
         plot: args.plot.clone(),
+        input: args.log.input().map_err(usage)?,
     };
     let bar = indicatif::ProgressBar::new(1);
     if let Ok(style) = indicatif::ProgressStyle::with_template("{msg} {bar:40} {percent} %, eta {eta}") {
@@ -529,6 +679,26 @@ fn import_csv(args: &ImportArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+fn convert(args: &ConvertArgs) -> Result<(), Failure> {
+    let input = args.log.input().map_err(usage)?;
+    let log = pbvs_lab::logs::convert(&input, &args.input, &args.output, args.to)
+        .map_err(|m| usage(anyhow::anyhow!(m)))?;
+    for w in &log.episode.warnings {
+        eprintln!("pbvs: warning: {}: {w}", args.input.display());
+    }
+    println!(
+        "{}: {} frames from {} as a {}",
+        args.output.display(),
+        log.episode.observations.len(),
+        args.input.display(),
+        match args.to {
+            pbvs_lab::logs::LogFormat::Json => "pbvs log",
+            pbvs_lab::logs::LogFormat::Ros2 => "ROS 2 bag",
+        }
+    );
+    Ok(())
+}
+
 fn generate(out: &std::path::Path) -> Result<(), Failure> {
     pbvs_lab::output::check_dir(out).map_err(usage)?;
     pbvs_lab::generate::generate(out)
@@ -548,6 +718,7 @@ fn main() -> ExitCode {
         Command::Evaluate(args) => evaluate(args),
         Command::Dataset { command: DatasetCommand::ImportCsv(args) } => import_csv(args),
         Command::Dataset { command: DatasetCommand::Generate { out } } => generate(out),
+        Command::Dataset { command: DatasetCommand::Convert(args) } => convert(args),
         Command::Experiment { command: ExperimentCommand::ForwardMotion(args) } => forward_motion(args),
         Command::Experiment { command: ExperimentCommand::Robustness(args) } => robustness(args),
     };

@@ -203,8 +203,46 @@ fn record_then_inspect() {
     let out = stdout(&o);
     assert!(out.contains("frames 40 over 3.120 s"), "{out}");
     assert!(out.contains("ground truth: yes"), "{out}");
-    assert!(out.contains("/camera/leds           pbvs.LedObservation               40 messages"), "{out}");
+    let leds = out.lines().find(|l| l.trim_start().starts_with("/camera/leds ")).expect("the LED topic");
+    let fields: Vec<&str> = leds.split_whitespace().collect();
+    assert_eq!(
+        fields,
+        ["/camera/leds", "pbvs.LedObservation", "json", "40", "messages", "→", "leds"],
+        "{out}"
+    );
+    assert!(
+        out.contains("camera from /camera/calibration: fx 800 fy 800 cx 384 cy 288 px, 768 × 576 px"),
+        "{out}"
+    );
+    assert!(out.contains("LED 3: (0.000, 0.000, 61.237)"), "{out}");
     assert!(out.contains("seed: 0"), "{out}");
+    // The same run as a ROS 2 bag: the same frames, each topic's role named.
+    let bag = temp("rec-ros2.mcap");
+    let o = pbvs(&[
+        "run",
+        "--iterations",
+        "40",
+        "--noise-px",
+        "0.2",
+        "--record",
+        bag.to_str().unwrap(),
+        "--format",
+        "ros2",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = pbvs(&["inspect", bag.to_str().unwrap()]);
+    let ros = stdout(&o);
+    assert!(ros.contains("(") && ros.lines().next().unwrap().ends_with("ROS 2 bag)"), "{ros}");
+    assert!(ros.contains("frames 40 over 3.120 s") && ros.contains("ground truth: yes"), "{ros}");
+    for (topic, role) in
+        [("/camera/camera_info", "calibration"), ("/camera/leds", "leds"), ("/control/twist", "twist")]
+    {
+        let line = ros
+            .lines()
+            .find(|l| l.trim_start().starts_with(&format!("{topic} ")))
+            .unwrap_or_else(|| panic!("{topic}: {ros}"));
+        assert!(line.ends_with(&format!("→ {role}")), "{line}");
+    }
     // the recorded scenario is a valid scenario file
     let bytes = std::fs::read(&path).unwrap();
     let log = pbvs_datasets::read_episode(&bytes).unwrap();

@@ -11,7 +11,7 @@ use crate::episode::{Calibration, Episode, ReadWarning, TopicInfo, TopicMap, Twi
 use crate::ingest::{Item, Kind, Role};
 use crate::ros2::types::Ros2Channel;
 use crate::tf::TransformTree;
-use crate::{DatasetError, topics};
+use crate::{DatasetError, schema, topics};
 
 /// A pbvs JSON message's `timestamp` may differ from its `log_time` by this much (1 ms) before
 /// the reader warns.
@@ -133,7 +133,10 @@ fn frame_times(c: &Channel, warnings: &mut Vec<ReadWarning>) -> Vec<u64> {
                 e.log_time
             } else {
                 e.stamp.unwrap_or_else(|| {
-                    unset += usize::from(!matches!(e.item, Item::Transforms(_) | Item::Target(_)));
+                    // A zero stamp at log_time 0 agrees with it (a log that starts at 0).
+                    unset += usize::from(
+                        e.log_time != 0 && !matches!(e.item, Item::Transforms(_) | Item::Target(_)),
+                    );
                     e.log_time
                 })
             }
@@ -222,7 +225,9 @@ pub(crate) fn assemble(
                 }
                 (None, None) => c.info.note.clone().unwrap_or_else(|| "not a type pbvs reads".into()),
                 (None, Some(k)) if k.role().is_none() => "for viewers: checked, not used".into(),
-                (None, Some(_)) => "not used (another topic feeds its role)".into(),
+                (None, Some(k)) => {
+                    format!("not used: another topic feeds the {}", k.role().expect("checked"))
+                }
             });
         }
     }
@@ -332,24 +337,27 @@ pub(crate) fn assemble(
                 }
             }
             calibration_frame = (!first.frame_id.is_empty()).then(|| first.frame_id.clone());
-            episode.calibration = Some(Calibration { logged: first.clone(), model });
+            episode.calibration = Some(Calibration { stamp: Timestamp(*t0), logged: first.clone(), model });
         }
     }
 
     // Target model.
     if let Some(ti) = one(Role::Target) {
-        let targets: Vec<LedTarget> = ordered(&mut channels[ti], &mut warnings)
+        let targets: Vec<(u64, LedTarget)> = ordered(&mut channels[ti], &mut warnings)
             .into_iter()
-            .filter_map(|(_, item)| match item {
-                Item::Target(t) => Some(t),
+            .filter_map(|(t, item)| match item {
+                Item::Target(target) => Some((t, target)),
                 _ => None,
             })
             .collect();
-        let changes = targets.windows(2).filter(|w| w[0] != w[1]).count();
+        let changes = targets.windows(2).filter(|w| w[0].1 != w[1].1).count();
         if changes > 0 {
             warnings.push(ReadWarning::TargetChanges { count: changes });
         }
-        episode.target = targets.into_iter().next();
+        if let Some((t, target)) = targets.into_iter().next() {
+            episode.target_stamp = Some(Timestamp(t));
+            episode.target = Some(target);
+        }
     }
 
     // The transform tree: transform topics and the truth topic.
@@ -412,7 +420,8 @@ pub(crate) fn assemble(
             ));
         }
         None => {
-            if truth_topic.is_some() || (tree.has_frame(&object) && tree.has_frame(&camera)) {
+            let asked = truth_topic.is_some() || map.camera_frame.is_some() || map.object_frame.is_some();
+            if asked || (tree.has_frame(&object) && tree.has_frame(&camera)) {
                 warnings.push(ReadWarning::NoTruth {
                     reason: format!(
                         "no chain of transforms from {camera:?} to {object:?} (frames: {}); set the camera and object frames",
@@ -487,11 +496,39 @@ pub(crate) fn assemble(
     if let Some(ei) = one(Role::Estimate) {
         episode.estimates = ordered(&mut channels[ei], &mut warnings)
             .into_iter()
-            .filter_map(|(_, item)| match item {
-                Item::Estimate(e) => Some(*e),
+            .filter_map(|(t, item)| match item {
+                // Its timestamp becomes the frame time the reader used.
+                Item::Estimate(e) => {
+                    Some(schema::PoseEstimate { timestamp: crate::convert::time(Timestamp(t)), ..*e })
+                }
                 _ => None,
             })
             .collect();
+    }
+
+    // The servoing states pbvs logs, by their topics.
+    for c in &mut channels {
+        let estimated = match c.topic.as_str() {
+            topics::STATE_TRUE => false,
+            topics::STATE_ESTIMATED => true,
+            _ => continue,
+        };
+        if c.problem.is_some() {
+            continue;
+        }
+        let states = ordered(c, &mut warnings)
+            .into_iter()
+            .filter_map(|(t, item)| match item {
+                Item::State(x, y) => Some((Timestamp(t), x, y)),
+                _ => None,
+            })
+            .collect();
+        c.info.note = Some("the servoing state: kept, not scored".into());
+        if estimated {
+            episode.estimated_states = states;
+        } else {
+            episode.true_states = states;
+        }
     }
 
     episode.frames.camera = camera;

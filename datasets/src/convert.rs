@@ -35,7 +35,17 @@ pub(crate) fn from_pose(p: &schema::Pose) -> Option<Pose> {
     if !t.iter().all(|v| v.is_finite()) {
         return None;
     }
-    Some(Pose::from_parts(Translation3::from(t), UnitQuaternion::from_quaternion(q)))
+    Some(Pose::from_parts(Translation3::from(t), unit(q)))
+}
+
+/// A quaternion of non-zero finite norm as a rotation. One already of unit norm to round-off
+/// is kept as it is, so a pose read and written again keeps every bit.
+pub(crate) fn unit(q: Quaternion<f64>) -> UnitQuaternion<f64> {
+    if (q.norm() - 1.0).abs() <= 4.0 * f64::EPSILON {
+        UnitQuaternion::new_unchecked(q)
+    } else {
+        UnitQuaternion::from_quaternion(q)
+    }
 }
 
 /// The schema's time; the writer checks every stamp against [`schema::Time::MAX_NANOS`] first.

@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use pbvs_core::{LedTarget, Observation, PinholeIntrinsics, Timestamp, Twist};
+use pbvs_core::{LedTarget, Observation, PinholeIntrinsics, Timestamp, Twist, nalgebra::Vector3};
 
 use crate::calibration::{CalibrationError, CameraCalibration, PointModel};
 use crate::ingest::Role;
@@ -85,6 +85,8 @@ impl TopicMap {
 /// A camera calibration as logged and what it means for the points.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Calibration {
+    /// When it was logged.
+    pub stamp: Timestamp,
     /// The calibration (the first, in time order).
     pub logged: CameraCalibration,
     /// The points' model, or why the calibration cannot be used (then the observations hold the
@@ -315,6 +317,12 @@ pub struct Episode {
     pub twists: Vec<(Timestamp, Twist)>,
     /// Logged estimates, in time order.
     pub estimates: Vec<schema::PoseEstimate>,
+    /// The logged true servoing states `(stamp, x, y)` (`/state/true`), in time order.
+    pub true_states: Vec<(Timestamp, Vector3<f64>, Vector3<f64>)>,
+    /// The logged estimated servoing states (`/state/estimated`), in time order.
+    pub estimated_states: Vec<(Timestamp, Vector3<f64>, Vector3<f64>)>,
+    /// When the target model was logged.
+    pub target_stamp: Option<Timestamp>,
     /// Set when the file ended early: every complete message before is here.
     pub truncated: Option<Truncation>,
     /// What the reader did about an untidy log.

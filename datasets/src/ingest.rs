@@ -1,7 +1,7 @@
 //! What the reader takes from each message, whatever its encoding: pbvs's JSON topics and the
 //! ROS 2 types of [`crate::ros2::types`] decode to the same [`Item`]s.
 
-use pbvs_core::{LedPoint, LedTarget, Pose, Twist};
+use pbvs_core::{LedPoint, LedTarget, Pose, Twist, nalgebra::Vector3};
 
 use crate::calibration::CameraCalibration;
 use crate::ros2::types::Ros2Kind;
@@ -39,6 +39,8 @@ pub(crate) enum Item {
     },
     Transforms(Vec<Transform>),
     Estimate(Box<schema::PoseEstimate>),
+    /// The servoing state's `x` and `y`.
+    State(Vector3<f64>, Vector3<f64>),
     /// Decoded and checked against its schema, nothing kept (viewing topics).
     Checked,
 }
@@ -146,7 +148,7 @@ impl Kind {
             Self::Json(JsonKind::Pose) | Self::Ros2(Ros2Kind::PoseStamped) => Role::Truth,
             Self::Ros2(Ros2Kind::TfMessage) => Role::Transforms,
             Self::Json(JsonKind::Estimate) | Self::Ros2(Ros2Kind::PoseEstimate) => Role::Estimate,
-            Self::Json(JsonKind::State | JsonKind::Viewing) => return None,
+            Self::Json(JsonKind::State | JsonKind::Viewing) | Self::Ros2(Ros2Kind::State) => return None,
         })
     }
 }
@@ -251,7 +253,7 @@ pub(crate) fn decode_json(kind: JsonKind, data: &[u8]) -> Result<(Option<u64>, I
         }
         JsonKind::State => {
             let m: schema::State = json(data)?;
-            (Some(time(m.timestamp)?), Item::Checked)
+            (Some(time(m.timestamp)?), Item::State(convert::from_vec3(&m.x), convert::from_vec3(&m.y)))
         }
         JsonKind::Viewing => (None, Item::Checked),
     })

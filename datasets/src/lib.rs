@@ -56,7 +56,7 @@ pub use episode::{Calibration, Episode, Frames, ReadWarning, TopicInfo, TopicMap
 pub use error::DatasetError;
 pub use ingest::Role;
 pub use reader::{MAX_CHUNK_EXPANSION, read_episode, read_episode_with};
-pub use writer::{EpisodeWriter, EpisodeWriterOptions};
+pub use writer::{EpisodeWriter, EpisodeWriterOptions, LogFormat};
 
 /// Topic names and their schema names.
 pub mod topics {
@@ -98,5 +98,26 @@ pub mod topics {
         (TWIST, "pbvs.Twist"),
         (STATE_TRUE, "pbvs.State"),
         (STATE_ESTIMATED, "pbvs.State"),
+    ];
+
+    /// `sensor_msgs/msg/CameraInfo` in a ROS 2 bag (once, before the first image).
+    pub const CAMERA_INFO: &str = "/camera/camera_info";
+    /// `vision_msgs/msg/Detection2DArray` in a ROS 2 bag: the LED points as detections, for
+    /// tools that know the standard type (pbvs reads `/camera/leds` first).
+    pub const DETECTIONS: &str = "/camera/leds/detections";
+
+    /// `(topic, ROS 2 type)` for every topic of a ROS 2 bag pbvs writes.
+    pub const ROS2: [(&str, &str); 11] = [
+        (CAMERA_INFO, "sensor_msgs/msg/CameraInfo"),
+        (TARGET, "pbvs_msgs/msg/LedTarget"),
+        (LEDS, "pbvs_msgs/msg/LedObservation"),
+        (DETECTIONS, "vision_msgs/msg/Detection2DArray"),
+        (TF, "tf2_msgs/msg/TFMessage"),
+        (TRUTH, "geometry_msgs/msg/PoseStamped"),
+        (ESTIMATE, "pbvs_msgs/msg/PoseEstimate"),
+        (ESTIMATE_POSE, "geometry_msgs/msg/PoseStamped"),
+        (TWIST, "geometry_msgs/msg/TwistStamped"),
+        (STATE_TRUE, "pbvs_msgs/msg/State"),
+        (STATE_ESTIMATED, "pbvs_msgs/msg/State"),
     ];
 }

@@ -347,8 +347,13 @@ pub fn evaluate(
     reference: &Reference,
     pixel_noise: (f64, NoiseSource),
 ) -> Result<EvaluationRow, String> {
-    let k = log.intrinsics.ok_or("the log has no /camera/calibration")?;
-    let target = log.target.clone().ok_or("the log has no /target/model")?;
+    let k = log.intrinsics.ok_or(
+        "the log has no camera calibration (a pbvs /camera/calibration or a sensor_msgs/CameraInfo topic): \
+         give one with --fx (and --fy, --cx, --cy, --width, --height)",
+    )?;
+    let target = log.target.clone().ok_or(
+        "the log has no target model (/target/model): give one with --target-edge-m or --target-points",
+    )?;
     let unlabeled = log.observations.iter().any(|o| o.points.iter().any(|p| p.id.is_none()));
     // Identical LEDs: the matcher starts from the first frame's ground truth when there is one
     // (else it must find an unambiguous assignment on its own).
@@ -546,6 +551,8 @@ pub struct Options {
     pub out: Option<std::path::PathBuf>,
     /// Draw each log's errors over time to this `.png` or `.svg` ([`plot_paths`] with several).
     pub plot: Option<std::path::PathBuf>,
+    /// How the logs are read: topic map, a camera and target for logs without them.
+    pub input: crate::logs::LogInput,
 }
 
 impl Default for Options {
@@ -559,6 +566,7 @@ impl Default for Options {
             pixel_noise_px: None,
             out: None,
             plot: None,
+            input: crate::logs::LogInput::default(),
         }
     }
 }
@@ -694,8 +702,22 @@ pub fn evaluate_log(
     warnings: &mut Vec<String>,
     progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<Vec<EvaluationRow>, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("reading: {e}"))?;
-    let log = pbvs_datasets::read_episode(&bytes).map_err(|e| e.to_string())?;
+    let read = options.input.read(path)?;
+    let log = read.episode;
+    for note in &read.filled_in {
+        warnings.push(format!("{}: {note}", path.display()));
+    }
+    for w in &log.warnings {
+        warnings.push(format!("{}: {w}", path.display()));
+    }
+    if let Some(c) = &log.calibration
+        && let Err(e) = &c.model
+    {
+        return Err(format!("its calibration cannot be used: {e}"));
+    }
+    if let Some(w) = log.warnings.iter().find(|w| w.kind() == "calibration_changes") {
+        return Err(format!("{w}"));
+    }
     if let Some(t) = &log.truncated {
         warnings.push(format!(
             "{} is truncated at byte {} ({}); evaluating its complete frames",

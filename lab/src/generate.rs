@@ -59,7 +59,7 @@ fn record(
     path: &Path,
     occlusion: Option<Vec<(usize, usize, usize)>>,
 ) -> Result<(), DatasetError> {
-    let mut recorder = Recorder::create(path, scenario)?;
+    let mut recorder = Recorder::create(path, scenario, pbvs_datasets::LogFormat::Json)?;
     scenario.validate().map_err(invalid)?;
     let plant = parts::plant(scenario).map_err(invalid)?;
     let plant: Box<dyn Plant> = match occlusion {

@@ -90,6 +90,61 @@ pub enum TargetSource {
     Points(std::path::PathBuf),
 }
 
+impl TargetSource {
+    /// The model.
+    ///
+    /// # Errors
+    /// The file cannot be read or is not a valid target, or the edge is not positive.
+    pub fn load(&self) -> Result<LedTarget, ImportError> {
+        match self {
+            Self::Points(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| ImportError::Read {
+                    path: p.display().to_string(),
+                    message: e.to_string(),
+                })?;
+                parse_target_points(&text)
+                    .map_err(|error| ImportError::Data { path: p.display().to_string(), error })
+            }
+            Self::Tetrahedron { edge_m } if *edge_m > 0.0 && edge_m.is_finite() => {
+                Ok(LedTarget::tetrahedron(*edge_m))
+            }
+            Self::Tetrahedron { edge_m } => {
+                Err(ImportError::Setting(format!("--target-edge-m must be positive, got {edge_m}")))
+            }
+        }
+    }
+}
+
+/// A camera from flags: `fy` defaults to `fx`, the principal point to the image centre.
+///
+/// # Errors
+/// [`ImportError::Setting`] for focal lengths not positive, a principal point not finite, an
+/// empty image.
+pub fn camera(
+    fx: f64,
+    fy: Option<f64>,
+    cx: Option<f64>,
+    cy: Option<f64>,
+    size: (u32, u32),
+) -> Result<PinholeIntrinsics, ImportError> {
+    let (w, h) = size;
+    let k = PinholeIntrinsics::new(
+        fx,
+        fy.unwrap_or(fx),
+        cx.unwrap_or(f64::from(w) / 2.0),
+        cy.unwrap_or(f64::from(h) / 2.0),
+    )
+    .with_image_size(w, h);
+    if !k.is_valid() {
+        return Err(ImportError::Setting(format!(
+            "invalid camera: focal lengths must be positive, the principal point finite, the image size \
+             positive (fx {}, fy {}, cx {}, cy {}, {w} × {h})",
+            k.fx, k.fy, k.cx, k.cy
+        )));
+    }
+    Ok(k)
+}
+
 /// What `pbvs dataset import-csv` is asked to do.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ImportOptions {
@@ -146,34 +201,11 @@ pub enum ImportError {
 /// An [`ImportError`]; the output path is checked before anything is read.
 pub fn import(options: &ImportOptions) -> Result<usize, ImportError> {
     crate::output::check_file(&options.out, &[]).map_err(ImportError::Output)?;
-    let (w, h) = options.size;
-    let k = PinholeIntrinsics::new(
-        options.fx,
-        options.fy.unwrap_or(options.fx),
-        options.cx.unwrap_or(f64::from(w) / 2.0),
-        options.cy.unwrap_or(f64::from(h) / 2.0),
-    )
-    .with_image_size(w, h);
-    if !k.is_valid() {
-        return Err(ImportError::Setting(format!(
-            "invalid camera: focal lengths must be positive, the principal point finite, the image size \
-             positive (fx {}, fy {}, cx {}, cy {}, {w} × {h})",
-            k.fx, k.fy, k.cx, k.cy
-        )));
-    }
+    let k = camera(options.fx, options.fy, options.cx, options.cy, options.size)?;
+    let target = options.target.load()?;
     let read = |p: &Path| {
         std::fs::read_to_string(p)
             .map_err(|e| ImportError::Read { path: p.display().to_string(), message: e.to_string() })
-    };
-    let target = match &options.target {
-        TargetSource::Points(p) => parse_target_points(&read(p)?)
-            .map_err(|error| ImportError::Data { path: p.display().to_string(), error })?,
-        TargetSource::Tetrahedron { edge_m } if *edge_m > 0.0 && edge_m.is_finite() => {
-            LedTarget::tetrahedron(*edge_m)
-        }
-        TargetSource::Tetrahedron { edge_m } => {
-            return Err(ImportError::Setting(format!("--target-edge-m must be positive, got {edge_m}")));
-        }
     };
     let csv = read(&options.csv)?;
     let source = options.csv.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());

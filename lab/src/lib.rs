@@ -17,7 +17,8 @@
 //! * [`experiments`]: the forward-motion study and the robustness sweep;
 //! * [`report`], [`figures`], [`plot`]: tables, CSV, and PNG/SVG figures;
 //! * [`generate`], [`import`], [`record`]: the shipped datasets, LED tracks from other trackers,
-//!   and recording;
+//!   and recording (pbvs JSON or a ROS 2 bag);
+//! * [`logs`]: reading pbvs logs and ROS 2 bags with a topic map, and converting between them;
 //! * [`output`]: checking output paths before work starts and writing them atomically.
 //!
 //! Frames: `w` world, `c` camera, `cd` desired camera, `o` object (the LED target).
@@ -36,6 +37,7 @@ pub mod figures;
 pub mod generate;
 pub mod import;
 mod kinds;
+pub mod logs;
 pub mod output;
 pub mod parts;
 pub mod plot;

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use pbvs_control::StepRecord;
 use pbvs_core::Timestamp;
-use pbvs_datasets::{BackgroundWriter, DatasetError, EpisodeWriter, StepMessages};
+use pbvs_datasets::{BackgroundWriter, DatasetError, EpisodeWriter, LogFormat, StepMessages};
 
 use crate::{Kind, Scenario, output::AtomicFile};
 
@@ -25,10 +25,10 @@ impl Recorder {
     ///
     /// # Errors
     /// The file cannot be created or written, or the scenario cannot be written as TOML.
-    pub fn create(path: &Path, scenario: &Scenario) -> Result<Self, DatasetError> {
+    pub fn create(path: &Path, scenario: &Scenario, format: LogFormat) -> Result<Self, DatasetError> {
         let mut file = AtomicFile::create(path)?;
         let handle = file.take_file().ok_or_else(|| DatasetError::Io(std::io::Error::other("no file")))?;
-        let mut writer = EpisodeWriter::options().create(handle)?;
+        let mut writer = EpisodeWriter::options().format(format).create(handle)?;
         let toml = scenario.to_toml().map_err(|e| DatasetError::Io(std::io::Error::other(e.to_string())))?;
         let mut meta = BTreeMap::new();
         meta.insert("pbvs_version".to_owned(), env!("CARGO_PKG_VERSION").to_owned());

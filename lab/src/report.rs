@@ -158,23 +158,23 @@ pub fn write_csv_row(s: &StepRecord, w: &mut impl Write) -> io::Result<()> {
     writeln!(w, ",{},{rms},{iters},{},{scale},{error}", s.visible_points, s.predicted)
 }
 
-/// Reads a log: its size in bytes and its contents.
-///
-/// # Errors
-/// The file cannot be read, or is not a log (the reader's error).
-pub fn read_log(path: &std::path::Path) -> Result<(usize, pbvs_datasets::Episode), String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("reading {}: {e}", path.display()))?;
-    let log = pbvs_datasets::read_episode(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
-    Ok((bytes.len(), log))
-}
-
-/// What `pbvs inspect` prints for one log.
+/// What `pbvs inspect` prints for one log: what it holds, which topic feeds what, the camera
+/// and the target pbvs will use, and everything the reader did about an untidy log.
 #[must_use]
-pub fn inspection(path: &str, size_bytes: usize, log: &pbvs_datasets::Episode) -> String {
+pub fn inspection(path: &str, read: &crate::logs::ReadLog) -> String {
+    let log = &read.episode;
     let mut out = String::new();
-    let _ = writeln!(out, "{path} ({size_bytes} bytes)");
+    let ros2 = log.topics.values().any(|t| t.message_encoding == "cdr");
+    let _ =
+        writeln!(out, "{path} ({} bytes, {})", read.size_bytes, if ros2 { "ROS 2 bag" } else { "pbvs log" });
     if let Some(t) = &log.truncated {
         let _ = writeln!(out, "  warning: truncated at byte {}: {}", t.offset, t.reason);
+    }
+    for w in &log.warnings {
+        let _ = writeln!(out, "  warning: {w}");
+    }
+    for note in &read.filled_in {
+        let _ = writeln!(out, "  note: {note}");
     }
     match log.time_span() {
         Some((a, b)) => {
@@ -185,16 +185,90 @@ pub fn inspection(path: &str, size_bytes: usize, log: &pbvs_datasets::Episode) -
             let _ = writeln!(out, "  frames 0");
         }
     }
-    let _ = writeln!(out, "  ground truth: {}", if log.has_ground_truth() { "yes" } else { "no" });
-    let _ = writeln!(out, "  calibration: {}", if log.intrinsics.is_some() { "yes" } else { "no" });
-    let _ = writeln!(
-        out,
-        "  target model: {}",
-        log.target.as_ref().map_or("no".to_owned(), |t| format!("{} LEDs", t.len()))
-    );
+    match (&log.frames.truth_source, log.has_ground_truth()) {
+        (Some(source), true) => {
+            let _ = writeln!(out, "  ground truth: yes, from {source}");
+        }
+        _ => {
+            let _ = writeln!(
+                out,
+                "  ground truth: no (looked for {} → {} in the transforms and a truth topic)",
+                log.frames.camera, log.frames.object
+            );
+        }
+    }
+    let source = |role| log.topic_of(role).map_or_else(String::new, |t| format!(" from {t}"));
+    match (&log.calibration, log.intrinsics) {
+        (Some(c), _) => match &c.model {
+            Ok(m) => {
+                let k = m.intrinsics;
+                let size = k
+                    .image_size
+                    .map_or("size unknown".to_owned(), |s| format!("{} × {} px", s.width, s.height));
+                let _ = writeln!(
+                    out,
+                    "  camera{}: fx {} fy {} cx {} cy {} px, {size}; {}",
+                    source(pbvs_datasets::Role::Calibration),
+                    k.fx,
+                    k.fy,
+                    k.cx,
+                    k.cy,
+                    m.describe()
+                );
+            }
+            Err(e) => {
+                let _ = writeln!(
+                    out,
+                    "  camera{}: cannot be used: {e}",
+                    source(pbvs_datasets::Role::Calibration)
+                );
+            }
+        },
+        (None, Some(k)) => {
+            let _ = writeln!(
+                out,
+                "  camera (from the options): fx {} fy {} cx {} cy {} px",
+                k.fx, k.fy, k.cx, k.cy
+            );
+        }
+        (None, None) => {
+            let _ = writeln!(out, "  camera: none (give --fx … to evaluate)");
+        }
+    }
+    match &log.target {
+        Some(t) => {
+            let _ = writeln!(
+                out,
+                "  target model{}: {} LEDs, in the object frame (mm):",
+                source(pbvs_datasets::Role::Target),
+                t.len()
+            );
+            for (i, p) in t.points_in_object().iter().enumerate().take(16) {
+                let _ = writeln!(out, "    LED {i}: ({:.3}, {:.3}, {:.3})", p.x * 1e3, p.y * 1e3, p.z * 1e3);
+            }
+            if t.len() > 16 {
+                let _ = writeln!(out, "    … {} more", t.len() - 16);
+            }
+        }
+        None => {
+            let _ =
+                writeln!(out, "  target model: none (give --target-edge-m or --target-points to evaluate)");
+        }
+    }
+    let _ = writeln!(out, "  twists: {} (camera frame)", log.twists.len());
     let _ = writeln!(out, "  topics:");
+    let width = log.topics.keys().map(|t| t.chars().count()).max().unwrap_or(0).max(22);
     for (topic, info) in &log.topics {
-        let _ = writeln!(out, "    {topic:<22} {:<28} {:>7} messages", info.schema, info.count);
+        let feeds = match (info.role, &info.note) {
+            (Some(role), _) => format!("→ {role}"),
+            (None, Some(note)) => format!("({note})"),
+            (None, None) => String::new(),
+        };
+        let _ = writeln!(
+            out,
+            "    {topic:<width$} {:<34} {:<4} {:>7} messages  {feeds}",
+            info.schema, info.message_encoding, info.count
+        );
     }
     for (name, entries) in &log.metadata {
         let _ = writeln!(out, "  metadata {name}:");

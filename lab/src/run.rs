@@ -30,6 +30,8 @@ pub struct Outputs {
     pub csv: Option<PathBuf>,
     /// The run as an MCAP log.
     pub record: Option<PathBuf>,
+    /// The log's format: pbvs JSON or a ROS 2 bag.
+    pub record_format: pbvs_datasets::LogFormat,
     /// A directory for the figures.
     pub plot: Option<PathBuf>,
 }
@@ -133,7 +135,9 @@ pub fn run(
         None => None,
     };
     let mut recorder = match &outputs.record {
-        Some(path) => Some(Recorder::create(path, scenario).map_err(|e| create_error(path, &e))?),
+        Some(path) => Some(
+            Recorder::create(path, scenario, outputs.record_format).map_err(|e| create_error(path, &e))?,
+        ),
         None => None,
     };
     let mut servo = scenario.build().map_err(RunError::Scenario)?;

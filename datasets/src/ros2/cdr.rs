@@ -212,10 +212,18 @@ impl<'a> CdrReader<'a> {
     }
 }
 
-/// Writes little-endian plain CDR (`00 01 00 00`), the encoding rosbag2 records.
-#[derive(Clone, Debug, Default)]
+/// Writes plain CDR: little-endian (`00 01 00 00`, what rosbag2 records on every common
+/// machine) or big-endian (`00 00 00 00`).
+#[derive(Clone, Debug)]
 pub struct CdrWriter {
     buf: Vec<u8>,
+    big: bool,
+}
+
+impl Default for CdrWriter {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 macro_rules! write_prim {
@@ -223,16 +231,26 @@ macro_rules! write_prim {
         /// Writes one value, aligned.
         pub fn $name(&mut self, v: $ty) {
             self.align(std::mem::size_of::<$ty>());
-            self.buf.extend_from_slice(&v.to_le_bytes());
+            if self.big {
+                self.buf.extend_from_slice(&v.to_be_bytes());
+            } else {
+                self.buf.extend_from_slice(&v.to_le_bytes());
+            }
         }
     };
 }
 
 impl CdrWriter {
-    /// A payload with its encapsulation header.
+    /// A little-endian payload with its encapsulation header.
     #[must_use]
     pub fn new() -> Self {
-        Self { buf: vec![0, 1, 0, 0] }
+        Self { buf: vec![0, 1, 0, 0], big: false }
+    }
+
+    /// A big-endian payload with its encapsulation header.
+    #[must_use]
+    pub fn big_endian() -> Self {
+        Self { buf: vec![0, 0, 0, 0], big: true }
     }
 
     fn align(&mut self, n: usize) {

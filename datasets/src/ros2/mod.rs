@@ -5,6 +5,7 @@
 //! `cdr`). Nothing here needs a ROS installation.
 
 pub mod cdr;
+pub mod encode;
 pub mod msgdef;
 pub mod types;
 pub mod value;

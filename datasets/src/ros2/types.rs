@@ -101,6 +101,7 @@ pub(crate) enum Ros2Kind {
     PoseStamped,
     TfMessage,
     PoseEstimate,
+    State,
 }
 
 impl Ros2Kind {
@@ -114,6 +115,7 @@ impl Ros2Kind {
             "geometry_msgs/PoseStamped" => Self::PoseStamped,
             "tf2_msgs/TFMessage" => Self::TfMessage,
             "pbvs_msgs/PoseEstimate" => Self::PoseEstimate,
+            "pbvs_msgs/State" => Self::State,
             _ => return None,
         })
     }
@@ -205,6 +207,7 @@ impl Ros2Channel {
             Ros2Kind::PoseStamped => &["pose.position.x", "pose.orientation.w"],
             Ros2Kind::TfMessage => &["transforms"],
             Ros2Kind::PoseEstimate => &["estimator", "valid", "c_from_o.position.x", "covariance", "error"],
+            Ros2Kind::State => &["x.x", "y.z"],
         };
         for path in need {
             required(&self.defs, 0, path)?;
@@ -278,6 +281,7 @@ impl Ros2Channel {
                 Item::Transforms(out)
             }
             Ros2Kind::PoseEstimate => pose_estimate(&m, stamp)?,
+            Ros2Kind::State => Item::State(vector3(m.field("x"))?, vector3(m.field("y"))?),
         };
         Ok((stamp, frame, item))
     }
@@ -324,7 +328,7 @@ fn quaternion(v: Option<Value<'_>>) -> Result<UnitQuaternion<f64>, Problem> {
     );
     let n = q.norm();
     if n.is_finite() && n > 1e-6 {
-        Ok(UnitQuaternion::from_quaternion(q))
+        Ok(crate::convert::unit(q))
     } else {
         Err("the quaternion is not finite or is zero".into())
     }
@@ -428,8 +432,16 @@ fn pose_estimate(m: &Value<'_>, stamp: Option<u64>) -> Result<Item, Problem> {
         estimator: text("estimator"),
         c_from_o,
         covariance: has_cov.then(|| m.field("covariance").map(|c| c.floats().collect()).unwrap_or_default()),
-        reprojection_rms_px: m.field("reprojection_rms_px").and_then(|v| v.as_f64()),
-        iterations: m.field("iterations").and_then(|v| v.as_i64()).and_then(|v| u32::try_from(v).ok()),
+        reprojection_rms_px: if valid {
+            m.field("reprojection_rms_px").and_then(|v| v.as_f64())
+        } else {
+            None
+        },
+        iterations: if valid {
+            m.field("iterations").and_then(|v| v.as_i64()).and_then(|v| u32::try_from(v).ok())
+        } else {
+            None
+        },
         error: (!error.is_empty()).then_some(error),
     })))
 }
