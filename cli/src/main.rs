@@ -127,7 +127,7 @@ fn log_format() -> impl clap::builder::TypedValueParser<Value = pbvs_lab::logs::
 #[derive(clap::Args, Debug)]
 #[command(next_help_heading = "Reading logs (docs/log-format.md)")]
 struct LogArgs {
-    /// A TOML file whose [topics] table maps topics and frames (keys: leds, calibration,
+    /// A TOML file whose `[topics]` table maps topics and frames (keys: leds, calibration,
     /// target, twist, truth, tf, estimate, camera_frame, object_frame, points_rectified).
     #[arg(long, value_name = "FILE.toml")]
     topics: Option<PathBuf>,
