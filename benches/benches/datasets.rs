@@ -35,6 +35,44 @@ fn log_bytes() -> Vec<u8> {
     cursor.into_inner()
 }
 
+/// A ROS 2 bag as a robot records one: CameraInfo once, then per frame a
+/// `vision_msgs/Detection2DArray` of the LEDs (ids as class ids) and a `TwistStamped`.
+fn ros2_bag_bytes() -> Vec<u8> {
+    use pbvs_datasets::ros2::{encode, types};
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let target = LedTarget::default();
+    let mut w = mcap::WriteOptions::new().profile("ros2").create(Cursor::new(Vec::new())).unwrap();
+    let channel = |w: &mut mcap::Writer<_>, topic: &str, ty: &str| {
+        let schema = w.add_schema(ty, "ros2msg", types::schema_text(ty).as_bytes()).unwrap();
+        w.add_channel(schema, topic, "cdr", &std::collections::BTreeMap::new()).unwrap()
+    };
+    let info = channel(&mut w, "/camera/camera_info", "sensor_msgs/msg/CameraInfo");
+    let leds = channel(&mut w, "/leds/detections", "vision_msgs/msg/Detection2DArray");
+    let twist = channel(&mut w, "/servo/twist", "geometry_msgs/msg/TwistStamped");
+    let header = |channel_id, t: u64| mcap::records::MessageHeader {
+        channel_id,
+        sequence: 0,
+        log_time: t,
+        publish_time: t,
+    };
+    let calibration = pbvs_datasets::CameraCalibration::pinhole(&PinholeIntrinsics::default(), "camera");
+    w.write_to_known_channel(&header(info, 0), &encode::camera_info(Timestamp(0), &calibration)).unwrap();
+    let pose = FAR.to_pose();
+    let v = pbvs_core::Twist::new(
+        pbvs_core::nalgebra::Vector3::new(0.01, 0.0, 0.02),
+        pbvs_core::nalgebra::Vector3::zeros(),
+    );
+    for k in 0..FRAMES {
+        let t = Timestamp(k * 40_000_000);
+        let obs = observe(&target, &pose, 0.5, &mut rng);
+        w.write_to_known_channel(&header(leds, t.0), &encode::detections(t, "camera", &obs.points, 9.0))
+            .unwrap();
+        w.write_to_known_channel(&header(twist, t.0), &encode::twist_stamped(t, "camera", &v)).unwrap();
+    }
+    w.finish().unwrap();
+    w.into_inner().into_inner()
+}
+
 fn replay(c: &mut Criterion) {
     let bytes = log_bytes();
     let mut g = c.benchmark_group("replay");
@@ -45,6 +83,15 @@ fn replay(c: &mut Criterion) {
     g.bench_function("decode+posit", |b| {
         b.iter(|| {
             let log = read_episode(black_box(&bytes)).unwrap();
+            log.observations.iter().filter(|o| posit.estimate(o).is_ok()).count()
+        })
+    });
+    let bag = ros2_bag_bytes();
+    assert_eq!(read_episode(&bag).unwrap().observations.len(), FRAMES as usize);
+    g.bench_function("ros2-decode", |b| b.iter(|| read_episode(black_box(&bag)).unwrap().observations.len()));
+    g.bench_function("ros2-decode+posit", |b| {
+        b.iter(|| {
+            let log = read_episode(black_box(&bag)).unwrap();
             log.observations.iter().filter(|o| posit.estimate(o).is_ok()).count()
         })
     });

@@ -1,6 +1,8 @@
 //! What the reader takes from each message, whatever its encoding: pbvs's JSON topics and the
 //! ROS 2 types of [`crate::ros2::types`] decode to the same [`Item`]s.
 
+use std::sync::Arc;
+
 use pbvs_core::{LedPoint, LedTarget, Pose, Twist, nalgebra::Vector3};
 
 use crate::calibration::CameraCalibration;
@@ -27,14 +29,14 @@ pub(crate) enum Item {
     },
     Calibration(Box<CameraCalibration>),
     Target(LedTarget),
-    /// A twist and the frame it is expressed in.
+    /// A twist and the frame it is expressed in (shared: one frame name per topic, normally).
     Twist {
-        frame_id: String,
+        frame_id: Arc<str>,
         twist: Twist,
     },
     /// The pose of the object frame in `frame_id`.
     Pose {
-        frame_id: String,
+        frame_id: Arc<str>,
         pose: Pose,
     },
     Transforms(Vec<Transform>),
@@ -240,12 +242,12 @@ pub(crate) fn decode_json(kind: JsonKind, data: &[u8]) -> Result<(Option<u64>, I
         JsonKind::Twist => {
             let m: schema::Twist = json(data)?;
             let twist = Twist::new(convert::from_vec3(&m.linear), convert::from_vec3(&m.angular));
-            (Some(time(m.timestamp)?), Item::Twist { frame_id: m.frame_id, twist })
+            (Some(time(m.timestamp)?), Item::Twist { frame_id: m.frame_id.into(), twist })
         }
         JsonKind::Pose => {
             let m: schema::PoseInFrame = json(data)?;
             let pose = convert::from_pose(&m.pose).ok_or("pose is not finite or its quaternion is zero")?;
-            (Some(time(m.timestamp)?), Item::Pose { frame_id: m.frame_id, pose })
+            (Some(time(m.timestamp)?), Item::Pose { frame_id: m.frame_id.into(), pose })
         }
         JsonKind::Estimate => {
             let m: schema::PoseEstimate = json(data)?;

@@ -194,6 +194,21 @@ impl<'a> CdrReader<'a> {
         std::str::from_utf8(text).map_err(|_| CdrError::BadString { at })
     }
 
+    /// Skips a string (its length checked against what remains; its bytes are not validated:
+    /// nothing reads them).
+    ///
+    /// # Errors
+    /// [`CdrError::Length`] for a length the payload cannot hold.
+    pub fn skip_string(&mut self) -> Result<(), CdrError> {
+        let at = self.pos;
+        let n = self.u32()? as usize;
+        if n > self.remaining() {
+            return Err(CdrError::Length { at, claimed: n as u64, available: self.remaining() });
+        }
+        self.pos += n;
+        Ok(())
+    }
+
     /// Skips `n` primitives of `size` bytes each (aligned once: they are contiguous).
     ///
     /// # Errors

@@ -123,6 +123,12 @@ pub struct MessageDef {
     /// The fewest bytes one value of this type takes on the wire (alignment ignored, at least
     /// 1): what a sequence's count is checked against before anything is allocated.
     pub min_size: usize,
+    /// `Some(s)` when every value inside is a primitive of `s` bytes (no string, no sequence;
+    /// fixed arrays allowed): the type is then `min_size / s` contiguous primitives on the wire,
+    /// skipped in one step.
+    pub uniform: Option<usize>,
+    /// For a uniform type, each field's byte offset from the type's first byte.
+    pub offsets: Vec<usize>,
 }
 
 impl MessageDef {
@@ -374,13 +380,33 @@ impl Definitions {
             }
             marks[t] = Mark::Open;
             let (mut height, mut size) = (0usize, 0usize);
+            // The one primitive size inside, if there is one: None = none yet, Some(0) = mixed.
+            let mut uniform: Option<usize> = None;
+            let merge = |u: &mut Option<usize>, s: Option<usize>| {
+                *u = match (*u, s) {
+                    (_, None) | (Some(0), _) => Some(0),
+                    (None, Some(s)) => Some(s),
+                    (Some(a), Some(b)) => Some(if a == b { a } else { 0 }),
+                };
+            };
             for f in 0..defs.types[t].fields.len() {
                 let (base, arity) = (defs.types[t].fields[f].base.clone(), defs.types[t].fields[f].arity);
                 let one = match base {
-                    BaseType::Primitive(p) => p.size(),
-                    BaseType::String | BaseType::WString => 4,
+                    BaseType::Primitive(p) => {
+                        merge(&mut uniform, (arity != Arity::Sequence).then_some(p.size()));
+                        p.size()
+                    }
+                    BaseType::String | BaseType::WString => {
+                        merge(&mut uniform, None);
+                        4
+                    }
                     BaseType::Message(_, i) => {
                         height = height.max(1 + visit(defs, i, marks, level + 1)?);
+                        // A fixed array of messages is not inlined (it is rare): not uniform.
+                        merge(
+                            &mut uniform,
+                            if arity == Arity::Single { defs.types[i].uniform } else { None },
+                        );
                         defs.types[i].min_size
                     }
                 };
@@ -391,6 +417,24 @@ impl Definitions {
                 });
             }
             defs.types[t].min_size = size.max(1); // an empty message is one placeholder byte
+            defs.types[t].uniform = uniform.filter(|&s| s > 0);
+            if defs.types[t].uniform.is_some() {
+                let mut at = 0usize;
+                let mut offsets = Vec::with_capacity(defs.types[t].fields.len());
+                for f in &defs.types[t].fields {
+                    offsets.push(at);
+                    let one = match f.base {
+                        BaseType::Primitive(p) => p.size(),
+                        BaseType::Message(_, i) => defs.types[i].min_size,
+                        BaseType::String | BaseType::WString => unreachable!("not uniform"),
+                    };
+                    at = at.saturating_add(match f.arity {
+                        Arity::Fixed(n) => n.saturating_mul(one),
+                        _ => one,
+                    });
+                }
+                defs.types[t].offsets = offsets;
+            }
             marks[t] = Mark::Done(height);
             Ok(height)
         }
@@ -444,6 +488,7 @@ float64 w 1
             matches!(&pose.fields[0].base, BaseType::Message(name, i) if name == "geometry_msgs/Point" && d.types[*i].fields.len() == 3)
         );
         assert_eq!((pose.min_size, q.min_size), (56, 32));
+        assert_eq!((pose.uniform, q.uniform), (Some(8), Some(8)));
     }
 
     #[test]
@@ -452,6 +497,8 @@ float64 w 1
              ================================================================================\nMSG: my_msgs/Point2D\nfloat64 x\nfloat64 y\n";
         let d = Definitions::parse("my_msgs/msg/Thing", text).unwrap();
         let f = &d.root().fields;
+        assert_eq!(d.root().uniform, None, "strings and sequences are not uniform");
+        assert_eq!(d.types[1].uniform, Some(8));
         assert_eq!(f.len(), 4, "the constant is not a field");
         assert_eq!((f[0].base.clone(), f[0].arity), (BaseType::String, Arity::Single));
         assert_eq!(f[1].arity, Arity::Fixed(9));

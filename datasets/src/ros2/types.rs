@@ -13,7 +13,7 @@ use pbvs_core::{
 };
 
 use super::msgdef::{self, Definitions, normalise};
-use super::value::{Decoder, Value, resolve_path};
+use super::value::{Decoder, Interest, Value, resolve_path, uniform_offset};
 use crate::calibration::CameraCalibration;
 use crate::ingest::{Item, Transform};
 
@@ -129,6 +129,9 @@ struct DetectionPaths {
     v: Vec<usize>,
     /// `results` within a detection, then the id within one hypothesis.
     id: Option<(usize, Vec<usize>)>,
+    /// When `bbox` is a uniform type (it is in every vision_msgs release): its field index and
+    /// the byte offsets of the centre's x and y in it, read in place.
+    bbox: Option<(usize, usize, usize)>,
 }
 
 /// One channel's decoder: its definitions, a reused buffer, resolved paths.
@@ -137,9 +140,15 @@ pub(crate) struct Ros2Channel {
     pub(crate) kind: Ros2Kind,
     defs: Definitions,
     decoder: Decoder,
+    /// What is decoded of each message, and of the first (which also names the frame).
+    interest: (Interest, Interest),
     stamp: (Vec<usize>, Vec<usize>),
     frame: Vec<usize>,
     detections: Option<DetectionPaths>,
+    /// A TwistStamped's `twist.linear` and `twist.angular`.
+    twist: Option<(Vec<usize>, Vec<usize>)>,
+    /// The last frame name read, shared by the items that name it (no allocation per message).
+    last_frame: Option<std::sync::Arc<str>>,
 }
 
 /// A message pbvs could not take.
@@ -187,11 +196,47 @@ impl Ros2Channel {
                 }
                 _ => None,
             };
-            Some(DetectionPaths { detections: required(&defs, 0, "detections")?[0], u, v, id })
+            let bbox = resolve_path(&defs, det, "bbox").and_then(|(k, t)| {
+                let t = t?;
+                let off = |paths: [&str; 2]| paths.iter().find_map(|p| uniform_offset(&defs, t, p));
+                Some((k[0], off(["center.position.x", "center.x"])?, off(["center.position.y", "center.y"])?))
+            });
+            Some(DetectionPaths { detections: required(&defs, 0, "detections")?[0], u, v, id, bbox })
         } else {
             None
         };
-        let ch = Self { kind, defs, decoder: Decoder::new(), stamp, frame, detections };
+        // A detection's pose and covariance (344 bytes) and its box size are skipped on the wire.
+        let interest = match kind {
+            Ros2Kind::Detections | Ros2Kind::LedObservation => {
+                let mut paths = vec![
+                    "header.stamp",
+                    "points",
+                    "detections.bbox.center",
+                    "detections.results.hypothesis.class_id",
+                    "detections.results.id",
+                ];
+                let every = Interest::of(&defs, &paths);
+                paths.push("header.frame_id");
+                (every, Interest::of(&defs, &paths))
+            }
+            _ => (Interest::all(&defs), Interest::all(&defs)),
+        };
+        let twist = if kind == Ros2Kind::TwistStamped {
+            Some((required(&defs, 0, "twist.linear")?, required(&defs, 0, "twist.angular")?))
+        } else {
+            None
+        };
+        let ch = Self {
+            kind,
+            defs,
+            decoder: Decoder::new(),
+            interest,
+            stamp,
+            frame,
+            detections,
+            twist,
+            last_frame: None,
+        };
         ch.check_fields()?;
         Ok(ch)
     }
@@ -223,23 +268,35 @@ impl Ros2Channel {
         want_frame: bool,
     ) -> Result<(Option<u64>, Option<String>, Item), Problem> {
         let kind = self.kind;
-        let m = self.decoder.decode(&self.defs, data).map_err(|e| e.to_string())?;
+        let interest = if want_frame { &self.interest.1 } else { &self.interest.0 };
+        let m = self.decoder.decode_with(&self.defs, data, interest).map_err(|e| e.to_string())?;
         let (stamp, frame) = if kind == Ros2Kind::TfMessage {
             (None, None)
         } else {
             let stamp = time(m.at(&self.stamp.0), m.at(&self.stamp.1))?;
             let frame = if want_frame || kind != Ros2Kind::Detections && kind != Ros2Kind::LedObservation {
-                m.at(&self.frame).and_then(|v| v.as_str()).map(str::to_owned)
+                m.at(&self.frame).and_then(|v| v.as_str())
             } else {
                 None
             };
             (stamp, frame)
         };
+        let shared = |last: &mut Option<std::sync::Arc<str>>| -> std::sync::Arc<str> {
+            let name = frame.unwrap_or("");
+            match last {
+                Some(a) if **a == *name => a.clone(),
+                _ => {
+                    let a: std::sync::Arc<str> = name.into();
+                    *last = Some(a.clone());
+                    a
+                }
+            }
+        };
         let item = match kind {
             Ros2Kind::Detections => detections(&m, self.detections.as_ref().expect("set for this kind"))?,
             Ros2Kind::LedObservation => led_observation(&m)?,
             Ros2Kind::CameraInfo => {
-                Item::Calibration(Box::new(camera_info(&m, frame.clone().unwrap_or_default())?))
+                Item::Calibration(Box::new(camera_info(&m, frame.unwrap_or("").to_owned())?))
             }
             Ros2Kind::LedTarget => {
                 let points = m.field("points").ok_or("no points")?;
@@ -247,17 +304,14 @@ impl Ros2Channel {
                 Item::Target(LedTarget::from_points(points))
             }
             Ros2Kind::TwistStamped => {
-                let t = m.field("twist");
+                let (linear, angular) = self.twist.as_ref().expect("set for this kind");
                 Item::Twist {
-                    frame_id: frame.clone().unwrap_or_default(),
-                    twist: Twist::new(
-                        vector3(t.and_then(|t| t.field("linear")))?,
-                        vector3(t.and_then(|t| t.field("angular")))?,
-                    ),
+                    frame_id: shared(&mut self.last_frame),
+                    twist: Twist::new(vector3(m.at(linear))?, vector3(m.at(angular))?),
                 }
             }
             Ros2Kind::PoseStamped => {
-                Item::Pose { frame_id: frame.clone().unwrap_or_default(), pose: pose(m.field("pose"))? }
+                Item::Pose { frame_id: shared(&mut self.last_frame), pose: pose(m.field("pose"))? }
             }
             Ros2Kind::TfMessage => {
                 let transforms = m.field("transforms").ok_or("no transforms")?;
@@ -283,7 +337,7 @@ impl Ros2Channel {
             Ros2Kind::PoseEstimate => pose_estimate(&m, stamp)?,
             Ros2Kind::State => Item::State(vector3(m.field("x"))?, vector3(m.field("y"))?),
         };
-        Ok((stamp, frame, item))
+        Ok((stamp, frame.map(str::to_owned), item))
     }
 }
 
@@ -308,9 +362,14 @@ fn num(v: Option<Value<'_>>, what: &str) -> Result<f64, Problem> {
     v.and_then(|v| v.as_f64()).ok_or_else(|| format!("no number {what}"))
 }
 
+/// A `geometry_msgs` vector or point: its fields `x`, `y`, `z` (in this order in every version).
 fn vector3(v: Option<Value<'_>>) -> Result<Vector3<f64>, Problem> {
     let v = v.ok_or("no vector")?;
-    let out = Vector3::new(num(v.field("x"), "x")?, num(v.field("y"), "y")?, num(v.field("z"), "z")?);
+    let by_index = v.message_def().is_some_and(|d| {
+        d.fields.len() == 3 && d.fields.iter().zip(["x", "y", "z"]).all(|(f, n)| f.name == n)
+    });
+    let get = |k: usize, name: &str| if by_index { v.field_at(k) } else { v.field(name) };
+    let out = Vector3::new(num(get(0, "x"), "x")?, num(get(1, "y"), "y")?, num(get(2, "z"), "z")?);
     if out.iter().all(|c| c.is_finite()) { Ok(out) } else { Err(format!("a vector is not finite: {out:?}")) }
 }
 
@@ -347,7 +406,14 @@ fn detections(m: &Value<'_>, paths: &DetectionPaths) -> Result<Item, Problem> {
     let mut points = Vec::with_capacity(list.count().unwrap_or(0));
     let mut bad_ids = 0;
     for d in list.elements() {
-        let (u, v) = (num(d.at(&paths.u), "bbox centre x")?, num(d.at(&paths.v), "bbox centre y")?);
+        let fast = paths.bbox.and_then(|(k, ou, ov)| {
+            let b = d.field_at(k)?;
+            Some((b.inline_f64(ou)?, b.inline_f64(ov)?))
+        });
+        let (u, v) = match fast {
+            Some(uv) => uv,
+            None => (num(d.at(&paths.u), "bbox centre x")?, num(d.at(&paths.v), "bbox centre y")?),
+        };
         let id = match &paths.id {
             Some((results, inner)) => {
                 match d.field_at(*results).and_then(|r| r.element(0)).and_then(|h| h.at(inner)) {

@@ -38,6 +38,72 @@ enum Node {
         first: u32,
         len: u32,
     },
+    /// A field outside the decoder's [`Interest`]: checked and skipped, not kept.
+    Skipped,
+    /// A message of a uniform type (`MessageDef::uniform`: primitives of one size, contiguous
+    /// from body offset `start`): its fields are read in place when asked for.
+    Inline {
+        ty: u32,
+        start: u32,
+    },
+}
+
+/// The fields a reader uses: per type, a mask of wanted fields (types with more than 64 fields
+/// are wanted whole). Fields outside it are skipped on the wire (bounds still checked, nothing
+/// kept): a `Detection2D`'s `PoseWithCovariance` is 344 bytes skipped in one step.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Interest {
+    masks: Vec<u64>,
+}
+
+impl Interest {
+    /// Every field of every type.
+    #[must_use]
+    pub fn all(defs: &Definitions) -> Self {
+        Self { masks: vec![u64::MAX; defs.types.len()] }
+    }
+
+    /// The fields on `paths` (dotted names from the top-level type, through arrays into their
+    /// elements); a path ending at a message wants all of it. Names not in the schema are
+    /// ignored (the reader resolves its paths separately and reports what is missing).
+    #[must_use]
+    pub fn of(defs: &Definitions, paths: &[&str]) -> Self {
+        fn everything(defs: &Definitions, masks: &mut [u64], ty: usize) {
+            if masks[ty] == u64::MAX {
+                return;
+            }
+            masks[ty] = u64::MAX;
+            for f in &defs.types[ty].fields {
+                if let BaseType::Message(_, t) = f.base {
+                    everything(defs, masks, t);
+                }
+            }
+        }
+        let mut masks = vec![0u64; defs.types.len()];
+        for path in paths {
+            let mut ty = 0;
+            let names: Vec<&str> = path.split('.').collect();
+            for (i, name) in names.iter().enumerate() {
+                let Some(k) = defs.types[ty].index_of(name) else { break };
+                masks[ty] |= if k < 64 { 1 << k } else { u64::MAX };
+                match defs.types[ty].fields[k].base {
+                    BaseType::Message(_, t) if i + 1 == names.len() => everything(defs, &mut masks, t),
+                    BaseType::Message(_, t) => ty = t,
+                    _ => break,
+                }
+            }
+        }
+        for (m, def) in masks.iter_mut().zip(&defs.types) {
+            if def.fields.len() > 64 && *m != 0 {
+                *m = u64::MAX;
+            }
+        }
+        Self { masks }
+    }
+
+    fn wants(&self, ty: usize, field: usize) -> bool {
+        field >= 64 || self.masks[ty] >> field & 1 == 1
+    }
 }
 
 /// Decodes CDR payloads, reusing its buffer.
@@ -54,6 +120,8 @@ pub struct Value<'s> {
     body: &'s [u8],
     little: bool,
     at: usize,
+    /// A field of an inline message: its node, made when asked for (`at` is then unused).
+    made: Option<Node>,
 }
 
 impl Decoder {
@@ -69,15 +137,38 @@ impl Decoder {
     /// A [`CdrError`]: a bad header, a truncated payload, a length that does not fit, a bad
     /// string, a payload over 4 GiB.
     pub fn decode<'s>(&'s mut self, defs: &'s Definitions, payload: &'s [u8]) -> Result<Value<'s>, CdrError> {
+        self.decode_some(defs, payload, None)
+    }
+
+    /// Decodes the fields of `interest` only (every other field is skipped on the wire, its
+    /// bounds checked): what a reader that needs a few fields of a large message does.
+    ///
+    /// # Errors
+    /// As [`Decoder::decode`].
+    pub fn decode_with<'s>(
+        &'s mut self,
+        defs: &'s Definitions,
+        payload: &'s [u8],
+        interest: &Interest,
+    ) -> Result<Value<'s>, CdrError> {
+        self.decode_some(defs, payload, Some(interest))
+    }
+
+    fn decode_some<'s>(
+        &'s mut self,
+        defs: &'s Definitions,
+        payload: &'s [u8],
+        interest: Option<&Interest>,
+    ) -> Result<Value<'s>, CdrError> {
         if u32::try_from(payload.len()).is_err() {
             return Err(CdrError::TooLarge(payload.len()));
         }
         self.nodes.clear();
         let mut r = CdrReader::new(payload)?;
         self.nodes.push(Node::Bool(false));
-        let root = self.message(defs, 0, &mut r)?;
+        let root = self.message(defs, 0, &mut r, interest)?;
         self.nodes[0] = root;
-        Ok(Value { defs, nodes: &self.nodes, body: r.body(), little: r.little_endian(), at: 0 })
+        Ok(Value { defs, nodes: &self.nodes, body: r.body(), little: r.little_endian(), at: 0, made: None })
     }
 
     fn reserve(&mut self, n: usize) -> usize {
@@ -86,15 +177,26 @@ impl Decoder {
         first
     }
 
-    fn message(&mut self, defs: &Definitions, ty: usize, r: &mut CdrReader<'_>) -> Result<Node, CdrError> {
+    fn message(
+        &mut self,
+        defs: &Definitions,
+        ty: usize,
+        r: &mut CdrReader<'_>,
+        interest: Option<&Interest>,
+    ) -> Result<Node, CdrError> {
         let def = &defs.types[ty];
         let first = self.reserve(def.fields.len());
         if def.fields.is_empty() {
             r.u8()?; // an empty message is one placeholder byte on the wire
         }
         for (k, f) in def.fields.iter().enumerate() {
+            if interest.is_some_and(|i| !i.wants(ty, k)) {
+                skip_field(defs, r, &f.base, f.arity)?;
+                self.nodes[first + k] = Node::Skipped;
+                continue;
+            }
             let node = match f.arity {
-                Arity::Single => self.one(defs, r, &f.base)?,
+                Arity::Single => self.one(defs, r, &f.base, interest)?,
                 Arity::Fixed(n) => {
                     // A fixed array must fit too (its length comes from the schema, not the payload).
                     if n.saturating_mul(min_size(defs, &f.base)) > r.remaining() {
@@ -104,11 +206,11 @@ impl Decoder {
                             available: r.remaining(),
                         });
                     }
-                    self.many(defs, r, &f.base, n)?
+                    self.many(defs, r, &f.base, n, interest)?
                 }
                 Arity::Sequence => {
                     let n = r.sequence_len(min_size(defs, &f.base))?;
-                    self.many(defs, r, &f.base, n)?
+                    self.many(defs, r, &f.base, n, interest)?
                 }
             };
             self.nodes[first + k] = node;
@@ -116,7 +218,13 @@ impl Decoder {
         Ok(Node::Message { ty: ty as u32, first: first as u32 })
     }
 
-    fn one(&mut self, defs: &Definitions, r: &mut CdrReader<'_>, base: &BaseType) -> Result<Node, CdrError> {
+    fn one(
+        &mut self,
+        defs: &Definitions,
+        r: &mut CdrReader<'_>,
+        base: &BaseType,
+        interest: Option<&Interest>,
+    ) -> Result<Node, CdrError> {
         match base {
             BaseType::Primitive(p) => primitive(r, *p),
             BaseType::String => {
@@ -126,7 +234,16 @@ impl Decoder {
                 Ok(Node::Str { start: (end - s.len()) as u32, len: s.len() as u32 })
             }
             BaseType::WString => Err(CdrError::Unsupported("wstring")),
-            BaseType::Message(_, ty) => self.message(defs, *ty, r),
+            BaseType::Message(_, ty) => match defs.types[*ty].uniform {
+                Some(size) => {
+                    let def = &defs.types[*ty];
+                    r.align(size)?;
+                    let start = r.position();
+                    r.skip_primitives(size, def.min_size / size)?;
+                    Ok(Node::Inline { ty: *ty as u32, start: start as u32 })
+                }
+                None => self.message(defs, *ty, r, interest),
+            },
         }
     }
 
@@ -136,6 +253,7 @@ impl Decoder {
         r: &mut CdrReader<'_>,
         base: &BaseType,
         n: usize,
+        interest: Option<&Interest>,
     ) -> Result<Node, CdrError> {
         if let BaseType::Primitive(p) = base {
             if n > 0 {
@@ -147,9 +265,65 @@ impl Decoder {
         }
         let first = self.reserve(n);
         for k in 0..n {
-            self.nodes[first + k] = self.one(defs, r, base)?;
+            self.nodes[first + k] = self.one(defs, r, base, interest)?;
         }
         Ok(Node::Array { first: first as u32, len: n as u32 })
+    }
+}
+
+/// Skips one field on the wire, checking every length as decoding does; a type of uniform
+/// primitives (a pose, a covariance) is skipped in one step.
+fn skip_field(
+    defs: &Definitions,
+    r: &mut CdrReader<'_>,
+    base: &BaseType,
+    arity: Arity,
+) -> Result<(), CdrError> {
+    let n = match arity {
+        Arity::Single => 1,
+        Arity::Fixed(n) => {
+            if n.saturating_mul(min_size(defs, base)) > r.remaining() {
+                return Err(CdrError::Length {
+                    at: r.position(),
+                    claimed: n as u64,
+                    available: r.remaining(),
+                });
+            }
+            n
+        }
+        Arity::Sequence => r.sequence_len(min_size(defs, base))?,
+    };
+    match base {
+        BaseType::Primitive(p) => r.skip_primitives(p.size(), n),
+        BaseType::Message(_, ty) if defs.types[*ty].uniform.is_some() => {
+            let def = &defs.types[*ty];
+            let size = def.uniform.expect("checked");
+            r.skip_primitives(size, n.saturating_mul(def.min_size / size))
+        }
+        _ => {
+            for _ in 0..n {
+                skip_one(defs, r, base)?;
+            }
+            Ok(())
+        }
+    }
+}
+
+fn skip_one(defs: &Definitions, r: &mut CdrReader<'_>, base: &BaseType) -> Result<(), CdrError> {
+    match base {
+        BaseType::Primitive(p) => r.skip_primitives(p.size(), 1),
+        BaseType::String => r.skip_string(),
+        BaseType::WString => Err(CdrError::Unsupported("wstring")),
+        BaseType::Message(_, ty) => {
+            let def = &defs.types[*ty];
+            if def.fields.is_empty() {
+                return r.u8().map(|_| ());
+            }
+            for f in &def.fields {
+                skip_field(defs, r, &f.base, f.arity)?;
+            }
+            Ok(())
+        }
     }
 }
 
@@ -178,6 +352,12 @@ fn primitive(r: &mut CdrReader<'_>, p: Primitive) -> Result<Node, CdrError> {
     })
 }
 
+/// A 64-bit integer's bits, read exactly (not through `f64`).
+fn read_i64(bytes: &[u8], little: bool) -> i64 {
+    let a = bytes.try_into().expect("8 bytes");
+    if little { i64::from_le_bytes(a) } else { i64::from_be_bytes(a) }
+}
+
 /// One primitive of an array as `f64` (a bool is 0 or 1).
 fn read_prim(bytes: &[u8], prim: Primitive, little: bool) -> f64 {
     macro_rules! num {
@@ -202,18 +382,55 @@ fn read_prim(bytes: &[u8], prim: Primitive, little: bool) -> f64 {
 
 impl<'s> Value<'s> {
     fn node(&self) -> Node {
-        self.nodes[self.at]
+        self.made.unwrap_or(self.nodes[self.at])
     }
 
     fn with(&self, at: usize) -> Self {
-        Self { at, ..*self }
+        Self { at, made: None, ..*self }
     }
 
     /// The definition of a message value.
     #[must_use]
     pub fn message_def(&self) -> Option<&'s MessageDef> {
         match self.node() {
-            Node::Message { ty, .. } => Some(&self.defs.types[ty as usize]),
+            Node::Message { ty, .. } | Node::Inline { ty, .. } => Some(&self.defs.types[ty as usize]),
+            _ => None,
+        }
+    }
+
+    /// The `k`-th field of `node` (a message), as a node.
+    fn child(&self, node: Node, k: usize) -> Option<Node> {
+        match node {
+            Node::Message { ty, first } if k < self.defs.types[ty as usize].fields.len() => {
+                Some(self.nodes[first as usize + k])
+            }
+            Node::Inline { ty, start } => {
+                let def = &self.defs.types[ty as usize];
+                let f = def.fields.get(k)?;
+                let at = start as usize + def.offsets[k];
+                Some(match (&f.base, f.arity) {
+                    (BaseType::Primitive(p), Arity::Single) => {
+                        let bytes = &self.body[at..at + p.size()];
+                        match p {
+                            Primitive::Bool => Node::Bool(bytes[0] != 0),
+                            Primitive::Float32 | Primitive::Float64 => {
+                                Node::Float(read_prim(bytes, *p, self.little))
+                            }
+                            Primitive::Int64 => Node::Int(read_i64(bytes, self.little)),
+                            Primitive::UInt64 => Node::UInt(read_i64(bytes, self.little) as u64),
+                            Primitive::Int8 | Primitive::Char | Primitive::Int16 | Primitive::Int32 => {
+                                Node::Int(read_prim(bytes, *p, self.little) as i64)
+                            }
+                            _ => Node::UInt(read_prim(bytes, *p, self.little) as u64),
+                        }
+                    }
+                    (BaseType::Primitive(p), Arity::Fixed(n)) => {
+                        Node::Prims { prim: *p, start: at as u32, n: n as u32 }
+                    }
+                    (BaseType::Message(_, t), _) => Node::Inline { ty: *t as u32, start: at as u32 },
+                    _ => unreachable!("uniform types hold no string and no sequence"),
+                })
+            }
             _ => None,
         }
     }
@@ -221,9 +438,17 @@ impl<'s> Value<'s> {
     /// The `k`-th field of a message.
     #[must_use]
     pub fn field_at(&self, k: usize) -> Option<Self> {
+        self.child(self.node(), k).map(|n| Self { made: Some(n), ..*self })
+    }
+
+    /// The `float64` at byte `offset` inside a message of a uniform type (see
+    /// [`uniform_offset`]), read in place.
+    #[must_use]
+    pub fn inline_f64(&self, offset: usize) -> Option<f64> {
         match self.node() {
-            Node::Message { ty, first } if k < self.defs.types[ty as usize].fields.len() => {
-                Some(self.with(first as usize + k))
+            Node::Inline { ty, start } if offset + 8 <= self.defs.types[ty as usize].min_size => {
+                let at = start as usize + offset;
+                Some(read_prim(&self.body[at..at + 8], Primitive::Float64, self.little))
             }
             _ => None,
         }
@@ -244,7 +469,11 @@ impl<'s> Value<'s> {
     /// The value at a path of field indices (see [`resolve_path`]).
     #[must_use]
     pub fn at(&self, path: &[usize]) -> Option<Self> {
-        path.iter().try_fold(*self, |v, &k| v.field_at(k))
+        let mut node = self.node();
+        for &k in path {
+            node = self.child(node, k)?;
+        }
+        Some(Self { made: Some(node), ..*self })
     }
 
     /// A number as `f64` (any numeric type; a bool is 0 or 1).
@@ -319,6 +548,28 @@ impl<'s> Value<'s> {
         let (body, little, size) = (self.body, self.little, prim.size());
         (0..n).map(move |k| read_prim(&body[start + k * size..start + (k + 1) * size], prim, little))
     }
+}
+
+/// The byte offset of the `float64` at `path` inside type `ty` when `ty` is uniform (every
+/// value inside of one size, contiguous): what [`Value::inline_f64`] reads.
+#[must_use]
+pub fn uniform_offset(defs: &Definitions, ty: usize, path: &str) -> Option<usize> {
+    defs.types[ty].uniform?;
+    let (mut t, mut offset) = (ty, 0);
+    let names: Vec<&str> = path.split('.').collect();
+    for (i, name) in names.iter().enumerate() {
+        let def = &defs.types[t];
+        let k = def.index_of(name)?;
+        offset += def.offsets[k];
+        match (&def.fields[k].base, def.fields[k].arity) {
+            (BaseType::Message(_, next), Arity::Single) if i + 1 < names.len() => t = *next,
+            (BaseType::Primitive(Primitive::Float64), Arity::Single) if i + 1 == names.len() => {
+                return Some(offset);
+            }
+            _ => return None,
+        }
+    }
+    None
 }
 
 /// Resolves a dotted path of field names from message type `ty` to field indices, once, so a
