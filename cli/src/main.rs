@@ -378,6 +378,11 @@ struct EvaluateArgs {
     /// estimated from each log's per-frame fits.
     #[arg(long)]
     pixel_noise_px: Option<f64>,
+    /// What the rows are scored against: the ground truth when the log has it, else the
+    /// smoother (auto); the truth only; or the smoother even on a log with truth (to see how a
+    /// log without truth is scored).
+    #[arg(long, value_parser = ["auto", "truth", "smoother"], default_value = "auto")]
+    reference: String,
     #[command(flatten)]
     log: LogArgs,
 }
@@ -507,6 +512,8 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), Failure> {
         out: args.out.clone(),
         plot: args.plot.clone(),
         input: args.log.input().map_err(usage)?,
+        reference: pbvs_lab::evaluate::ReferenceChoice::from_name(&args.reference)
+            .expect("clap checks the names"),
     };
     let bar = indicatif::ProgressBar::new(1);
     if let Ok(style) = indicatif::ProgressStyle::with_template("{msg} {bar:40} {percent} %, eta {eta}") {

@@ -284,7 +284,8 @@ fn evaluate_replays_recorded_logs() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = stdout(&o);
-    assert_eq!(out.lines().count(), 4, "header + 2 rows + the smoother's: {out}");
+    assert_eq!(out.lines().count(), 5, "header + 2 rows + the smoother's + its uncertainty: {out}");
+    assert!(out.lines().last().unwrap().starts_with("eval.mcap: the smoother (motion prior q = "), "{out}");
     let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rows = rows.as_array().unwrap();
     assert_eq!(rows.len(), 3);

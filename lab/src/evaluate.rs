@@ -111,6 +111,32 @@ impl Stats {
     }
 }
 
+/// The smoother's own uncertainty over a log's frames.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ReferenceStd {
+    /// Translation (m).
+    pub translation_m: Option<Stats>,
+    /// Rotation (°).
+    pub rotation_deg: Option<Stats>,
+    /// The motion prior's density it kept ([`PRIOR_LADDER_WITH_TWISTS`]).
+    pub prior_q: f64,
+}
+
+impl Reference {
+    /// The smoother's uncertainty, when it ran.
+    #[must_use]
+    pub fn smoother_std(&self) -> Option<ReferenceStd> {
+        let t = self.smoothed.as_ref()?;
+        Some(ReferenceStd {
+            translation_m: Stats::of(t.frames.iter().filter_map(|f| f.translation_std_m).collect()),
+            rotation_deg: Stats::of(
+                t.frames.iter().filter_map(|f| f.rotation_std_rad.map(f64::to_degrees)).collect(),
+            ),
+            prior_q: self.prior_q.unwrap_or(f64::NAN),
+        })
+    }
+}
+
 /// One log × estimator × filter.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct EvaluationRow {
@@ -142,6 +168,10 @@ pub struct EvaluationRow {
     pub time_us: Option<Stats>,
     /// Shift (ms) that best aligns the estimated translation with the reference (positive: behind).
     pub lag_ms: Option<f64>,
+    /// When scored against the smoother (and in the smoother's own row): its own uncertainty per
+    /// frame, the RMS radius of its translation (m) and rotation (°) covariance. Differences
+    /// between rows below it are not resolved by this reference.
+    pub reference_std: Option<ReferenceStd>,
     /// `(time since the first frame (s), translation error (m), rotation error (°))` of every
     /// frame with a reference pose (NaN errors where the estimate failed), for `--plot`.
     #[serde(skip)]
@@ -176,6 +206,32 @@ fn lag_ms(stamps_s: &[f64], estimated: &[Option<Pose>], truth: &[Option<Pose>]) 
     Some((best as f64 + offset) * period * 1e3)
 }
 
+/// Which reference `evaluate` scores against.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ReferenceChoice {
+    /// The ground truth when the log has it, else the smoother.
+    #[default]
+    Auto,
+    /// The ground truth only (logs without it get no reference).
+    Truth,
+    /// The smoother even when the log has ground truth: how a log without truth is scored, on a
+    /// log where that scoring can be checked.
+    Smoother,
+}
+
+impl ReferenceChoice {
+    /// `auto`, `truth` or `smoother`.
+    #[must_use]
+    pub fn from_name(name: &str) -> Option<Self> {
+        Some(match name {
+            "auto" => Self::Auto,
+            "truth" => Self::Truth,
+            "smoother" => Self::Smoother,
+            _ => return None,
+        })
+    }
+}
+
 /// What a log's estimates are scored against, with the smoother's result.
 #[derive(Clone, Debug)]
 pub struct Reference {
@@ -189,7 +245,24 @@ pub struct Reference {
     pub smoother_time_us: f64,
     /// Why the smoother gives no reference, if it does not.
     pub warning: Option<String>,
+    /// The motion prior's density the smoother kept ([`PRIOR_LADDER_WITH_TWISTS`]).
+    pub prior_q: Option<f64>,
 }
+
+/// The motion-prior densities the reference smoother tries on a log with commanded twists,
+/// loosest first (the first is the causal filters' own). The stiffest the pixels accept is kept
+/// (see [`MAX_PIXEL_CHI2_RISE`]): a reference must not share the filters' prior, or it forgives
+/// them their own smoothing (measured on the shipped servo logs: with the filters' 1e-4 the
+/// EKF's median error against the smoother is 13–47 % below its error against the truth; with
+/// the stiffest accepted prior, within ±6 %, `docs/smoother.md`).
+pub const PRIOR_LADDER_WITH_TWISTS: [f64; 4] = [1e-4, 1e-6, 1e-8, 1e-10];
+/// Without twists the velocity states carry the camera's own motion: a looser ladder.
+pub const PRIOR_LADDER_WITHOUT_TWISTS: [f64; 3] = [1e-2, 1e-4, 1e-6];
+/// A stiffer prior is accepted while the pixel χ² per point rises by less than this factor over
+/// the looser one's. Where the commanded motion is what happened, stiffening raises it by
+/// 0.1–12 % (the rigid limit is 2 per point); a robot that did not follow its twists, or a
+/// target that moved, raises it far more.
+pub const MAX_PIXEL_CHI2_RISE: f64 = 1.2;
 
 /// Above this prior χ² per interval ([`Trajectory::prior_chi2_per_interval`]) the log is not one
 /// smooth motion and the smoothed trajectory is not a reference. Measured on the shipped logs:
@@ -201,15 +274,22 @@ pub const MAX_PRIOR_CHI2: f64 = 50.0;
 /// Measured: 1.6–1.9 on the servo runs, 2.9e3–1.1e5 on the static poses.
 pub const MAX_PIXEL_CHI2: f64 = 10.0;
 
-/// The commanded twist held after each frame (zero where the log has none), or `None` when the
-/// log has no twist topic at all.
+/// The commanded twist held after each frame, or `None` when the log has no twist topic at all.
+/// A twist holds from its stamp until the next one (`docs/log-format.md`), so a frame takes the
+/// last twist stamped at or before it (zero before the first): twists need not share the
+/// images' stamps.
 #[must_use]
 pub fn twists_per_frame(log: &Episode) -> Option<Vec<Twist>> {
     if log.twists.is_empty() {
         return None;
     }
     let by_stamp: BTreeMap<u64, Twist> = log.twists.iter().map(|(t, w)| (t.0, *w)).collect();
-    Some(log.observations.iter().map(|o| by_stamp.get(&o.stamp.0).copied().unwrap_or_default()).collect())
+    Some(
+        log.observations
+            .iter()
+            .map(|o| by_stamp.range(..=o.stamp.0).next_back().map(|(_, w)| *w).unwrap_or_default())
+            .collect(),
+    )
 }
 
 /// Runs the batch smoother over `log` (unless `smoother` is `None`) and picks the reference:
@@ -218,7 +298,7 @@ pub fn twists_per_frame(log: &Episode) -> Option<Vec<Twist>> {
 /// without it the velocity states must follow the camera, and the prior is looser (1e-2).
 #[must_use]
 pub fn reference(log: &Episode, smoother: Option<Smoother>) -> Reference {
-    reference_with_progress(log, smoother, &mut |_, _| {})
+    reference_with_progress(log, smoother, ReferenceChoice::Auto, &mut |_, _| {})
 }
 
 /// As [`reference()`], calling `progress(frames smoothed, frames)` as the smoother's windows finish.
@@ -226,6 +306,7 @@ pub fn reference(log: &Episode, smoother: Option<Smoother>) -> Reference {
 pub fn reference_with_progress(
     log: &Episode,
     smoother: Option<Smoother>,
+    choice: ReferenceChoice,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Reference {
     let truth: Vec<Option<Pose>> = log.observations.iter().map(|o| o.ground_truth_c_from_o).collect();
@@ -235,38 +316,68 @@ pub fn reference_with_progress(
         smoothed: None,
         smoother_time_us: 0.0,
         warning: None,
+        prior_q: None,
     };
     if let Some(smoother) = smoother {
         let twists = twists_per_frame(log);
-        let q = if twists.is_some() { 1e-4 } else { 1e-2 };
-        let smoother = smoother
-            .process_noise(ProcessNoise::uniform(q))
-            .label_prior(log.observations.first().and_then(|o| o.ground_truth_c_from_o));
+        let ladder: &[f64] =
+            if twists.is_some() { &PRIOR_LADDER_WITH_TWISTS } else { &PRIOR_LADDER_WITHOUT_TWISTS };
+        let smoother = smoother.label_prior(log.observations.first().and_then(|o| o.ground_truth_c_from_o));
         let start = Instant::now();
-        let result = smoother.smooth_with_progress(&log.observations, twists.as_deref(), progress);
-        out.smoother_time_us = start.elapsed().as_secs_f64() * 1e6;
-        match result {
-            Ok(t)
-                if t.prior_chi2_per_interval.unwrap_or(0.0) > MAX_PRIOR_CHI2
-                    || t.pixel_chi2_per_point.unwrap_or(0.0) > MAX_PIXEL_CHI2 =>
-            {
-                out.warning = Some(format!(
-                    "the smoother's constant-velocity model does not fit this log (χ² {:.3e} per \
-                     interval, {:.3e} per point at σ = {:.3} px): not one smooth motion, so no \
-                     smoothed reference",
-                    t.prior_chi2_per_interval.unwrap_or(0.0),
-                    t.pixel_chi2_per_point.unwrap_or(0.0),
-                    t.pixel_std_px
-                ));
+        let runs = ladder.len();
+        let mut chosen: Option<(f64, Trajectory)> = None;
+        for (i, &q) in ladder.iter().enumerate() {
+            let result = smoother.clone().process_noise(ProcessNoise::uniform(q)).smooth_with_progress(
+                &log.observations,
+                twists.as_deref(),
+                &mut |done, n| progress((i * n + done) / runs, n),
+            );
+            let t = match result {
+                Ok(t) => t,
+                Err(e) => {
+                    if chosen.is_none() {
+                        out.warning = Some(format!("no smoothed reference: {e}"));
+                    }
+                    break;
+                }
+            };
+            let (prior, pixel) =
+                (t.prior_chi2_per_interval.unwrap_or(0.0), t.pixel_chi2_per_point.unwrap_or(0.0));
+            if prior > MAX_PRIOR_CHI2 || pixel > MAX_PIXEL_CHI2 {
+                if chosen.is_none() {
+                    out.warning = Some(format!(
+                        "the smoother's constant-velocity model does not fit this log (χ² {prior:.3e} per \
+                         interval, {pixel:.3e} per point at σ = {:.3} px): not one smooth motion, so no \
+                         smoothed reference",
+                        t.pixel_std_px
+                    ));
+                }
+                break;
             }
-            Ok(t) => out.smoothed = Some(t),
-            Err(e) => out.warning = Some(format!("no smoothed reference: {e}")),
+            // A stiffer prior is kept while the pixels accept it: their χ² stays within
+            // MAX_PIXEL_CHI2_RISE of the looser one's and the solve converges.
+            if let Some((_, looser)) = &chosen
+                && (!t.converged || pixel > looser.pixel_chi2_per_point.unwrap_or(0.0) * MAX_PIXEL_CHI2_RISE)
+            {
+                break;
+            }
+            chosen = Some((q, t));
+        }
+        out.smoother_time_us = start.elapsed().as_secs_f64() * 1e6;
+        progress(log.observations.len(), log.observations.len());
+        if let Some((q, t)) = chosen {
+            out.prior_q = Some(q);
+            out.smoothed = Some(t);
         }
     }
-    if log.has_ground_truth() {
+    let use_truth = match choice {
+        ReferenceChoice::Auto | ReferenceChoice::Truth => log.has_ground_truth(),
+        ReferenceChoice::Smoother => false,
+    };
+    if use_truth {
         out.kind = ReferenceKind::Truth;
         out.poses = truth;
-    } else if let Some(t) = &out.smoothed {
+    } else if let (Some(t), false) = (&out.smoothed, choice == ReferenceChoice::Truth) {
         out.kind = ReferenceKind::Smoother;
         out.poses = t.frames.iter().map(|f| Some(f.c_from_o)).collect();
     } else {
@@ -309,6 +420,7 @@ pub fn smoother_row(
         failures: BTreeMap::new(),
         time_us: Stats::of(vec![per_frame]),
         lag_ms: if log.has_ground_truth() { lag_ms(&stamps, &poses, &truth) } else { None },
+        reference_std: reference.smoother_std(),
         errors_over_time: over_time,
     })
 }
@@ -366,7 +478,7 @@ pub fn evaluate(
     let mut est =
         parts::estimator(&EstimatorConfig { kind: estimator_kind, ..EstimatorConfig::default() }, &sensing);
     let mut filter = parts::filter(&FilterConfig { kind: filter_kind });
-    let twists: BTreeMap<u64, Twist> = log.twists.iter().map(|(t, w)| (t.0, *w)).collect();
+    let twists = twists_per_frame(log);
     let (mut rms, mut times) = (Vec::new(), Vec::new());
     let mut failures = BTreeMap::new();
     let (mut estimated_poses, mut stamps) = (Vec::new(), Vec::new());
@@ -384,7 +496,7 @@ pub fn evaluate(
         estimated_poses.push(result.ok().map(|e| e.c_from_o));
         stamps.push(obs.stamp.as_secs());
         if let Some(next) = log.observations.get(i + 1) {
-            let u = twists.get(&obs.stamp.0).copied().unwrap_or_default();
+            let u = twists.as_ref().map_or_else(Twist::zero, |t| t[i]);
             let dt = next.stamp.as_secs() - obs.stamp.as_secs();
             est.apply_camera_motion(&u, dt);
             filter.apply_camera_motion(&u, dt);
@@ -408,6 +520,11 @@ pub fn evaluate(
         failures,
         time_us: Stats::of(times),
         lag_ms: if has_reference { lag_ms(&stamps, &estimated_poses, &reference.poses) } else { None },
+        reference_std: if reference.kind == ReferenceKind::Smoother {
+            reference.smoother_std()
+        } else {
+            None
+        },
         errors_over_time: over_time,
     })
 }
@@ -453,9 +570,11 @@ pub fn panels(rows: &[&EvaluationRow]) -> Vec<crate::plot::Panel> {
 pub fn table(rows: &[EvaluationRow]) -> String {
     use std::fmt::Write as _;
     let mut out = String::new();
+    // Log names whole, however long (a name cut short may be another log's).
+    let w = rows.iter().map(|r| r.log.chars().count()).max().unwrap_or(0).max(18);
     let _ = writeln!(
         out,
-        "{:<18} {:<8} {:<9} {:<8} {:>6} {:>6}  {:>22}  {:>20}  {:>7}  {:>13}  {:>7}  failures",
+        "{:<w$} {:<8} {:<9} {:<8} {:>6} {:>6}  {:>22}  {:>20}  {:>7}  {:>13}  {:>7}  failures",
         "log",
         "est.",
         "filter",
@@ -483,16 +602,37 @@ pub fn table(rows: &[EvaluationRow]) -> String {
         } else {
             r.failures.iter().map(|(k, n)| format!("{k}×{n}")).collect::<Vec<_>>().join(", ")
         };
-        let name: String = r.log.chars().rev().take(18).collect::<Vec<_>>().into_iter().rev().collect();
+        let name = &r.log;
         let _ = writeln!(
             out,
-            "{name:<18} {:<8} {:<9} {:<8} {:>6} {:>6}  {t:>22}  {a:>20}  {rms:>7}  {time:>13}  {lag:>7}  {failures}",
+            "{name:<w$} {:<8} {:<9} {:<8} {:>6} {:>6}  {t:>22}  {a:>20}  {rms:>7}  {time:>13}  {lag:>7}  {failures}",
             r.estimator,
             r.filter,
             r.reference.name(),
             r.frames,
             r.frames - r.estimated
         );
+    }
+    let mut noted = std::collections::BTreeSet::new();
+    for r in rows {
+        if let (Some(std), true) = (&r.reference_std, r.estimator == SMOOTHER_ROW.0) {
+            if !noted.insert(&r.log) {
+                continue;
+            }
+            let t = std
+                .translation_m
+                .map_or("-".to_owned(), |s| format!("{:.3} mm (p95 {:.3})", s.median * 1e3, s.p95 * 1e3));
+            let a =
+                std.rotation_deg.map_or("-".to_owned(), |s| format!("{:.4}° (p95 {:.4})", s.median, s.p95));
+            let vs = rows.iter().any(|x| x.log == r.log && x.reference == ReferenceKind::Smoother);
+            let _ = writeln!(
+                out,
+                "{}: the smoother (motion prior q = {:.0e}, the stiffest its pixels accept) is uncertain by {t}, {a}{}",
+                r.log,
+                std.prior_q,
+                if vs { "; rows scored against it differ by less than that are not resolved" } else { "" }
+            );
+        }
     }
     out
 }
@@ -553,6 +693,8 @@ pub struct Options {
     pub plot: Option<std::path::PathBuf>,
     /// How the logs are read: topic map, a camera and target for logs without them.
     pub input: crate::logs::LogInput,
+    /// What the rows are scored against.
+    pub reference: ReferenceChoice,
 }
 
 impl Default for Options {
@@ -567,6 +709,7 @@ impl Default for Options {
             out: None,
             plot: None,
             input: crate::logs::LogInput::default(),
+            reference: ReferenceChoice::Auto,
         }
     }
 }
@@ -738,7 +881,7 @@ pub fn evaluate_log(
     // Work units: the smoother's frames, then each combination's frames.
     let total = frames * (combos + usize::from(smoother.is_some()));
     let name_ref = name.as_str();
-    let reference = reference_with_progress(&log, smoother, &mut |done, _| {
+    let reference = reference_with_progress(&log, smoother, options.reference, &mut |done, _| {
         progress(Progress { log: name_ref, stage: "smoother", done, total });
     });
     if let Some(w) = &reference.warning {

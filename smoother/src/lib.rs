@@ -86,6 +86,12 @@ pub struct SmoothedFrame {
     pub points_used: usize,
     /// Reprojection RMS of those points at the solution (px); `None` with no points.
     pub reprojection_rms_px: Option<f64>,
+    /// The smoother's own uncertainty at this frame: the RMS radius of its translation's
+    /// Gauss–Newton covariance (m), under its pixel noise and motion prior. `None` if the frame
+    /// is not observable.
+    pub translation_std_m: Option<f64>,
+    /// … and of its rotation (rad).
+    pub rotation_std_rad: Option<f64>,
 }
 
 /// The smoother's output.
@@ -281,14 +287,19 @@ impl Smoother {
         }
         let windows = windows(frames.len(), self.window_frames, self.overlap_frames);
         let mut state = start.clone();
+        let mut stds: Vec<Option<(f64, f64)>> = vec![None; frames.len()];
         let (mut iterations, mut converged) = (0, true);
         for w in &windows {
             let solved =
                 model.solve(&frames[w.solve.clone()], start.slice(w.solve.clone()), self.max_iterations)?;
             let offset = w.keep.start - w.solve.start;
+            let covariances = model
+                .linearise(&frames[w.solve.clone()], &solved.state)
+                .and_then(|normal| normal::pose_covariances(&normal));
             for (k, frame) in w.keep.clone().enumerate() {
                 state.poses[frame] = solved.state.poses[offset + k];
                 state.velocities[frame] = solved.state.velocities[offset + k];
+                stds[frame] = covariances.as_ref().map(|c| pose_std(&c[offset + k], &state.poses[frame]));
             }
             iterations = iterations.max(solved.iterations);
             converged &= solved.converged;
@@ -297,7 +308,8 @@ impl Smoother {
         let frames_out = frames
             .iter()
             .zip(state.poses.iter().zip(&state.velocities))
-            .map(|(f, (t, w))| {
+            .zip(&stds)
+            .map(|((f, (t, w)), std)| {
                 let sq: f64 = f
                     .points
                     .iter()
@@ -309,6 +321,8 @@ impl Smoother {
                     velocity: twist_from_vector(w),
                     points_used: f.points.len(),
                     reprojection_rms_px: (!f.points.is_empty()).then(|| (sq / f.points.len() as f64).sqrt()),
+                    translation_std_m: std.map(|s| s.0),
+                    rotation_std_rad: std.map(|s| s.1),
                 }
             })
             .collect();
@@ -451,6 +465,20 @@ impl Smoother {
         velocities.push(velocities.last().copied().unwrap_or_else(Vector6::zeros));
         Ok(State { poses, velocities })
     }
+}
+
+/// RMS radii of the translation (m) and rotation (rad) under the left-perturbation covariance
+/// `Σ` of `T = exp(δ)·T̂`: the translation moves by `ρ + φ × t`, i.e. `J = [I, −[t]×]`.
+fn pose_std(sigma: &pbvs_core::nalgebra::Matrix6<f64>, t: &Pose) -> (f64, f64) {
+    use pbvs_core::nalgebra::{Matrix3, Matrix3x6};
+    let p = t.translation.vector;
+    let skew = Matrix3::new(0.0, -p.z, p.y, p.z, 0.0, -p.x, -p.y, p.x, 0.0);
+    let mut j = Matrix3x6::zeros();
+    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&Matrix3::identity());
+    j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew));
+    let translation = (j * sigma * j.transpose()).trace().max(0.0).sqrt();
+    let rotation = sigma.fixed_view::<3, 3>(3, 3).trace().max(0.0).sqrt();
+    (translation, rotation)
 }
 
 /// `σ̂` over the per-frame LM fits ([`PixelNoiseEstimate`]), floored at

@@ -79,6 +79,36 @@ pub(crate) struct Normal {
     pub g: Vec<Vector12>,
 }
 
+/// The pose blocks of `H⁻¹` (the Gauss–Newton covariance of each frame's `[δρ; δφ]`, the
+/// left perturbation of ᶜTₒ), by block-tridiagonal selected inversion in O(frames):
+///
+/// ```text
+/// forward    S_0 = D_0,   S_k = D_k − B_{k−1} S_{k−1}⁻¹ B_{k−1}ᵀ       B_k = H(k+1, k)
+/// backward   Σ_{N−1} = S_{N−1}⁻¹,   Σ_k = S_k⁻¹ + S_k⁻¹ B_kᵀ Σ_{k+1} B_k S_k⁻¹
+/// ```
+///
+/// `None` when a Schur complement is not positive definite (an unobservable frame).
+pub(crate) fn pose_covariances(normal: &Normal) -> Option<Vec<Matrix6<f64>>> {
+    let n = normal.diag.len();
+    let mut s_inv: Vec<Matrix12> = Vec::with_capacity(n);
+    for k in 0..n {
+        let mut s = normal.diag[k];
+        if k > 0 {
+            let b = &normal.below[k - 1];
+            s -= b * s_inv[k - 1] * b.transpose();
+        }
+        let s = (s + s.transpose()) * 0.5;
+        s_inv.push(s.cholesky()?.inverse());
+    }
+    let mut sigma = vec![Matrix12::zeros(); n];
+    sigma[n - 1] = s_inv[n - 1];
+    for k in (0..n - 1).rev() {
+        let bs = normal.below[k] * s_inv[k];
+        sigma[k] = s_inv[k] + bs.transpose() * sigma[k + 1] * bs;
+    }
+    Some(sigma.iter().map(|m| m.fixed_view::<6, 6>(0, 0).into_owned()).collect())
+}
+
 /// The damped normal equations as a faer sparse matrix: the upper triangle in CSC form, with
 /// its pattern (block-tridiagonal, already banded: no fill-reducing reordering needed) and
 /// symbolic Cholesky built once per log, the values rewritten in place every iteration.

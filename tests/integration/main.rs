@@ -11,6 +11,7 @@ mod forward_motion;
 mod loop_errors;
 mod plant;
 mod realism;
+mod reference;
 mod robustness;
 mod smoother;
 mod support;

@@ -272,3 +272,29 @@ fn windows_match_the_whole_log_smoother() {
         );
     }
 }
+
+/// The smoother's own uncertainty is its error's spread: over 40 noise seeds of the same run,
+/// the mean squared translation and rotation errors against the truth match the mean predicted
+/// variances (the RMS radii of `translation_std_m`, `rotation_std_rad`) within 25 %.
+#[test]
+fn the_smoother_s_uncertainty_is_the_spread_of_its_errors() {
+    let (mut sq_t, mut var_t, mut sq_r, mut var_r) = (0.0, 0.0, 0.0, 0.0);
+    for seed in 0..40 {
+        let (frames, twists) = run(1, 0.5, 1000 + seed, 100);
+        let t = smoother()
+            .pixel_std_px(Some(0.5))
+            .process_noise(ProcessNoise::uniform(1e-8))
+            .smooth(&frames, Some(&twists))
+            .unwrap();
+        for (f, s) in frames.iter().zip(&t.frames) {
+            let (dt, dr) = pose_error(&s.c_from_o, &f.ground_truth_c_from_o.unwrap());
+            sq_t += dt * dt;
+            sq_r += dr * dr;
+            var_t += s.translation_std_m.unwrap().powi(2);
+            var_r += s.rotation_std_rad.unwrap().powi(2);
+        }
+    }
+    let (ratio_t, ratio_r) = (sq_t / var_t, sq_r / var_r);
+    assert!((0.75..1.25).contains(&ratio_t), "translation: measured/predicted variance {ratio_t:.3}");
+    assert!((0.75..1.25).contains(&ratio_r), "rotation: measured/predicted variance {ratio_r:.3}");
+}

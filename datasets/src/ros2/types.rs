@@ -90,6 +90,62 @@ pub fn schema_text(name: &str) -> String {
     out
 }
 
+/// Decodes messages of one ROS 2 type pbvs reads, as the log reader does (its schema parsed
+/// once, its fields found by path, the fields pbvs uses extracted and checked). An entry point
+/// for tools and fuzzers; the reader keeps one per channel.
+#[derive(Clone, Debug)]
+pub struct MessageReader(Ros2Channel);
+
+impl MessageReader {
+    /// A reader of `schema_name` messages whose `ros2msg` schema is `schema_text`.
+    ///
+    /// # Errors
+    /// A type pbvs does not read, a schema that does not parse or lacks a field pbvs uses.
+    pub fn new(schema_name: &str, schema_text: &str) -> Result<Self, String> {
+        let kind =
+            Ros2Kind::of(schema_name).ok_or_else(|| format!("type {schema_name} is not one pbvs reads"))?;
+        Ros2Channel::new(kind, schema_name, schema_text).map(Self)
+    }
+
+    /// What pbvs takes from one message (its stamp and content, in `Debug` form) and its frame.
+    /// `first`: decoded as the first message of its topic is (which names the frame; later ones
+    /// skip the frame name of LED messages).
+    ///
+    /// # Errors
+    /// The payload is not a valid message of the type.
+    pub fn read(&mut self, payload: &[u8], first: bool) -> Result<(String, Option<String>), String> {
+        let kind = self.0.kind;
+        let (stamp, frame, item) = self.0.decode(payload, first)?;
+        Ok((format!("{kind:?} at {stamp:?}: {item:?}"), frame))
+    }
+}
+
+/// [`MessageReader::read`] of one message.
+///
+/// # Errors
+/// As [`MessageReader::new`] and [`MessageReader::read`].
+pub fn read_message(
+    schema_name: &str,
+    schema_text: &str,
+    payload: &[u8],
+    first: bool,
+) -> Result<(String, Option<String>), String> {
+    MessageReader::new(schema_name, schema_text)?.read(payload, first)
+}
+
+/// The ROS 2 types pbvs reads (topics of other types are listed by `inspect` and skipped).
+pub const READ: [&str; 9] = [
+    "sensor_msgs/msg/CameraInfo",
+    "vision_msgs/msg/Detection2DArray",
+    "pbvs_msgs/msg/LedObservation",
+    "pbvs_msgs/msg/LedTarget",
+    "geometry_msgs/msg/TwistStamped",
+    "geometry_msgs/msg/PoseStamped",
+    "tf2_msgs/msg/TFMessage",
+    "pbvs_msgs/msg/PoseEstimate",
+    "pbvs_msgs/msg/State",
+];
+
 /// A ROS 2 type pbvs reads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum Ros2Kind {
@@ -529,6 +585,15 @@ mod tests {
                 && info.contains("\nMSG: builtin_interfaces/msg/Time\n")
         );
         assert_eq!(info.matches(&"=".repeat(80)).count(), 3, "Header, Time, RegionOfInterest, each once");
+    }
+
+    #[test]
+    fn the_list_of_read_types_is_the_reader_s() {
+        for name in READ {
+            assert!(Ros2Kind::of(name).is_some(), "{name}");
+        }
+        let read = MESSAGES.iter().filter(|(n, _)| Ros2Kind::of(n).is_some()).count();
+        assert_eq!(read, READ.len());
     }
 
     #[test]
