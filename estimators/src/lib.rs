@@ -47,7 +47,7 @@ pub use ekf::{EkfUpdate, FeatureEkf};
 pub use filter::{CvKalman, Passthrough};
 pub use lm_pnp::{LmInit, LmPnp};
 pub use matcher::{LedMatcher, MAX_EXHAUSTIVE_LEDS, MatchReport, Matched, MirrorPose};
-pub use noise::PixelNoiseEstimate;
+pub use noise::{OUTLIER_FRAME_FACTOR, PixelNoiseEstimate};
 pub use pbvs_core::ProcessNoise;
 pub use posit::Posit;
 pub use posit_coplanar::{CoplanarPosit, CoplanarSolutions};

@@ -12,11 +12,16 @@ use pbvs_core::{LedTarget, Observation, PinholeIntrinsics, PoseEstimator};
 use crate::LmPnp;
 
 /// An accumulator of per-frame fits for [`PixelNoiseEstimate::std_px`].
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct PixelNoiseEstimate {
-    sum_sq: f64,
-    dof: f64,
+    /// Per frame: `m·rms²` (the squared residual sum) and its degrees of freedom `2m − 6`.
+    fits: Vec<(f64, f64)>,
 }
+
+/// A frame whose own `σ̂` exceeds the median frame's by this factor holds an outlier (one
+/// impossible pixel), and is left out of the pooled estimate. With honest Gaussian noise a
+/// 4-point frame passes it with probability 1 − e⁻⁶⁹.
+pub const OUTLIER_FRAME_FACTOR: f64 = 10.0;
 
 impl PixelNoiseEstimate {
     /// Adds one frame's fit: its number of points and reprojection RMS (px). Frames with 3
@@ -24,15 +29,28 @@ impl PixelNoiseEstimate {
     pub fn add_fit(&mut self, points: usize, rms_px: f64) {
         if points > 3 && rms_px.is_finite() {
             let m = points as f64;
-            self.sum_sq += m * rms_px * rms_px;
-            self.dof += 2.0 * m - 6.0;
+            self.fits.push((m * rms_px * rms_px, 2.0 * m - 6.0));
         }
     }
 
-    /// σ̂ (px), or `None` before any usable frame.
+    /// σ̂ (px), pooled over the frames, or `None` before any usable frame. Frames whose own σ̂
+    /// is more than [`OUTLIER_FRAME_FACTOR`] times the median frame's are left out, so one
+    /// impossible pixel does not inflate the log's noise.
     #[must_use]
     pub fn std_px(&self) -> Option<f64> {
-        (self.dof > 0.0).then(|| (self.sum_sq / self.dof).sqrt())
+        if self.fits.is_empty() {
+            return None;
+        }
+        let mut vars: Vec<f64> = self.fits.iter().map(|(s, d)| s / d).collect();
+        let mid = vars.len() / 2;
+        let median = *vars.select_nth_unstable_by(mid, f64::total_cmp).1;
+        let limit = median * OUTLIER_FRAME_FACTOR * OUTLIER_FRAME_FACTOR;
+        let (sum, dof) = self
+            .fits
+            .iter()
+            .filter(|(s, d)| s / d <= limit)
+            .fold((0.0, 0.0), |(a, b), (s, d)| (a + s, b + d));
+        (dof > 0.0).then(|| (sum / dof).sqrt())
     }
 
     /// The estimate over a log's labeled frames, fitting each with LM PnP (frames that fail or
@@ -70,5 +88,10 @@ mod tests {
         // 2000 frames × 2 dof: the estimate's relative standard error is 1/√(2·4000) ≈ 1.1 %.
         assert!((sigma / 0.7 - 1.0).abs() < 0.04, "σ̂ = {sigma}");
         assert_eq!(PixelNoiseEstimate::default().std_px(), None);
+        // One impossible pixel leaves the estimate as it was.
+        let mut corrupted = frames.clone();
+        corrupted[7].points[0].uv.x += 4000.0;
+        let robust = PixelNoiseEstimate::from_frames(&k, &target, &corrupted).std_px().unwrap();
+        assert!((robust / sigma - 1.0).abs() < 0.01, "σ̂ = {robust} with an outlier, {sigma} without");
     }
 }

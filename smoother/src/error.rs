@@ -30,6 +30,10 @@ pub enum SmootherError {
     /// No frame has 4 usable points, so there is no pose to start from.
     #[error("no frame has 4 usable LED points: there is no pose to start from")]
     NoInitialPose,
+    /// The per-frame poses the smoother starts from put an LED behind the camera or at an
+    /// infinite cost (a pixel no pose explains).
+    #[error("the starting poses put an LED behind the camera: the LED points do not fit the target model")]
+    UnusableStart,
     /// The damped normal equations stayed indefinite (an unobservable trajectory).
     #[error("the normal equations are not positive definite at iteration {iteration}")]
     Singular {
@@ -51,6 +55,7 @@ impl SmootherError {
             Self::TwistCount { .. } => "twist_count",
             Self::NonFiniteTwist { .. } => "non_finite_twist",
             Self::NoInitialPose => "no_initial_pose",
+            Self::UnusableStart => "unusable_start",
             Self::Singular { .. } => "singular",
             Self::InvalidSetting(_) => "invalid_setting",
         }

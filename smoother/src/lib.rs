@@ -67,6 +67,13 @@ use normal::{Frame, Model, State};
 /// The floor of the estimated pixel noise (px).
 pub const MIN_ESTIMATED_PIXEL_STD: f64 = 1e-3;
 
+/// A point this many σ from the smoothed trajectory is an outlier (a reflection, a wrong blob).
+pub const OUTLIER_SIGMAS: f64 = 6.0;
+/// Outliers are dropped only while they are this rare: more means the model does not fit the
+/// log (independent poses, a moving target), which the χ² per point then says, rather than a
+/// few bad pixels.
+pub const MAX_OUTLIER_FRACTION: f64 = 0.01;
+
 /// Default core length of a window (frames).
 pub const DEFAULT_WINDOW_FRAMES: usize = 2000;
 /// Default overlap on each side of a window (frames).
@@ -109,6 +116,13 @@ pub struct Trajectory {
     pub converged: bool,
     /// Points left out: NaN pixels, unknown or repeated ids.
     pub skipped_points: usize,
+    /// Points left out as impossible: outside the image (or, with no image size, more than
+    /// 84° off the optical axis, beyond any pinhole camera's view).
+    pub out_of_view_points: usize,
+    /// Points left out as outliers: more than [`OUTLIER_SIGMAS`] σ from the first solution, when
+    /// they are rare (at most [`MAX_OUTLIER_FRACTION`] of the points); the log is then solved
+    /// again without them.
+    pub outlier_points: usize,
     /// Frames whose unlabeled points the matcher could not label (their points are left out).
     pub unlabelled_frames: usize,
     /// Mean `eᵀQ⁻¹e` of the motion prior per interval at the solution. A log the model fits
@@ -137,6 +151,14 @@ pub struct Smoother {
     label_prior: Option<Pose>,
     window_frames: usize,
     overlap_frames: usize,
+}
+
+/// The windows' solutions joined.
+struct Solution {
+    state: State,
+    iterations: usize,
+    converged: bool,
+    stds: Vec<Option<(f64, f64)>>,
 }
 
 /// One window of a long log: the frames it is solved on, and the core it keeps.
@@ -272,7 +294,8 @@ impl Smoother {
         {
             return Err(SmootherError::TwistCount { frames: observations.len(), twists: t.len() });
         }
-        let (frames, skipped_points, unlabelled_frames) = self.prepare(observations, camera_twists)?;
+        let (mut frames, skipped_points, unlabelled_frames, out_of_view_points) =
+            self.prepare(observations, camera_twists)?;
         let start = self.initial_state(&frames)?;
         let sigma = self.pixel_std_px.unwrap_or_else(|| estimated_pixel_std(&frames));
         let model = Model {
@@ -283,28 +306,30 @@ impl Smoother {
         };
         let initial_cost = model.cost(&frames, &start);
         if !initial_cost.is_finite() {
-            return Err(SmootherError::NoInitialPose);
+            return Err(SmootherError::UnusableStart);
         }
         let windows = windows(frames.len(), self.window_frames, self.overlap_frames);
-        let mut state = start.clone();
-        let mut stds: Vec<Option<(f64, f64)>> = vec![None; frames.len()];
-        let (mut iterations, mut converged) = (0, true);
-        for w in &windows {
-            let solved =
-                model.solve(&frames[w.solve.clone()], start.slice(w.solve.clone()), self.max_iterations)?;
-            let offset = w.keep.start - w.solve.start;
-            let covariances = model
-                .linearise(&frames[w.solve.clone()], &solved.state)
-                .and_then(|normal| normal::pose_covariances(&normal));
-            for (k, frame) in w.keep.clone().enumerate() {
-                state.poses[frame] = solved.state.poses[offset + k];
-                state.velocities[frame] = solved.state.velocities[offset + k];
-                stds[frame] = covariances.as_ref().map(|c| pose_std(&c[offset + k], &state.poses[frame]));
+        let mut solved = self.solve_windows(&model, &frames, &start, &windows, progress)?;
+        // Rare points far from the solution are outliers: left out, and the log solved again.
+        let mut outlier_points = 0;
+        let total_points: usize = frames.iter().map(|f| f.points.len()).sum();
+        let far = |t: &Pose, p: &pbvs_core::nalgebra::Point3<f64>, uv: &pbvs_core::nalgebra::Point2<f64>| {
+            self.intrinsics.project(&(t * p)).is_none_or(|q| (q - uv).norm() > OUTLIER_SIGMAS * sigma)
+        };
+        let outliers: usize = frames
+            .iter()
+            .zip(&solved.state.poses)
+            .map(|(f, t)| f.points.iter().filter(|(p, uv)| far(t, p, uv)).count())
+            .sum();
+        if outliers > 0 && outliers as f64 <= MAX_OUTLIER_FRACTION * total_points as f64 {
+            for (f, t) in frames.iter_mut().zip(&solved.state.poses) {
+                f.points.retain(|(p, uv)| !far(t, p, uv));
             }
-            iterations = iterations.max(solved.iterations);
-            converged &= solved.converged;
-            progress(w.keep.end, frames.len());
+            outlier_points = outliers;
+            let again = solved.state.clone();
+            solved = self.solve_windows(&model, &frames, &again, &windows, &mut |_, _| {})?;
         }
+        let Solution { state, iterations, converged, stds } = solved;
         let frames_out = frames
             .iter()
             .zip(state.poses.iter().zip(&state.velocities))
@@ -337,9 +362,42 @@ impl Smoother {
             final_cost: model.cost(&frames, &state),
             converged,
             skipped_points,
+            out_of_view_points,
+            outlier_points,
             unlabelled_frames,
             windows: windows.len(),
         })
+    }
+
+    /// Solves every window from `start`, keeping each window's core.
+    fn solve_windows(
+        &self,
+        model: &Model<'_>,
+        frames: &[Frame],
+        start: &State,
+        windows: &[Window],
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Solution, SmootherError> {
+        let mut state = start.clone();
+        let mut stds: Vec<Option<(f64, f64)>> = vec![None; frames.len()];
+        let (mut iterations, mut converged) = (0, true);
+        for w in windows {
+            let solved =
+                model.solve(&frames[w.solve.clone()], start.slice(w.solve.clone()), self.max_iterations)?;
+            let offset = w.keep.start - w.solve.start;
+            let covariances = model
+                .linearise(&frames[w.solve.clone()], &solved.state)
+                .and_then(|normal| normal::pose_covariances(&normal));
+            for (k, frame) in w.keep.clone().enumerate() {
+                state.poses[frame] = solved.state.poses[offset + k];
+                state.velocities[frame] = solved.state.velocities[offset + k];
+                stds[frame] = covariances.as_ref().map(|c| pose_std(&c[offset + k], &state.poses[frame]));
+            }
+            iterations = iterations.max(solved.iterations);
+            converged &= solved.converged;
+            progress(w.keep.end, frames.len());
+        }
+        Ok(Solution { state, iterations, converged, stds })
     }
 
     fn check_settings(&self) -> Result<(), SmootherError> {
@@ -369,12 +427,12 @@ impl Smoother {
         &self,
         observations: &[Observation],
         camera_twists: Option<&[Twist]>,
-    ) -> Result<(Vec<Frame>, usize, usize), SmootherError> {
+    ) -> Result<(Vec<Frame>, usize, usize, usize), SmootherError> {
         let mut matcher = LedMatcher::new(self.intrinsics, self.target.clone()).report_mirror(false);
         matcher.set_prior(self.label_prior);
         let mut lm = LmPnp::new(self.intrinsics, self.target.clone());
         let (mut labelled, mut clean) = (Observation::default(), Observation::default());
-        let (mut skipped, mut unlabelled) = (0, 0);
+        let (mut skipped, mut unlabelled, mut out_of_view) = (0, 0, 0);
         let mut seen = vec![0u8; self.target.len()];
         let mut frames = Vec::with_capacity(observations.len());
         for (i, obs) in observations.iter().enumerate() {
@@ -411,8 +469,12 @@ impl Smoother {
                     let once = p.id.and_then(|id| seen.get(id as usize)).is_some_and(|&n| n == 1);
                     match p.id.and_then(|id| self.target.point(id)) {
                         Some(m) if p.uv.x.is_finite() && p.uv.y.is_finite() && once => {
-                            points.push((*m, p.uv));
-                            clean.points.push(*p);
+                            if self.in_view(&p.uv) {
+                                points.push((*m, p.uv));
+                                clean.points.push(*p);
+                            } else {
+                                out_of_view += 1;
+                            }
                         }
                         _ => skipped += 1,
                     }
@@ -438,7 +500,22 @@ impl Smoother {
                 u: u.to_vector(),
             });
         }
-        Ok((frames, skipped, unlabelled))
+        Ok((frames, skipped, unlabelled, out_of_view))
+    }
+
+    /// Whether a pixel can be an image point: inside the image (a 2 % margin for centroids at
+    /// its border), or with no image size, within 84° of the optical axis (`|x|, |y| ≤ 10` in
+    /// normalised coordinates), beyond which no pinhole camera sees.
+    fn in_view(&self, uv: &pbvs_core::nalgebra::Point2<f64>) -> bool {
+        let k = &self.intrinsics;
+        match k.image_size {
+            Some(s) => {
+                let (w, h) = (f64::from(s.width), f64::from(s.height));
+                let (mx, my) = (0.02 * w, 0.02 * h);
+                (-mx..=w + mx).contains(&uv.x) && (-my..=h + my).contains(&uv.y)
+            }
+            None => ((uv.x - k.cx) / k.fx).abs() <= 10.0 && ((uv.y - k.cy) / k.fy).abs() <= 10.0,
+        }
     }
 
     /// The per-frame LM PnP poses, gaps filled by the commanded motion, velocities by finite

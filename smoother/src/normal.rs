@@ -296,7 +296,7 @@ impl Model<'_> {
     /// Gauss–Newton with Levenberg damping from `state` on `frames`.
     ///
     /// # Errors
-    /// [`SmootherError::NoInitialPose`] when the start puts an LED behind the camera;
+    /// [`SmootherError::UnusableStart`] when the start puts an LED behind the camera;
     /// [`SmootherError::Singular`] when the damped equations stay indefinite.
     pub fn solve(
         &self,
@@ -304,7 +304,7 @@ impl Model<'_> {
         mut state: State,
         max_iterations: usize,
     ) -> Result<Solved, SmootherError> {
-        let mut current = self.linearise(frames, &state).ok_or(SmootherError::NoInitialPose)?;
+        let mut current = self.linearise(frames, &state).ok_or(SmootherError::UnusableStart)?;
         let mut solver =
             BlockTridiagonal::new(frames.len()).ok_or(SmootherError::Singular { iteration: 0 })?;
         let (mut lambda, mut iterations, mut converged) = (1e-6, 0, false);

@@ -298,3 +298,34 @@ fn the_smoother_s_uncertainty_is_the_spread_of_its_errors() {
     assert!((0.75..1.25).contains(&ratio_t), "translation: measured/predicted variance {ratio_t:.3}");
     assert!((0.75..1.25).contains(&ratio_r), "rotation: measured/predicted variance {ratio_r:.3}");
 }
+
+/// One impossible pixel does not cost the log its reference: a point off the image (u = 5000
+/// on a 768-px image) or at 1e160 is left out as out of view, a point 60 px off (inside the
+/// image) as an outlier, and the rest of the log is solved as if they were not there.
+#[test]
+fn one_bad_point_is_dropped_and_counted_not_the_log() {
+    let (frames, twists) = run(1, 0.5, 3, 150);
+    let clean = smoother().smooth(&frames, Some(&twists)).unwrap();
+    assert_eq!((clean.out_of_view_points, clean.outlier_points), (0, 0));
+    for (bad, out_of_view) in [(Point2::new(5000.0, 300.0), true), (Point2::new(1e160, 1e160), true)] {
+        let mut corrupted = frames.clone();
+        corrupted[70].points[1].uv = bad;
+        let t = smoother().smooth(&corrupted, Some(&twists)).unwrap();
+        assert_eq!((t.out_of_view_points, t.outlier_points), (usize::from(out_of_view), 0), "{bad}");
+        assert!(
+            (t.pixel_std_px / clean.pixel_std_px - 1.0).abs() < 0.02,
+            "σ̂ {} vs {}",
+            t.pixel_std_px,
+            clean.pixel_std_px
+        );
+        assert!(t.pixel_chi2_per_point.unwrap() < 2.5, "{:?}", t.pixel_chi2_per_point);
+        let shift = pose_error(&t.frames[70].c_from_o, &clean.frames[70].c_from_o).0;
+        assert!(shift < 2e-4, "{bad}: frame 70 moved {shift:.2e} m");
+    }
+    let mut corrupted = frames.clone();
+    corrupted[70].points[1].uv.x += 60.0;
+    let t = smoother().smooth(&corrupted, Some(&twists)).unwrap();
+    assert_eq!((t.out_of_view_points, t.outlier_points), (0, 1));
+    assert!(t.pixel_chi2_per_point.unwrap() < 2.5, "{:?}", t.pixel_chi2_per_point);
+    assert_eq!(t.frames[70].points_used, 3);
+}
