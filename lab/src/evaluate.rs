@@ -16,7 +16,7 @@ use std::time::Instant;
 use pbvs_core::{Pose, ProcessNoise, Twist};
 use pbvs_datasets::Episode;
 use pbvs_estimators::PixelNoiseEstimate;
-use pbvs_smoother::{Smoother, Trajectory};
+use pbvs_smoother::{Smoother, Trajectory, TwistFit, TwistVerdict};
 use serde::Serialize;
 
 use crate::{
@@ -247,6 +247,23 @@ pub struct Reference {
     pub warning: Option<String>,
     /// The motion prior's density the smoother kept ([`PRIOR_LADDER_WITH_TWISTS`]).
     pub prior_q: Option<f64>,
+    /// How well the logged twists explain the images' motion (when the log has twists and the
+    /// smoother ran). When they do not fit, the reference is smoothed without them.
+    pub twist_fit: Option<TwistFit>,
+}
+
+impl Reference {
+    /// The warning for twists that do not fit the images, if they do not.
+    #[must_use]
+    pub fn twist_warning(&self) -> Option<String> {
+        let fit = self.twist_fit?;
+        let reference = match fit.verdict() {
+            TwistVerdict::Negated => "the smoother's reference uses them negated",
+            TwistVerdict::DoesNotFit => "the smoother's reference leaves them out",
+            TwistVerdict::Fits | TwistVerdict::NotExcited => return None,
+        };
+        Some(format!("{}; the filters replay them as logged, {reference}", fit.describe()))
+    }
 }
 
 /// The motion-prior densities the reference smoother tries on a log with commanded twists,
@@ -317,13 +334,25 @@ pub fn reference_with_progress(
         smoother_time_us: 0.0,
         warning: None,
         prior_q: None,
+        twist_fit: None,
     };
     if let Some(smoother) = smoother {
-        let twists = twists_per_frame(log);
-        let ladder: &[f64] =
-            if twists.is_some() { &PRIOR_LADDER_WITH_TWISTS } else { &PRIOR_LADDER_WITHOUT_TWISTS };
+        let mut twists = twists_per_frame(log);
         let smoother = smoother.label_prior(log.observations.first().and_then(|o| o.ground_truth_c_from_o));
         let start = Instant::now();
+        // Twists that do not fit the images would bend the reference: flipped, it uses them
+        // negated; in another frame, it is smoothed without them (its velocity states carrying
+        // the motion, less precisely: see docs/smoother.md).
+        if let Some(t) = &twists {
+            out.twist_fit = smoother.twist_fit(&log.observations, t).ok().flatten();
+            match out.twist_fit.map(|f| f.verdict()) {
+                Some(TwistVerdict::Negated) => twists = Some(t.iter().map(|u| u.scaled(-1.0)).collect()),
+                Some(TwistVerdict::DoesNotFit) => twists = None,
+                _ => {}
+            }
+        }
+        let ladder: &[f64] =
+            if twists.is_some() { &PRIOR_LADDER_WITH_TWISTS } else { &PRIOR_LADDER_WITHOUT_TWISTS };
         let runs = ladder.len();
         let mut chosen: Option<(f64, Trajectory)> = None;
         for (i, &q) in ladder.iter().enumerate() {
@@ -884,8 +913,23 @@ pub fn evaluate_log(
     let reference = reference_with_progress(&log, smoother, options.reference, &mut |done, _| {
         progress(Progress { log: name_ref, stage: "smoother", done, total });
     });
+    if let Some(w) = reference.twist_warning() {
+        warnings.push(format!("{}: {w}", path.display()));
+    }
     if let Some(w) = &reference.warning {
         warnings.push(format!("{}: {w}", path.display()));
+    }
+    if let Some(t) = &reference.smoothed
+        && t.out_of_view_points + t.outlier_points > 0
+    {
+        warnings.push(format!(
+            "{}: the smoother left out {} point(s) outside the camera's view and {} outlier(s) more than {} σ \
+             from its trajectory",
+            path.display(),
+            t.out_of_view_points,
+            t.outlier_points,
+            pbvs_smoother::OUTLIER_SIGMAS
+        ));
     }
     let noise = pixel_noise_of(&log, options.pixel_noise_px);
     let mut rows = Vec::new();

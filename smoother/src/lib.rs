@@ -53,8 +53,10 @@
 mod error;
 mod normal;
 mod prior;
+mod twist_fit;
 
 pub use error::SmootherError;
+pub use twist_fit::{MAX_GAIN_ERROR, MAX_GAIN_STD, MAX_PAIR_CHI2, TwistFit, TwistVerdict};
 
 use pbvs_core::{
     LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimator, ProcessNoise, Timestamp, Twist,
@@ -137,6 +139,10 @@ pub struct Trajectory {
     pub pixel_std_px: f64,
     /// Windows the log was solved in (1: the whole log at once).
     pub windows: usize,
+    /// How well the commanded twists explain the motion between the per-frame poses (when the
+    /// log has twists and at least two consecutive frames with a pose): a twist in another
+    /// frame or with a flipped sign is caught here, before any filter predicts with it.
+    pub twist_fit: Option<TwistFit>,
 }
 
 /// The batch smoother's settings.
@@ -304,6 +310,7 @@ impl Smoother {
             process_noise: &self.process_noise,
             sigma,
         };
+        let twist_fit = camera_twists.and_then(|_| fit_twists(&frames, sigma));
         let initial_cost = model.cost(&frames, &start);
         if !initial_cost.is_finite() {
             return Err(SmootherError::UnusableStart);
@@ -366,7 +373,31 @@ impl Smoother {
             outlier_points,
             unlabelled_frames,
             windows: windows.len(),
+            twist_fit,
         })
+    }
+
+    /// How well `camera_twists` explain the motion between the per-frame LM PnP poses
+    /// ([`TwistFit`]), without smoothing: what [`Trajectory::twist_fit`] reports, at a fraction
+    /// of the cost. `None` when no two consecutive frames have a pose.
+    ///
+    /// # Errors
+    /// As [`Smoother::smooth`], for the checks made before smoothing.
+    pub fn twist_fit(
+        &self,
+        observations: &[Observation],
+        camera_twists: &[Twist],
+    ) -> Result<Option<TwistFit>, SmootherError> {
+        self.check_settings()?;
+        if camera_twists.len() != observations.len() {
+            return Err(SmootherError::TwistCount {
+                frames: observations.len(),
+                twists: camera_twists.len(),
+            });
+        }
+        let (frames, ..) = self.prepare(observations, Some(camera_twists))?;
+        let sigma = self.pixel_std_px.unwrap_or_else(|| estimated_pixel_std(&frames));
+        Ok(fit_twists(&frames, sigma))
     }
 
     /// Solves every window from `start`, keeping each window's core.
@@ -430,7 +461,8 @@ impl Smoother {
     ) -> Result<(Vec<Frame>, usize, usize, usize), SmootherError> {
         let mut matcher = LedMatcher::new(self.intrinsics, self.target.clone()).report_mirror(false);
         matcher.set_prior(self.label_prior);
-        let mut lm = LmPnp::new(self.intrinsics, self.target.clone());
+        // At unit σ, so that its covariance is H⁻¹ (scaled by the log's σ where used).
+        let mut lm = LmPnp::new(self.intrinsics, self.target.clone()).pixel_noise_std_px(Some(1.0));
         let (mut labelled, mut clean) = (Observation::default(), Observation::default());
         let (mut skipped, mut unlabelled, mut out_of_view) = (0, 0, 0);
         let mut seen = vec![0u8; self.target.len()];
@@ -454,7 +486,8 @@ impl Smoother {
             } else {
                 Some(obs)
             };
-            let (mut points, mut initial) = (Vec::with_capacity(obs.points.len()), None);
+            let (mut points, mut initial, mut initial_covariance) =
+                (Vec::with_capacity(obs.points.len()), None, None);
             if let Some(source) = source {
                 clean.points.clear();
                 clean.stamp = obs.stamp;
@@ -487,6 +520,7 @@ impl Smoother {
                 if let Ok(e) = lm.estimate(&clean) {
                     matcher.set_prior(Some(e.c_from_o));
                     initial = Some((e.c_from_o, e.reprojection_rms_px));
+                    initial_covariance = e.covariance.map(|c| (e.c_from_o, c));
                 }
             }
             if let Some(next) = observations.get(i + 1) {
@@ -497,6 +531,7 @@ impl Smoother {
                 secs: obs.stamp.as_secs(),
                 points,
                 initial,
+                initial_covariance,
                 u: u.to_vector(),
             });
         }
@@ -542,6 +577,15 @@ impl Smoother {
         velocities.push(velocities.last().copied().unwrap_or_else(Vector6::zeros));
         Ok(State { poses, velocities })
     }
+}
+
+/// [`twist_fit::fit`] over prepared frames.
+fn fit_twists(frames: &[Frame], sigma: f64) -> Option<TwistFit> {
+    let poses: Vec<twist_fit::FramePose<'_>> = frames
+        .iter()
+        .map(|f| twist_fit::FramePose { pose: f.initial_covariance.as_ref(), secs: f.secs, u: &f.u })
+        .collect();
+    twist_fit::fit(&poses, sigma)
 }
 
 /// RMS radii of the translation (m) and rotation (rad) under the left-perturbation covariance

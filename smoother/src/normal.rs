@@ -38,6 +38,8 @@ pub(crate) struct Frame {
     pub points: Vec<(Point3<f64>, Point2<f64>)>,
     /// Per-frame LM PnP on those points (4 at least), the starting pose, and its RMS (px).
     pub initial: Option<(Pose, f64)>,
+    /// That pose and its covariance at unit pixel σ (a left perturbation, camera frame).
+    pub initial_covariance: Option<(Pose, Matrix6<f64>)>,
     /// Camera twist held from this frame to the next, `[v; ω]`.
     pub u: Vector6<f64>,
 }

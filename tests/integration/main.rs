@@ -15,3 +15,4 @@ mod reference;
 mod robustness;
 mod smoother;
 mod support;
+mod untidy;

@@ -6,7 +6,7 @@ use pbvs_core::{
 };
 use pbvs_estimators::{FeatureEkf, LmPnp, ProcessNoise};
 use pbvs_lab::Scenario;
-use pbvs_smoother::{Smoother, SmootherError, Trajectory};
+use pbvs_smoother::{Smoother, SmootherError, Trajectory, TwistVerdict};
 
 use crate::support::pose_error;
 
@@ -328,4 +328,41 @@ fn one_bad_point_is_dropped_and_counted_not_the_log() {
     assert_eq!((t.out_of_view_points, t.outlier_points), (0, 1));
     assert!(t.pixel_chi2_per_point.unwrap() < 2.5, "{:?}", t.pixel_chi2_per_point);
     assert_eq!(t.frames[70].points_used, 3);
+}
+
+/// The twist check's gain is an unbiased fit with an honest standard error: over 60 seeds of
+/// both experiments the logged twists fit with gain 1, normalised errors of zero mean and unit
+/// variance; twists scaled by 1/s fit with gain s (the same noise, so the same normalised error),
+/// and the verdict names each; zero twists cannot be checked.
+#[test]
+fn the_twist_gain_is_what_the_images_show_within_its_standard_error() {
+    let mut normalised = Vec::new();
+    for seed in 0..60u64 {
+        let (frames, twists) = run(1 + (seed % 2) as u8, 0.5, 100 + seed, 150);
+        let fit = smoother().twist_fit(&frames, &twists).unwrap().unwrap();
+        let z = (fit.gain - 1.0) / fit.gain_std;
+        assert!(z.abs() < 4.5 && fit.gain_std < 0.02, "seed {seed}: {fit:?}");
+        assert_eq!(fit.verdict(), TwistVerdict::Fits, "seed {seed}: {fit:?}");
+        // The χ² as logged: 6 degrees of freedom per interval.
+        assert!((4.0..9.0).contains(&fit.chi2_as_given), "seed {seed}: {fit:?}");
+        normalised.push(z);
+        if seed < 6 {
+            for (s, verdict) in [(-1.0, TwistVerdict::Negated), (2.0, TwistVerdict::DoesNotFit)] {
+                let scaled: Vec<Twist> = twists.iter().map(|u| u.scaled(1.0 / s)).collect();
+                let other = smoother().twist_fit(&frames, &scaled).unwrap().unwrap();
+                assert!(((other.gain - s) / other.gain_std - z * s.signum()).abs() < 1e-6, "{other:?}");
+                assert_eq!(other.verdict(), verdict, "seed {seed}, s = {s}: {other:?}");
+            }
+            let zero = vec![Twist::zero(); frames.len()];
+            let fit = smoother().twist_fit(&frames, &zero).unwrap().unwrap();
+            assert_eq!(fit.verdict(), TwistVerdict::NotExcited);
+        }
+    }
+    let n = normalised.len() as f64;
+    let mean = normalised.iter().sum::<f64>() / n;
+    let var = normalised.iter().map(|z| (z - mean) * (z - mean)).sum::<f64>() / (n - 1.0);
+    // 60 samples: the variance within [0.55, 1.6] (its 99 % interval). Measured: variance 1.15,
+    // mean 0.34 — a bias of a third of a standard error (0.002 in gain) from the per-frame poses'
+    // own depth bias; half a standard error is allowed, a twentieth of what the verdict tolerates.
+    assert!(mean.abs() < 0.5 && (0.55..1.6).contains(&var), "z mean {mean:.3}, variance {var:.3}");
 }
