@@ -281,6 +281,17 @@ pub const PRIOR_LADDER_WITHOUT_TWISTS: [f64; 3] = [1e-2, 1e-4, 1e-6];
 /// target that moved, raises it far more.
 pub const MAX_PIXEL_CHI2_RISE: f64 = 1.2;
 
+/// … and only while its prior χ² per interval ([`Trajectory::prior_chi2_per_interval`]) does
+/// not rise above this factor of the looser one's.
+/// Where the twists are the motion, the prior's residuals are noise the stiffer prior squeezes
+/// out, and its normalised χ² drops (by 3–4× per step on the shipped servo logs); where they are
+/// only approximately the motion (a robot's execution, twists differenced from poses), the
+/// residuals stay and the normalised χ² rises once the prior is stiffer than the twists are
+/// true. Measured on a Python-written bag whose twists are first-order differences of the poses:
+/// 0.071 at q = 1e-6, 0.13 at 1e-8, 0.25 at 1e-10, whose median rotation error (0.10°) was 3×
+/// the smoother's own uncertainty; 1e-6 gives 0.030°.
+pub const MAX_PRIOR_CHI2_RATIO: f64 = 1.0;
+
 /// Above this prior χ² per interval ([`Trajectory::prior_chi2_per_interval`]) the log is not one
 /// smooth motion and the smoothed trajectory is not a reference. Measured on the shipped logs:
 /// 0.23–0.33 on the servo runs, 107–1962 on the independent static poses.
@@ -311,8 +322,9 @@ pub fn twists_per_frame(log: &Episode) -> Option<Vec<Twist>> {
 
 /// Runs the batch smoother over `log` (unless `smoother` is `None`) and picks the reference:
 /// the ground truth if the log has it, else the smoothed trajectory if it fits the log.
-/// With the twist topic the smoother's prior is the filters' (1e-4: the twists are executed);
-/// without it the velocity states must follow the camera, and the prior is looser (1e-2).
+/// The twists are first checked against the images ([`Reference::twist_fit`]); the smoother
+/// then keeps the stiffest prior of [`PRIOR_LADDER_WITH_TWISTS`] its pixels accept, or of
+/// [`PRIOR_LADDER_WITHOUT_TWISTS`] when the log has no twists or they do not fit.
 #[must_use]
 pub fn reference(log: &Episode, smoother: Option<Smoother>) -> Reference {
     reference_with_progress(log, smoother, ReferenceChoice::Auto, &mut |_, _| {})
@@ -383,10 +395,13 @@ pub fn reference_with_progress(
                 }
                 break;
             }
-            // A stiffer prior is kept while the pixels accept it: their χ² stays within
-            // MAX_PIXEL_CHI2_RISE of the looser one's and the solve converges.
+            // A stiffer prior is kept while the pixels accept it (their χ² within
+            // MAX_PIXEL_CHI2_RISE of the looser one's), the motion fits it better (the prior's
+            // normalised χ² does not rise: MAX_PRIOR_CHI2_RATIO) and the solve converges.
             if let Some((_, looser)) = &chosen
-                && (!t.converged || pixel > looser.pixel_chi2_per_point.unwrap_or(0.0) * MAX_PIXEL_CHI2_RISE)
+                && (!t.converged
+                    || pixel > looser.pixel_chi2_per_point.unwrap_or(0.0) * MAX_PIXEL_CHI2_RISE
+                    || prior > looser.prior_chi2_per_interval.unwrap_or(0.0) * MAX_PRIOR_CHI2_RATIO)
             {
                 break;
             }

@@ -56,3 +56,60 @@ fn scored_against_the_smoother_the_rows_match_their_scores_against_the_truth() {
         }
     }
 }
+
+/// A robot that does not execute its twists exactly (a 40 ms first-order actuator lag) must not
+/// get a reference stiffer than its twists are true: the prior ladder stops where the prior's
+/// normalised χ² starts to rise, and the smoother's errors against the truth stay within its
+/// own stated uncertainty. (Kept at the stiffest prior, q = 1e-10, the reference is biased.)
+#[test]
+fn a_robot_that_lags_its_twists_gets_a_reference_within_its_own_uncertainty() {
+    use pbvs_core::Timestamp;
+    use pbvs_lab::{Scenario, evaluate};
+
+    let mut scenario = Scenario::experiment(1).unwrap();
+    scenario.sensor.noise_px = 0.5;
+    scenario.sensor.seed = 11;
+    scenario.robot.actuator_lag_ms = 40.0;
+    scenario.iterations = 200;
+    let run = scenario.build().unwrap().run(scenario.stop_rule());
+    let log = pbvs_datasets::Episode {
+        intrinsics: Some(scenario.intrinsics()),
+        target: Some(scenario.target_model()),
+        observations: run.steps.iter().map(|s| s.observation.clone()).collect(),
+        twists: run.steps.iter().map(|s| (Timestamp(s.observation.stamp.0), s.twist)).collect(),
+        ..Default::default()
+    };
+    let k = log.intrinsics.unwrap();
+    let reference = evaluate::reference_with_progress(
+        &log,
+        Some(pbvs_smoother::Smoother::new(k, log.target.clone().unwrap())),
+        ReferenceChoice::Smoother,
+        &mut |_, _| {},
+    );
+    let smoothed = reference.smoothed.as_ref().unwrap();
+    let q = reference.prior_q.unwrap();
+    assert!(q > 1e-10, "the ladder went to the stiffest prior, {q:e}, on twists that are not the motion");
+    let (mut t_err, mut r_err, mut t_std, mut r_std) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for (f, o) in smoothed.frames.iter().zip(&log.observations) {
+        let truth = o.ground_truth_c_from_o.unwrap();
+        t_err.push((f.c_from_o.translation.vector - truth.translation.vector).norm());
+        r_err.push(f.c_from_o.rotation.angle_to(&truth.rotation));
+        t_std.push(f.translation_std_m.unwrap());
+        r_std.push(f.rotation_std_rad.unwrap());
+    }
+    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    // The RMS error against the truth within 1.5× the RMS predicted radius (a reference with its
+    // uncertainty right gives about 1; biased by a prior that is too stiff, several).
+    assert!(
+        rms(&t_err) < 1.5 * rms(&t_std),
+        "translation {:.3e} m vs σ {:.3e} m (q {q:e})",
+        rms(&t_err),
+        rms(&t_std)
+    );
+    assert!(
+        rms(&r_err) < 1.5 * rms(&r_std),
+        "rotation {:.3e} rad vs σ {:.3e} rad (q {q:e})",
+        rms(&r_err),
+        rms(&r_std)
+    );
+}
