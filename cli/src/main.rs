@@ -84,6 +84,10 @@ struct RunArgs {
     /// Identical LEDs: the sensor emits unlabeled points and a matcher assigns them.
     #[arg(long)]
     unlabeled: bool,
+    /// `points` (projected LED points with the point noise model) or `image` (images rendered
+    /// from physics, `[image]` in the scenario, and the LED detector; points come unlabeled).
+    #[arg(long, value_parser = ["points", "image"])]
+    sensor: Option<String>,
     /// Number of iterations (at most 10,000,000).
     #[arg(long)]
     iterations: Option<usize>,
@@ -433,6 +437,11 @@ fn scenario_of(args: &RunArgs) -> anyhow::Result<Scenario> {
     }
     if args.unlabeled {
         scenario.sensor.unlabeled = true;
+    }
+    match args.sensor.as_deref() {
+        Some("image") => scenario.sensor.model = pbvs_lab::SensorKind::Image,
+        Some("points") => scenario.sensor.model = pbvs_lab::SensorKind::Points,
+        _ => {}
     }
     if let Some(v) = args.iterations {
         scenario.iterations = v;

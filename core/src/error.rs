@@ -199,6 +199,12 @@ pub enum PlantError {
         /// The clock (ns).
         time_ns: u64,
     },
+    /// The camera's sensor or detector could not produce an observation.
+    #[error("the sensor failed: {message}")]
+    Sensor {
+        /// Why, from the sensor.
+        message: String,
+    },
 }
 
 impl PlantError {
@@ -209,6 +215,7 @@ impl PlantError {
             Self::NonFiniteCommand => "non_finite_command",
             Self::InvalidPeriod { .. } => "invalid_period",
             Self::ClockOverflow { .. } => "clock_overflow",
+            Self::Sensor { .. } => "sensor",
         }
     }
 }

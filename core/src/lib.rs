@@ -48,7 +48,7 @@ mod target;
 pub mod testing;
 mod traits;
 
-pub use camera::{ImageSize, PinholeIntrinsics};
+pub use camera::{Distortion, ImageSize, PinholeIntrinsics};
 pub use error::{ControlError, EstimateError, FilterError, PlantError};
 pub use geometry::{
     Pose, Situation, Twist, adjoint, rotation_from_rpy, skew, theta_u, twist_from_vector, vee,

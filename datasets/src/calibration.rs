@@ -89,75 +89,7 @@ impl CalibrationError {
     }
 }
 
-/// Brown–Conrady distortion of normalised coordinates, as OpenCV and ROS define it.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Distortion {
-    /// Radial numerator `k1, k2, k3`.
-    pub k: [f64; 3],
-    /// Tangential `p1, p2`.
-    pub p: [f64; 2],
-    /// Radial denominator `k4, k5, k6` (zero for `plumb_bob`).
-    pub k_den: [f64; 3],
-}
-
-impl Distortion {
-    /// Distorts normalised coordinates.
-    #[must_use]
-    pub fn apply(&self, x: f64, y: f64) -> (f64, f64) {
-        let r2 = x * x + y * y;
-        let num = 1.0 + r2 * (self.k[0] + r2 * (self.k[1] + r2 * self.k[2]));
-        let den = 1.0 + r2 * (self.k_den[0] + r2 * (self.k_den[1] + r2 * self.k_den[2]));
-        let radial = num / den;
-        let [p1, p2] = self.p;
-        (
-            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
-            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
-        )
-    }
-
-    /// The undistorted normalised coordinates whose distortion is `(xd, yd)`: OpenCV's fixed
-    /// point iteration to start, then Newton steps, the result checked to 1e-12 (about 1e-9 px).
-    /// `None` where the model folds over and no such point is found.
-    #[must_use]
-    pub fn undo(&self, xd: f64, yd: f64) -> Option<(f64, f64)> {
-        let (mut x, mut y) = (xd, yd);
-        for _ in 0..10 {
-            let r2 = x * x + y * y;
-            let num = 1.0 + r2 * (self.k[0] + r2 * (self.k[1] + r2 * self.k[2]));
-            let den = 1.0 + r2 * (self.k_den[0] + r2 * (self.k_den[1] + r2 * self.k_den[2]));
-            let [p1, p2] = self.p;
-            let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
-            let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
-            let (nx, ny) = ((xd - dx) * den / num, (yd - dy) * den / num);
-            if !(nx.is_finite() && ny.is_finite()) {
-                break;
-            }
-            (x, y) = (nx, ny);
-        }
-        for _ in 0..20 {
-            let (fx, fy) = self.apply(x, y);
-            let (ex, ey) = (fx - xd, fy - yd);
-            if ex.abs().max(ey.abs()) < 1e-14 {
-                break;
-            }
-            let h = 1e-7 * (1.0 + x.abs().max(y.abs()));
-            let (ax, ay) = self.apply(x + h, y);
-            let (bx, by) = self.apply(x - h, y);
-            let (cx, cy) = self.apply(x, y + h);
-            let (dx, dy) = self.apply(x, y - h);
-            let (j00, j10) = ((ax - bx) / (2.0 * h), (ay - by) / (2.0 * h));
-            let (j01, j11) = ((cx - dx) / (2.0 * h), (cy - dy) / (2.0 * h));
-            let det = j00 * j11 - j01 * j10;
-            if !(det.is_finite() && det.abs() > 1e-12) {
-                return None;
-            }
-            x -= (j11 * ex - j01 * ey) / det;
-            y -= (-j10 * ex + j00 * ey) / det;
-        }
-        let (fx, fy) = self.apply(x, y);
-        ((fx - xd).abs().max((fy - yd).abs()) < 1e-12 && x.is_finite() && y.is_finite()).then_some((x, y))
-    }
-}
+pub use pbvs_core::Distortion;
 
 /// How raw LED points become the undistorted pinhole points pbvs estimates from.
 #[derive(Clone, Debug, PartialEq)]

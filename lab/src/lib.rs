@@ -35,6 +35,7 @@ pub mod evaluate;
 pub mod experiments;
 pub mod figures;
 pub mod generate;
+pub mod imaging;
 pub mod import;
 mod kinds;
 pub mod logs;
@@ -50,5 +51,5 @@ pub use kinds::{ControllerKind, EstimatorKind, FilterKind, Kind, UnknownKind};
 pub use scenario::{
     CameraConfig, ControllerConfig, ESTIMATOR_TOLERANCE_RANGE, EstimatorConfig, FilterConfig,
     MAX_ESTIMATOR_ITERATIONS, MAX_ITERATIONS, PaperRow, RobotConfig, Scenario, ScenarioError, SensorConfig,
-    ServoLoopDyn, SingularityConfig, StopConfig, TargetConfig,
+    SensorKind, ServoLoopDyn, SingularityConfig, StopConfig, TargetConfig,
 };

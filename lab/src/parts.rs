@@ -108,6 +108,23 @@ pub fn controller(config: &ControllerConfig, cd_from_o: &Pose) -> Box<dyn Contro
     }
 }
 
+/// The simulated plant with the image sensor of `[image]` ([`crate::imaging::ImagingPlant`]):
+/// the plain plant, its motion history long enough for the image's exposure and interlace.
+///
+/// # Errors
+/// A sensor, robot, renderer or detector parameter out of its domain, named by its key.
+pub fn image_plant(scenario: &Scenario) -> Result<crate::imaging::ImagingPlant, ScenarioError> {
+    let mut points = scenario.clone();
+    let exposure = &scenario.image.render.exposure;
+    // The plant keeps its motion history for the sensor's look-back: latency + exposure (+ the
+    // second field's offset), which the exposure setting provides.
+    points.sensor.exposure_ms =
+        (exposure.duration_s + exposure.interlace_offset_s.unwrap_or(0.0).abs()) * 1e3;
+    let inner = plant(&points)?;
+    crate::imaging::ImagingPlant::new(inner, &scenario.image, scenario.sensor.seed)
+        .map_err(|e| crate::scenario::bad("image", e))
+}
+
 /// The simulated camera and robot of a scenario: its camera, target, sensor and robot models,
 /// seeded from `sensor.seed`.
 ///

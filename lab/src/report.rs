@@ -54,17 +54,34 @@ pub fn table(scenario: &Scenario, s: &EpisodeSummary, stop: &StopReason) -> Stri
         situation(&scenario.initial),
         situation(&scenario.desired)
     );
+    let image = scenario.sensor.model == crate::SensorKind::Image;
+    let sensor = if image {
+        let e = &scenario.image.render;
+        format!(
+            "sensor image ({}-bit, exposure {} ms, PSF {} px; seed {})",
+            e.sensor.bit_depth,
+            e.exposure.duration_s * 1e3,
+            e.optics.psf_sigma_px,
+            scenario.sensor.seed
+        )
+    } else {
+        format!("noise {} px (seed {})", scenario.sensor.noise_px, scenario.sensor.seed)
+    };
     let _ = writeln!(
         out,
-        "estimator {}{} · filter {} · controller {} (gain {}) · T = {} ms · noise {} px (seed {}) · {} iterations",
+        "estimator {}{} · filter {} · controller {} (gain {}) · T = {} ms · {sensor} · {} iterations",
         scenario.estimator.kind.name(),
-        if scenario.sensor.unlabeled { " (unlabeled LEDs, matched)" } else { "" },
+        if image {
+            " (detected LEDs, matched)"
+        } else if scenario.sensor.unlabeled {
+            " (unlabeled LEDs, matched)"
+        } else {
+            ""
+        },
         scenario.filter.kind.name(),
         c.kind.name(),
         c.gain,
         dt_secs * 1e3,
-        scenario.sensor.noise_px,
-        scenario.sensor.seed,
         s.iterations
     );
     let _ = writeln!(out);

@@ -98,10 +98,36 @@ pub struct RobotConfig {
     pub actuator_lag_ms: f64,
 }
 
+/// What the simulated camera delivers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SensorKind {
+    /// LED image points from the projection, with the point-level noise model of `[sensor]`.
+    #[default]
+    Points,
+    /// Images rendered from physics (`[image]`), in which a detector finds the LEDs.
+    Image,
+}
+
+impl SensorKind {
+    /// `points` or `image`.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Points => "points",
+            Self::Image => "image",
+        }
+    }
+}
+
 /// `[sensor]`: the camera and LED detector, ideal by default.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorConfig {
+    /// `points` (the projection plus the noise model below) or `image` (rendered images and a
+    /// detector, set in `[image]`; the point-noise keys below must then stay unset and the
+    /// points come without ids). Default: `points`.
+    pub model: SensorKind,
     /// Gaussian pixel noise, standard deviation per coordinate (px). Default: 0.
     pub noise_px: f64,
     /// RNG seed (ChaCha8). Default: 0.
@@ -137,6 +163,7 @@ pub struct SensorConfig {
 impl Default for SensorConfig {
     fn default() -> Self {
         Self {
+            model: SensorKind::Points,
             noise_px: 0.0,
             seed: 0,
             unlabeled: false,
@@ -405,6 +432,8 @@ pub struct Scenario {
     pub target: TargetConfig,
     /// Sensor noise.
     pub sensor: SensorConfig,
+    /// The image sensor (with `sensor.model = "image"`).
+    pub image: crate::imaging::ImageSensorConfig,
     /// Estimator.
     pub estimator: EstimatorConfig,
     /// Pose filter.
@@ -436,6 +465,7 @@ impl Scenario {
             camera: CameraConfig::default(),
             target: TargetConfig::default(),
             sensor: SensorConfig::default(),
+            image: crate::imaging::ImageSensorConfig::default(),
             estimator: EstimatorConfig::default(),
             filter: FilterConfig::default(),
             controller: ControllerConfig::default(),
@@ -542,6 +572,9 @@ impl Scenario {
             self.check_situation(key, s)?;
         }
         self.sensor.model().validate().map_err(model_error)?;
+        if self.sensor.model == SensorKind::Image {
+            self.check_image_sensor()?;
+        }
         for (key, v) in [
             ("robot.max_linear_m_per_s", self.robot.max_linear_m_per_s),
             ("robot.max_angular_deg_per_s", self.robot.max_angular_deg_per_s),
@@ -705,8 +738,54 @@ impl Scenario {
     /// The first [`ScenarioError`] of [`Scenario::validate`].
     pub fn build(&self) -> Result<ServoLoopDyn, ScenarioError> {
         self.validate()?;
+        if self.sensor.model == SensorKind::Image {
+            let plant = parts::image_plant(self)?;
+            return Ok(self.build_with_plant(Box::new(plant)));
+        }
         let plant = parts::plant(self)?;
         Ok(self.build_with_plant(Box::new(plant)))
+    }
+
+    /// Whether the estimator gets points without ids (identical LEDs, or an image sensor).
+    #[must_use]
+    pub fn points_are_unlabeled(&self) -> bool {
+        self.sensor.unlabeled || self.sensor.model == SensorKind::Image
+    }
+
+    /// The image sensor's checks: the point-noise keys unset, the renderer and detector
+    /// settings in range (named as scenario keys).
+    fn check_image_sensor(&self) -> Result<(), ScenarioError> {
+        let s = &self.sensor;
+        for (key, set) in [
+            ("sensor.noise_px", s.noise_px != 0.0),
+            ("sensor.quantisation_px", s.quantisation_px != 0.0),
+            ("sensor.jitter_ms", s.jitter_ms != 0.0),
+            ("sensor.exposure_ms", s.exposure_ms != 0.0),
+            ("sensor.smear_noise_per_px", s.smear_noise_per_px != 0.0),
+            ("sensor.interlaced", s.interlaced),
+            ("sensor.threshold_clip", s.threshold_clip != 0.0),
+        ] {
+            if set {
+                return Err(bad(
+                    key,
+                    "is a point-sensor setting; with sensor.model = \"image\" the noise, exposure and \
+                     interlace come from the [image] table",
+                ));
+            }
+        }
+        let prefix = |field: &str| format!("image.render.{field}");
+        pbvs_imaging::Renderer::new(self.image.render.clone(), self.intrinsics(), self.target_model())
+            .map_err(|e| match e {
+                pbvs_imaging::RenderError::Setting { field, .. } => bad(&prefix(field), e.to_string()),
+                other => bad("image.render", other.to_string()),
+            })?;
+        pbvs_imaging::LedDetector::new(self.image.detector).map_err(|e| match e {
+            pbvs_imaging::DetectError::Setting { field, .. } => {
+                bad(&format!("image.{}", field), e.to_string())
+            }
+            other => bad("image.detector", other.to_string()),
+        })?;
+        Ok(())
     }
 
     /// The loop of this scenario around another plant (a wrapper of the simulated one, or a
@@ -719,7 +798,7 @@ impl Scenario {
                 intrinsics: self.intrinsics(),
                 target: self.target_model(),
                 pixel_noise_px: self.assumed_pixel_noise_px(),
-                labels: if self.sensor.unlabeled {
+                labels: if self.points_are_unlabeled() {
                     parts::Labels::Unlabeled { prior: Some(self.initial.to_pose()) }
                 } else {
                     parts::Labels::Labeled

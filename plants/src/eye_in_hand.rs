@@ -166,6 +166,35 @@ impl<R: Rng> SimulatedEyeInHand<R> {
         GroundTruth { stamp: Timestamp(self.time_ns), w_from_c: self.w_from_c, w_from_o: self.w_from_o }
     }
 
+    /// The true camera (the model plus the intrinsics error).
+    #[must_use]
+    pub fn true_intrinsics(&self) -> &PinholeIntrinsics {
+        &self.true_intrinsics
+    }
+
+    /// The sensor model in use.
+    #[must_use]
+    pub fn sensor_model(&self) -> &SensorModel {
+        &self.sensor
+    }
+
+    /// The plant's clock (s).
+    #[must_use]
+    pub fn time_secs(&self) -> f64 {
+        self.time_ns as f64 * 1e-9
+    }
+
+    /// The true ᶜTₒ at time `t` (s), now or in the past: from the motion history, which reaches
+    /// [`SensorModel::lookback_s`] back (the robot is at rest before its first step). What an
+    /// image sensor integrates over its exposure.
+    #[must_use]
+    pub fn true_c_from_o_at(&self, t: f64) -> Pose {
+        if self.timing_is_ideal() || t >= self.time_secs() {
+            return self.w_from_c.inv_mul(&self.w_from_o);
+        }
+        self.w_from_c_at(t).inv_mul(&self.w_from_o)
+    }
+
     /// The camera model.
     #[must_use]
     pub fn intrinsics(&self) -> &PinholeIntrinsics {

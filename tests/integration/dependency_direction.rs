@@ -15,7 +15,7 @@ fn internal_dependencies(crate_dir: &str) -> Vec<String> {
 
 #[test]
 fn siblings_depend_on_core_only() {
-    for sibling in ["estimators", "control", "plants", "datasets"] {
+    for sibling in ["estimators", "control", "plants", "datasets", "imaging"] {
         let internal = internal_dependencies(sibling);
         assert!(!internal.is_empty(), "{sibling} must at least use pbvs_core");
         assert!(internal.iter().all(|d| d == "pbvs_core"), "{sibling} depends on {internal:?}");

@@ -8,6 +8,7 @@ mod correspondence;
 mod dependency_direction;
 mod estimators;
 mod forward_motion;
+mod image_sensor;
 mod loop_errors;
 mod plant;
 mod realism;

@@ -1,0 +1,649 @@
+//! The sub-pixel LED detector.
+//!
+//! ```text
+//! background   B, σ_B: median and 1.4826·MAD of a 1-in-16 sample of the pixels
+//! threshold    T = B + max(k·σ_B, min_contrast)            (or a fixed T)
+//! blobs        8-connected components of pixels above T, found from a scan that skips runs
+//!              of dark pixels 32 at a time; gated on area, elongation and peak
+//! centroid     Σ(I − B)·x / Σ(I − B) over the blob's box grown by 2 px (no threshold in the
+//!              weights: thresholded weights pull the centroid to the pixel grid)
+//! refinement   a pixel-integrated Gaussian fit, I = B + A·g_x(u, σ)·g_y(v, σ), by weighted
+//!              Levenberg–Marquardt with var = σ_B² + gain·(model − B) when the gain is known;
+//!              saturated pixels are left out of the fit; elongated (smeared) blobs keep the
+//!              centroid, which is the exposure's time average of an unsaturated spot
+//! tracking     windows around predicted points; the full frame when a blob is lost
+//! ```
+
+use pbvs_core::{
+    Distortion, LedPoint, Observation, PinholeIntrinsics, Timestamp,
+    nalgebra::{Matrix5, Point2, Vector5},
+};
+
+use crate::{DetectError, GrayImage, psf};
+
+/// How the threshold is set.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case", deny_unknown_fields))]
+pub enum Threshold {
+    /// A fixed grey level.
+    Fixed {
+        /// The level (DN): pixels above it are bright.
+        dn: f64,
+    },
+    /// The background plus `k_sigma` times its noise.
+    Auto {
+        /// Multiple of the background noise.
+        k_sigma: f64,
+    },
+}
+
+/// The detector's settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields, default))]
+pub struct DetectorConfig {
+    /// The threshold. Default: automatic, 6 σ above the background.
+    pub threshold: Threshold,
+    /// With an automatic threshold, at least this many grey levels above the background (the
+    /// noise of a quantised dark image can be 0). Default 3.
+    pub min_contrast_dn: f64,
+    /// Smallest blob (pixels). Default 1.
+    pub min_area_px: usize,
+    /// Largest blob (pixels). Default 5000.
+    pub max_area_px: usize,
+    /// Largest ratio of a blob's principal widths. Default 20.
+    pub max_elongation: f64,
+    /// Refine round, unsaturated blobs with a Gaussian fit. Default true.
+    pub refine: bool,
+    /// Blobs more elongated than this keep their centroid. Default 1.3.
+    pub max_fit_elongation: f64,
+    /// The sensor's gain (DN per electron), for the fit's weights and its uncertainty; `None`:
+    /// equal weights. Default `None`.
+    pub gain_dn_per_e: Option<f64>,
+    /// Half-size of the tracking windows (px). Default 12.
+    pub search_radius_px: f64,
+    /// Grey level of saturation; `None`: the image's largest. Default `None`.
+    pub saturation_dn: Option<u16>,
+    /// At most this many blobs, brightest first. Default 64.
+    pub max_blobs: usize,
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        Self {
+            threshold: Threshold::Auto { k_sigma: 6.0 },
+            min_contrast_dn: 3.0,
+            min_area_px: 1,
+            max_area_px: 5000,
+            max_elongation: 20.0,
+            refine: true,
+            max_fit_elongation: 1.3,
+            gain_dn_per_e: None,
+            search_radius_px: 12.0,
+            saturation_dn: None,
+            max_blobs: 64,
+        }
+    }
+}
+
+/// One detected blob.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Blob {
+    /// Its centre in the image as taken (distorted pixels).
+    pub uv_px: Point2<f64>,
+    /// Pixels above the threshold.
+    pub area_px: usize,
+    /// Brightest pixel (DN).
+    pub peak_dn: u16,
+    /// Grey levels above the background, summed over its box (DN).
+    pub flux_dn: f64,
+    /// Whether a pixel reached saturation (its centre is then less certain).
+    pub saturated: bool,
+    /// Ratio of its principal widths (1 for a round spot).
+    pub elongation: f64,
+    /// Whether the Gaussian fit gave `uv_px` (else the centroid did).
+    pub refined: bool,
+    /// The fitted Gaussian's width (px), when refined.
+    pub fit_sigma_px: Option<f64>,
+    /// The fit's standard error per axis (px), when refined.
+    pub uv_std_px: Option<f64>,
+}
+
+/// How the blobs were found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// A full-frame search.
+    Full,
+    /// Windows around the predicted points, one blob per prediction, in their order.
+    Tracked,
+    /// Tracking lost this many blobs; the full frame was searched instead.
+    FellBack {
+        /// Predictions without a blob.
+        lost: usize,
+    },
+}
+
+/// What one image gave.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Detection {
+    /// The blobs, brightest first (tracking: in the predictions' order).
+    pub blobs: Vec<Blob>,
+    /// The background (DN).
+    pub background_dn: f64,
+    /// Its noise (DN).
+    pub noise_dn: f64,
+    /// The threshold used (DN).
+    pub threshold_dn: f64,
+    /// Blobs left out by the gates (area, elongation) or beyond `max_blobs`.
+    pub rejected: usize,
+    /// Full frame or tracked.
+    pub mode: Mode,
+}
+
+impl Detection {
+    /// The blobs as image points without ids (the matcher labels them), undistorted when the
+    /// camera has a distortion; a blob whose undistortion fails is left out.
+    #[must_use]
+    pub fn observation(
+        &self,
+        stamp: Timestamp,
+        k: &PinholeIntrinsics,
+        distortion: Option<&Distortion>,
+    ) -> Observation {
+        let points = self.blobs.iter().filter_map(|b| {
+            let uv = match distortion.filter(|d| !d.is_zero()) {
+                None => b.uv_px,
+                Some(d) => {
+                    let (xd, yd) = ((b.uv_px.x - k.cx) / k.fx, (b.uv_px.y - k.cy) / k.fy);
+                    let (x, y) = d.undo(xd, yd)?;
+                    Point2::new(k.fx * x + k.cx, k.fy * y + k.cy)
+                }
+            };
+            Some(LedPoint { id: None, uv })
+        });
+        Observation { stamp, points: points.collect(), ..Default::default() }
+    }
+}
+
+/// The detector, holding its buffers between images.
+#[derive(Clone, Debug, Default)]
+pub struct LedDetector {
+    config: DetectorConfig,
+    visited: Vec<bool>,
+    stack: Vec<u32>,
+    pixels: Vec<u32>,
+    histogram: Vec<u32>,
+    /// The last full frame's background and noise, for tracking windows.
+    last_background: Option<(f64, f64)>,
+}
+
+/// Blob statistics over its pixels.
+struct Moments {
+    area: usize,
+    peak: u16,
+    saturated: bool,
+    box_: (u32, u32, u32, u32),
+    elongation: f64,
+    sigma: f64,
+}
+
+impl LedDetector {
+    /// A detector with `config`.
+    ///
+    /// # Errors
+    /// A setting out of its range, named.
+    pub fn new(config: DetectorConfig) -> Result<Self, DetectError> {
+        let setting = |field, value: f64, expected| DetectError::Setting { field, value, expected };
+        match config.threshold {
+            Threshold::Fixed { dn } if !(0.0..65535.0).contains(&dn) => {
+                return Err(setting("detector.threshold.dn", dn, "0 to 65535"));
+            }
+            Threshold::Auto { k_sigma } if !(k_sigma > 0.0 && k_sigma <= 1e3) => {
+                return Err(setting("detector.threshold.k_sigma", k_sigma, "above 0, at most 1000"));
+            }
+            _ => {}
+        }
+        if !(config.min_contrast_dn >= 0.0 && config.min_contrast_dn < 65535.0) {
+            return Err(setting("detector.min_contrast_dn", config.min_contrast_dn, "0 to 65535"));
+        }
+        if config.min_area_px == 0 || config.min_area_px > config.max_area_px {
+            return Err(setting(
+                "detector.min_area_px",
+                config.min_area_px as f64,
+                "at least 1, at most max_area_px",
+            ));
+        }
+        if !(config.max_elongation >= 1.0 && config.max_fit_elongation >= 1.0) {
+            return Err(setting("detector.max_elongation", config.max_elongation, "at least 1"));
+        }
+        if let Some(g) = config.gain_dn_per_e
+            && !(g > 0.0 && g <= 1e3)
+        {
+            return Err(setting("detector.gain_dn_per_e", g, "positive, at most 1e3"));
+        }
+        if !(config.search_radius_px >= 2.0 && config.search_radius_px <= 1000.0) {
+            return Err(setting("detector.search_radius_px", config.search_radius_px, "2 to 1000 px"));
+        }
+        if config.max_blobs == 0 {
+            return Err(setting("detector.max_blobs", 0.0, "at least 1"));
+        }
+        Ok(Self { config, ..Self::default() })
+    }
+
+    /// The settings.
+    #[must_use]
+    pub fn config(&self) -> &DetectorConfig {
+        &self.config
+    }
+
+    /// Background and noise from a 1-in-16 sample: median and 1.4826·MAD.
+    fn background(&mut self, image: &GrayImage) -> (f64, f64) {
+        let levels = usize::from(image.max_value()) + 1;
+        self.histogram.clear();
+        self.histogram.resize(levels, 0);
+        let (w, h) = (image.width() as usize, image.height() as usize);
+        let step = if w * h >= 4096 { 4 } else { 1 };
+        let mut n = 0u64;
+        for y in (0..h).step_by(step) {
+            for &v in image.pixels()[y * w..(y + 1) * w].iter().step_by(step) {
+                self.histogram[usize::from(v)] += 1;
+                n += 1;
+            }
+        }
+        let quantile = |hist: &[u32], target: u64| {
+            let mut acc = 0u64;
+            for (level, &c) in hist.iter().enumerate() {
+                acc += u64::from(c);
+                if acc * 2 > target {
+                    return level;
+                }
+            }
+            hist.len() - 1
+        };
+        let median = quantile(&self.histogram, n);
+        // The MAD from the same histogram: counts at each distance from the median.
+        let mut distance = vec![0u32; levels];
+        for (level, &c) in self.histogram.iter().enumerate() {
+            distance[level.abs_diff(median)] += c;
+        }
+        let mad = quantile(&distance, n);
+        (median as f64, 1.4826 * mad as f64)
+    }
+
+    fn threshold(&self, background: f64, noise: f64) -> f64 {
+        match self.config.threshold {
+            Threshold::Fixed { dn } => dn,
+            Threshold::Auto { k_sigma } => background + (k_sigma * noise).max(self.config.min_contrast_dn),
+        }
+    }
+
+    /// Finds every LED blob in the whole image.
+    ///
+    /// # Errors
+    /// None today beyond an unusable image, which [`GrayImage`] cannot be; kept for the
+    /// detector's contract with image decoders.
+    pub fn detect(&mut self, image: &GrayImage) -> Result<Detection, DetectError> {
+        let (background, noise) = self.background(image);
+        self.last_background = Some((background, noise));
+        let threshold = self.threshold(background, noise);
+        let t = threshold.floor().clamp(0.0, 65535.0) as u16;
+        let (w, h) = (image.width() as usize, image.height() as usize);
+        self.ensure_buffers(w * h);
+        let px = image.pixels();
+        let mut found: Vec<(Blob, f64)> = Vec::new();
+        let mut rejected = 0;
+        for y in 0..h {
+            let row = &px[y * w..(y + 1) * w];
+            for (c, chunk) in row.chunks(32).enumerate() {
+                if chunk.iter().copied().max().unwrap_or(0) <= t {
+                    continue;
+                }
+                for (k, &v) in chunk.iter().enumerate() {
+                    let i = y * w + c * 32 + k;
+                    if v > t && !self.visited[i] {
+                        match self.blob_from(
+                            image,
+                            i as u32,
+                            t,
+                            (0, 0, w as u32, h as u32),
+                            background,
+                            noise,
+                        ) {
+                            Some(b) => {
+                                let flux = b.flux_dn;
+                                found.push((b, flux));
+                            }
+                            None => rejected += 1,
+                        }
+                    }
+                }
+            }
+        }
+        self.clear_visited();
+        found.sort_by(|a, b| b.1.total_cmp(&a.1));
+        if found.len() > self.config.max_blobs {
+            rejected += found.len() - self.config.max_blobs;
+            found.truncate(self.config.max_blobs);
+        }
+        Ok(Detection {
+            blobs: found.into_iter().map(|(b, _)| b).collect(),
+            background_dn: background,
+            noise_dn: noise,
+            threshold_dn: threshold,
+            rejected,
+            mode: Mode::Full,
+        })
+    }
+
+    /// Tracking: one blob in a window around each predicted point (distorted pixels), in the
+    /// predictions' order; the full frame when any window has none.
+    ///
+    /// # Errors
+    /// A prediction that is not finite.
+    pub fn track(&mut self, image: &GrayImage, predicted: &[Point2<f64>]) -> Result<Detection, DetectError> {
+        if let Some(index) = predicted.iter().position(|p| !(p.x.is_finite() && p.y.is_finite())) {
+            return Err(DetectError::NonFinitePrediction { index });
+        }
+        let Some((background, noise)) = self.last_background else {
+            let mut d = self.detect(image)?;
+            d.mode = Mode::FellBack { lost: predicted.len() };
+            return Ok(d);
+        };
+        let threshold = self.threshold(background, noise);
+        let t = threshold.floor().clamp(0.0, 65535.0) as u16;
+        let (w, h) = (image.width() as usize, image.height() as usize);
+        self.ensure_buffers(w * h);
+        let r = self.config.search_radius_px;
+        let mut blobs = Vec::with_capacity(predicted.len());
+        let mut lost = 0;
+        for p in predicted {
+            let x0 = (p.x - r).floor().clamp(0.0, w as f64) as u32;
+            let x1 = (p.x + r).ceil().clamp(0.0, w as f64) as u32;
+            let y0 = (p.y - r).floor().clamp(0.0, h as f64) as u32;
+            let y1 = (p.y + r).ceil().clamp(0.0, h as f64) as u32;
+            let mut best: Option<(u16, usize)> = None;
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    let i = y as usize * w + x as usize;
+                    let v = image.pixels()[i];
+                    if v > t && !self.visited[i] && best.is_none_or(|(b, _)| v > b) {
+                        best = Some((v, i));
+                    }
+                }
+            }
+            match best
+                .and_then(|(_, i)| self.blob_from(image, i as u32, t, (x0, y0, x1, y1), background, noise))
+            {
+                Some(b) => blobs.push(b),
+                None => lost += 1,
+            }
+        }
+        self.clear_visited();
+        if lost > 0 {
+            let mut d = self.detect(image)?;
+            d.mode = Mode::FellBack { lost };
+            return Ok(d);
+        }
+        Ok(Detection {
+            blobs,
+            background_dn: background,
+            noise_dn: noise,
+            threshold_dn: threshold,
+            rejected: 0,
+            mode: Mode::Tracked,
+        })
+    }
+
+    /// Between calls every `visited` flag is false; only a new image size reallocates.
+    fn ensure_buffers(&mut self, n: usize) {
+        if self.visited.len() != n {
+            self.visited.clear();
+            self.visited.resize(n, false);
+        }
+        self.pixels.clear();
+    }
+
+    fn clear_visited(&mut self) {
+        // Every visited pixel was pushed to `pixels` by a flood fill; clear only those.
+        for &i in &self.pixels {
+            self.visited[i as usize] = false;
+        }
+        self.pixels.clear();
+    }
+
+    /// The 8-connected blob of pixels above `t` containing `seed`, within `bounds`
+    /// `(x0, y0, x1, y1)`; `None` when a gate rejects it.
+    fn blob_from(
+        &mut self,
+        image: &GrayImage,
+        seed: u32,
+        t: u16,
+        bounds: (u32, u32, u32, u32),
+        background: f64,
+        noise: f64,
+    ) -> Option<Blob> {
+        let w = image.width();
+        let px = image.pixels();
+        let start = self.pixels.len();
+        self.stack.clear();
+        self.stack.push(seed);
+        self.visited[seed as usize] = true;
+        while let Some(i) = self.stack.pop() {
+            self.pixels.push(i);
+            let (x, y) = (i % w, i / w);
+            for dy in -1i64..=1 {
+                for dx in -1i64..=1 {
+                    let (nx, ny) = (i64::from(x) + dx, i64::from(y) + dy);
+                    if nx < i64::from(bounds.0)
+                        || ny < i64::from(bounds.1)
+                        || nx >= i64::from(bounds.2)
+                        || ny >= i64::from(bounds.3)
+                    {
+                        continue;
+                    }
+                    let j = ny as usize * w as usize + nx as usize;
+                    if !self.visited[j] && px[j] > t {
+                        self.visited[j] = true;
+                        self.stack.push(j as u32);
+                    }
+                }
+            }
+        }
+        let m = self.moments(image, start, background);
+        let c = &self.config;
+        if m.area < c.min_area_px || m.area > c.max_area_px || m.elongation > c.max_elongation {
+            return None;
+        }
+        let (uv, flux) = self.centroid(image, m.box_, background)?;
+        let mut blob = Blob {
+            uv_px: uv,
+            area_px: m.area,
+            peak_dn: m.peak,
+            flux_dn: flux,
+            saturated: m.saturated,
+            elongation: m.elongation,
+            refined: false,
+            fit_sigma_px: None,
+            uv_std_px: None,
+        };
+        if c.refine
+            && m.elongation <= c.max_fit_elongation
+            && let Some((uv, sigma, std)) = self.fit(image, uv, m.sigma, flux, background, noise)
+        {
+            blob.uv_px = uv;
+            blob.refined = true;
+            blob.fit_sigma_px = Some(sigma);
+            blob.uv_std_px = std;
+        }
+        Some(blob)
+    }
+
+    fn saturation(&self, image: &GrayImage) -> u16 {
+        self.config.saturation_dn.unwrap_or_else(|| image.max_value())
+    }
+
+    fn moments(&self, image: &GrayImage, start: usize, background: f64) -> Moments {
+        let w = image.width();
+        let sat = self.saturation(image);
+        let (mut sw, mut sx, mut sy, mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let mut peak = 0u16;
+        let mut box_ = (u32::MAX, u32::MAX, 0, 0);
+        for &i in &self.pixels[start..] {
+            let v = image.pixels()[i as usize];
+            peak = peak.max(v);
+            let (x, y) = (i % w, i / w);
+            box_ = (box_.0.min(x), box_.1.min(y), box_.2.max(x + 1), box_.3.max(y + 1));
+            let wgt = (f64::from(v) - background).max(0.0);
+            let (fx, fy) = (f64::from(x) + 0.5, f64::from(y) + 0.5);
+            sw += wgt;
+            sx += wgt * fx;
+            sy += wgt * fy;
+            sxx += wgt * fx * fx;
+            syy += wgt * fy * fy;
+            sxy += wgt * fx * fy;
+        }
+        let (mx, my) = (sx / sw, sy / sw);
+        let (cxx, cyy, cxy) = (sxx / sw - mx * mx, syy / sw - my * my, sxy / sw - mx * my);
+        let tr = cxx + cyy;
+        let disc = ((cxx - cyy) * (cxx - cyy) + 4.0 * cxy * cxy).sqrt();
+        let (l1, l2) = (0.5 * (tr + disc), (0.5 * (tr - disc)).max(0.0));
+        let elongation = if sw > 0.0 { ((l1 + 1.0 / 12.0) / (l2 + 1.0 / 12.0)).sqrt() } else { 1.0 };
+        Moments {
+            area: self.pixels.len() - start,
+            peak,
+            saturated: peak >= sat,
+            box_,
+            elongation,
+            sigma: (0.5 * tr).max(0.0).sqrt(),
+        }
+    }
+
+    /// The background-subtracted centroid over the blob's box grown by 2 px, and its flux.
+    fn centroid(
+        &self,
+        image: &GrayImage,
+        b: (u32, u32, u32, u32),
+        background: f64,
+    ) -> Option<(Point2<f64>, f64)> {
+        let (w, h) = (image.width(), image.height());
+        let (x0, y0) = (b.0.saturating_sub(2), b.1.saturating_sub(2));
+        let (x1, y1) = ((b.2 + 2).min(w), (b.3 + 2).min(h));
+        let (mut s, mut sx, mut sy) = (0.0, 0.0, 0.0);
+        for y in y0..y1 {
+            let row = &image.pixels()[(y * w) as usize..][..w as usize];
+            for x in x0..x1 {
+                let v = f64::from(row[x as usize]) - background;
+                s += v;
+                sx += v * (f64::from(x) + 0.5);
+                sy += v * (f64::from(y) + 0.5);
+            }
+        }
+        (s > 0.0).then(|| (Point2::new(sx / s, sy / s), s))
+    }
+
+    /// A pixel-integrated Gaussian fit around `start`: `(centre, σ, standard error per axis)`.
+    fn fit(
+        &self,
+        image: &GrayImage,
+        start: Point2<f64>,
+        sigma0: f64,
+        flux: f64,
+        background: f64,
+        noise: f64,
+    ) -> Option<(Point2<f64>, f64, Option<f64>)> {
+        let (w, h) = (i64::from(image.width()), i64::from(image.height()));
+        let sigma0 = sigma0.clamp(0.4, 5.0);
+        let r = ((3.0 * sigma0).ceil() as i64 + 1).clamp(2, 16);
+        let (cx, cy) = (start.x.floor() as i64, start.y.floor() as i64);
+        let (x0, x1) = ((cx - r).max(0), (cx + r + 1).min(w));
+        let (y0, y1) = ((cy - r).max(0), (cy + r + 1).min(h));
+        let (nx, ny) = ((x1 - x0) as usize, (y1 - y0) as usize);
+        if nx < 3 || ny < 3 {
+            return None;
+        }
+        let sat = self.saturation(image);
+        let gain = self.config.gain_dn_per_e;
+        let var_floor = (noise * noise).max(1.0 / 12.0);
+        let mut theta = Vector5::new(start.x, start.y, flux.max(1.0), sigma0, background);
+        let mut gx = vec![(0.0, 0.0, 0.0); nx];
+        let mut gy = vec![(0.0, 0.0, 0.0); ny];
+        let eval = |theta: &Vector5<f64>,
+                    gx: &mut [(f64, f64, f64)],
+                    gy: &mut [(f64, f64, f64)],
+                    normal: bool| {
+            psf::fractions_with_derivatives(x0, theta[0], theta[3], gx);
+            psf::fractions_with_derivatives(y0, theta[1], theta[3], gy);
+            let (mut jtj, mut jtr, mut cost, mut n) = (Matrix5::zeros(), Vector5::zeros(), 0.0, 0usize);
+            for (j, &(fy, dyv, dys)) in gy.iter().enumerate() {
+                let row = &image.pixels()[((y0 as usize + j) * w as usize + x0 as usize)..][..nx];
+                for (&v, &(fx, dxu, dxs)) in row.iter().zip(gx.iter()) {
+                    if v >= sat {
+                        continue;
+                    }
+                    let a = theta[2];
+                    let model = theta[4] + a * fx * fy;
+                    let var = var_floor + gain.map_or(0.0, |g| g * (model - theta[4]).max(0.0));
+                    let wgt = if gain.is_some() { 1.0 / var } else { 1.0 };
+                    let res = f64::from(v) - model;
+                    cost += wgt * res * res;
+                    n += 1;
+                    if normal {
+                        let jrow =
+                            Vector5::new(a * dxu * fy, a * fx * dyv, fx * fy, a * (dxs * fy + fx * dys), 1.0);
+                        jtj += jrow * jrow.transpose() * wgt;
+                        jtr += jrow * (wgt * res);
+                    }
+                }
+            }
+            (jtj, jtr, cost, n)
+        };
+        let (mut jtj, mut jtr, mut cost, n) = eval(&theta, &mut gx, &mut gy, true);
+        if n < 6 {
+            return None;
+        }
+        let mut lambda = 1e-3;
+        for _ in 0..30 {
+            let mut damped = jtj;
+            for k in 0..5 {
+                damped[(k, k)] *= 1.0 + lambda;
+            }
+            let Some(step) = damped.cholesky().map(|c| c.solve(&jtr)) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let next = theta + step;
+            if !(next[3] > 0.2 && next[3] < 20.0 && next[2] > 0.0) {
+                lambda *= 10.0;
+                if lambda > 1e8 {
+                    break;
+                }
+                continue;
+            }
+            let (j2, r2, c2, _) = eval(&next, &mut gx, &mut gy, true);
+            if c2 <= cost {
+                theta = next;
+                (jtj, jtr, cost) = (j2, r2, c2);
+                lambda = (lambda * 0.1).max(1e-9);
+                if step[0].abs().max(step[1].abs()) < 1e-7 {
+                    break;
+                }
+            } else {
+                lambda *= 10.0;
+                if lambda > 1e8 {
+                    break;
+                }
+            }
+        }
+        let uv = Point2::new(theta[0], theta[1]);
+        // The fit must stay near the centroid (within the window's core) to be believed.
+        if !((uv - start).norm() < 1.5 && uv.x.is_finite() && uv.y.is_finite()) {
+            return None;
+        }
+        let std = jtj.try_inverse().map(|inv| {
+            let scale = if gain.is_some() { 1.0 } else { cost / (n.saturating_sub(5).max(1)) as f64 };
+            (0.5 * (inv[(0, 0)] + inv[(1, 1)]) * scale).max(0.0).sqrt()
+        });
+        Some((uv, theta[3], std))
+    }
+}
