@@ -34,6 +34,10 @@ fn imaging(c: &mut Criterion) {
     g.bench_function("detect/track/4-leds", |b| {
         b.iter(|| detector.track(black_box(&rendered.image), &truths).unwrap().blobs.len())
     });
+    unrefined.detect(&rendered.image).unwrap();
+    g.bench_function("detect/track/4-leds/centroid-only", |b| {
+        b.iter(|| unrefined.track(black_box(&rendered.image), &truths).unwrap().blobs.len())
+    });
     g.finish();
 }
 

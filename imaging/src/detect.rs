@@ -108,6 +108,8 @@ pub struct Blob {
     pub fit_sigma_px: Option<f64>,
     /// The fit's standard error per axis (px), when refined.
     pub uv_std_px: Option<f64>,
+    /// Model evaluations the fit took (0 when not refined).
+    pub fit_evaluations: u32,
 }
 
 /// How the blobs were found.
@@ -165,6 +167,11 @@ impl Detection {
         Observation { stamp, points: points.collect(), ..Default::default() }
     }
 }
+
+/// The Gaussian fit stops when a step moves the centre by less than this (px): a hundredth of
+/// the best centre's standard error at high signal (0.006 px at half the full well, σ = 1 px),
+/// so further iterations change nothing the noise does not swamp.
+pub const FIT_STEP_TOLERANCE_PX: f64 = 1e-3;
 
 /// The detector, holding its buffers between images.
 #[derive(Clone, Debug, Default)]
@@ -466,15 +473,17 @@ impl LedDetector {
             refined: false,
             fit_sigma_px: None,
             uv_std_px: None,
+            fit_evaluations: 0,
         };
         if c.refine
             && m.elongation <= c.max_fit_elongation
-            && let Some((uv, sigma, std)) = self.fit(image, uv, m.sigma, flux, background, noise)
+            && let Some((uv, sigma, std, evaluations)) = self.fit(image, uv, m.sigma, flux, background, noise)
         {
             blob.uv_px = uv;
             blob.refined = true;
             blob.fit_sigma_px = Some(sigma);
             blob.uv_std_px = std;
+            blob.fit_evaluations = evaluations;
         }
         Some(blob)
     }
@@ -551,7 +560,7 @@ impl LedDetector {
         flux: f64,
         background: f64,
         noise: f64,
-    ) -> Option<(Point2<f64>, f64, Option<f64>)> {
+    ) -> Option<(Point2<f64>, f64, Option<f64>, u32)> {
         let (w, h) = (i64::from(image.width()), i64::from(image.height()));
         let sigma0 = sigma0.clamp(0.4, 5.0);
         let r = ((3.0 * sigma0).ceil() as i64 + 1).clamp(2, 16);
@@ -568,41 +577,56 @@ impl LedDetector {
         let mut theta = Vector5::new(start.x, start.y, flux.max(1.0), sigma0, background);
         let mut gx = vec![(0.0, 0.0, 0.0); nx];
         let mut gy = vec![(0.0, 0.0, 0.0); ny];
-        let eval = |theta: &Vector5<f64>,
-                    gx: &mut [(f64, f64, f64)],
-                    gy: &mut [(f64, f64, f64)],
-                    normal: bool| {
-            psf::fractions_with_derivatives(x0, theta[0], theta[3], gx);
-            psf::fractions_with_derivatives(y0, theta[1], theta[3], gy);
-            let (mut jtj, mut jtr, mut cost, mut n) = (Matrix5::zeros(), Vector5::zeros(), 0.0, 0usize);
-            for (j, &(fy, dyv, dys)) in gy.iter().enumerate() {
-                let row = &image.pixels()[((y0 as usize + j) * w as usize + x0 as usize)..][..nx];
-                for (&v, &(fx, dxu, dxs)) in row.iter().zip(gx.iter()) {
-                    if v >= sat {
-                        continue;
-                    }
-                    let a = theta[2];
-                    let model = theta[4] + a * fx * fy;
-                    let var = var_floor + gain.map_or(0.0, |g| g * (model - theta[4]).max(0.0));
-                    let wgt = if gain.is_some() { 1.0 / var } else { 1.0 };
-                    let res = f64::from(v) - model;
-                    cost += wgt * res * res;
-                    n += 1;
-                    if normal {
-                        let jrow =
-                            Vector5::new(a * dxu * fy, a * fx * dyv, fx * fy, a * (dxs * fy + fx * dys), 1.0);
-                        jtj += jrow * jrow.transpose() * wgt;
-                        jtr += jrow * (wgt * res);
+        let eval =
+            |theta: &Vector5<f64>, gx: &mut [(f64, f64, f64)], gy: &mut [(f64, f64, f64)], normal: bool| {
+                psf::fast_fractions_with_derivatives(x0, theta[0], theta[3], gx);
+                psf::fast_fractions_with_derivatives(y0, theta[1], theta[3], gy);
+                let (mut jtj, mut jtr, mut cost, mut n) = (Matrix5::zeros(), Vector5::zeros(), 0.0, 0usize);
+                let mut upper = [0.0; 15];
+                for (j, &(fy, dyv, dys)) in gy.iter().enumerate() {
+                    let row = &image.pixels()[((y0 as usize + j) * w as usize + x0 as usize)..][..nx];
+                    for (&v, &(fx, dxu, dxs)) in row.iter().zip(gx.iter()) {
+                        if v >= sat {
+                            continue;
+                        }
+                        let a = theta[2];
+                        let model = theta[4] + a * fx * fy;
+                        let var = var_floor + gain.map_or(0.0, |g| g * (model - theta[4]).max(0.0));
+                        let wgt = if gain.is_some() { 1.0 / var } else { 1.0 };
+                        let res = f64::from(v) - model;
+                        cost += wgt * res * res;
+                        n += 1;
+                        if normal {
+                            let jrow = [a * dxu * fy, a * fx * dyv, fx * fy, a * (dxs * fy + fx * dys), 1.0];
+                            // The upper triangle only (15 products), mirrored below after the loop.
+                            let mut k = 0;
+                            for r in 0..5 {
+                                let wr = wgt * jrow[r];
+                                jtr[r] += wr * res;
+                                for &jc in &jrow[r..] {
+                                    upper[k] += wr * jc;
+                                    k += 1;
+                                }
+                            }
+                        }
                     }
                 }
-            }
-            (jtj, jtr, cost, n)
-        };
+                let mut k = 0;
+                for r in 0..5 {
+                    for c in r..5 {
+                        jtj[(r, c)] = upper[k];
+                        jtj[(c, r)] = upper[k];
+                        k += 1;
+                    }
+                }
+                (jtj, jtr, cost, n)
+            };
         let (mut jtj, mut jtr, mut cost, n) = eval(&theta, &mut gx, &mut gy, true);
         if n < 6 {
             return None;
         }
-        let mut lambda = 1e-3;
+        let mut lambda = 1e-6;
+        let mut evaluations = 1u32;
         for _ in 0..30 {
             let mut damped = jtj;
             for k in 0..5 {
@@ -620,14 +644,18 @@ impl LedDetector {
                 }
                 continue;
             }
+            // A step below the tolerance is taken without evaluating after it: near the minimum
+            // Gauss–Newton converges quadratically, so what is left is far below the step.
+            if step[0].abs().max(step[1].abs()) < FIT_STEP_TOLERANCE_PX && lambda < 1e-3 {
+                theta = next;
+                break;
+            }
             let (j2, r2, c2, _) = eval(&next, &mut gx, &mut gy, true);
+            evaluations += 1;
             if c2 <= cost {
                 theta = next;
                 (jtj, jtr, cost) = (j2, r2, c2);
                 lambda = (lambda * 0.1).max(1e-9);
-                if step[0].abs().max(step[1].abs()) < 1e-7 {
-                    break;
-                }
             } else {
                 lambda *= 10.0;
                 if lambda > 1e8 {
@@ -644,6 +672,6 @@ impl LedDetector {
             let scale = if gain.is_some() { 1.0 } else { cost / (n.saturating_sub(5).max(1)) as f64 };
             (0.5 * (inv[(0, 0)] + inv[(1, 1)]) * scale).max(0.0).sqrt()
         });
-        Some((uv, theta[3], std))
+        Some((uv, theta[3], std, evaluations))
     }
 }

@@ -24,7 +24,7 @@ pub mod psf;
 mod render;
 pub mod sensor;
 
-pub use detect::{Blob, Detection, DetectorConfig, LedDetector, Mode, Threshold};
+pub use detect::{Blob, Detection, DetectorConfig, FIT_STEP_TOLERANCE_PX, LedDetector, Mode, Threshold};
 pub use error::{DetectError, ImageError, RenderError};
 pub use image::{GrayImage, MAX_PIXELS, max_value};
 pub use render::{

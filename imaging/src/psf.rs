@@ -42,6 +42,38 @@ pub fn fractions_with_derivatives(first: i64, c: f64, s: f64, out: &mut [(f64, f
     }
 }
 
+/// `(Φ(z), φ(z))` with one exponential: Abramowitz & Stegun's 7.1.26 for the error function
+/// (absolute error below 1.5e-7 in `Φ`), `φ` exact. What the detector's fit evaluates many
+/// times; a pixel fraction's error is then below 3e-7 of the spot's electrons, far under the
+/// shot noise of any pixel.
+#[must_use]
+pub fn fast_cdf_pdf(z: f64) -> (f64, f64) {
+    const P: f64 = 0.327_591_1;
+    const A: [f64; 5] = [0.254_829_592, -0.284_496_736, 1.421_413_741, -1.453_152_027, 1.061_405_429];
+    let e = (-0.5 * z * z).exp();
+    let x = z.abs() * FRAC_1_SQRT_2;
+    let t = 1.0 / (1.0 + P * x);
+    let erfc = t * (A[0] + t * (A[1] + t * (A[2] + t * (A[3] + t * A[4])))) * e;
+    let upper = 0.5 * erfc; // P(Z > |z|)
+    let cdf = if z >= 0.0 { 1.0 - upper } else { upper };
+    (cdf, e / (2.0 * PI).sqrt())
+}
+
+/// As [`fractions_with_derivatives`], with [`fast_cdf_pdf`].
+pub fn fast_fractions_with_derivatives(first: i64, c: f64, s: f64, out: &mut [(f64, f64, f64)]) {
+    let edge = |x: f64| {
+        let z = (x - c) / s;
+        let (cdf, pdf) = fast_cdf_pdf(z);
+        (cdf, pdf, z)
+    };
+    let (mut cdf0, mut pdf0, mut z0) = edge(first as f64);
+    for (k, o) in out.iter_mut().enumerate() {
+        let (cdf1, pdf1, z1) = edge(first as f64 + k as f64 + 1.0);
+        *o = (cdf1 - cdf0, -(pdf1 - pdf0) / s, -(pdf1 * z1 - pdf0 * z0) / s);
+        (cdf0, pdf0, z0) = (cdf1, pdf1, z1);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -65,6 +97,18 @@ mod tests {
             assert!((d[k].1 - (gp[k] - gm[k]) / (2.0 * h)).abs() < 1e-8, "{k}");
             assert!((d[k].2 - (sp[k] - sm[k]) / (2.0 * h)).abs() < 1e-8, "{k}");
         }
+    }
+
+    #[test]
+    fn the_fast_cdf_is_within_its_bound() {
+        let mut worst: f64 = 0.0;
+        for i in -8000..=8000 {
+            let z = f64::from(i) * 1e-3;
+            let (c, p) = fast_cdf_pdf(z);
+            worst = worst.max((c - normal_cdf(z)).abs());
+            assert!((p - normal_pdf(z)).abs() < 1e-16);
+        }
+        assert!(worst < 1.5e-7 / 2.0 + 1e-12, "{worst}");
     }
 
     #[test]

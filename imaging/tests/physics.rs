@@ -195,6 +195,7 @@ fn the_detector_reaches_the_cramer_rao_bound_on_a_static_led() {
                 .unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(u64::from(bits));
         let (mut sum, mut sum_sq, mut crb_sq, mut n) = (Point2::new(0.0, 0.0).coords, 0.0, 0.0, 0.0);
+        let mut evaluations = 0.0;
         for i in 0..400 {
             // Sub-pixel positions spread over a pixel.
             let (dx, dy) = ((i % 20) as f64 / 20.0, (i / 20) as f64 / 20.0);
@@ -205,6 +206,7 @@ fn the_detector_reaches_the_cramer_rao_bound_on_a_static_led() {
             assert_eq!(d.blobs.len(), 1, "{bits} bits, frame {i}: {:?}", d.blobs);
             let b = d.blobs[0];
             assert!(b.refined && !b.saturated);
+            evaluations += f64::from(b.fit_evaluations);
             let e = b.uv_px - truth;
             sum += e;
             sum_sq += e.norm_squared() / 2.0;
@@ -224,8 +226,10 @@ fn the_detector_reaches_the_cramer_rao_bound_on_a_static_led() {
         let bias = sum / n;
         let crb = (crb_sq / n).sqrt();
         eprintln!(
-            "{bits} bits: RMS {rms:.4} px per axis, bias ({:.4}, {:.4}), CRB {crb:.4} px",
-            bias.x, bias.y
+            "{bits} bits: RMS {rms:.4} px per axis, bias ({:.4}, {:.4}), CRB {crb:.4} px, {:.2} evaluations per fit",
+            bias.x,
+            bias.y,
+            evaluations / n
         );
         assert!(rms <= 0.05, "{bits} bits: RMS {rms}");
         assert!(bias.x.abs() <= 0.01 && bias.y.abs() <= 0.01, "{bits} bits: bias {bias}");
