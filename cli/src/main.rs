@@ -281,6 +281,10 @@ struct ForwardMotionArgs {
     /// Worker threads, 1–1024 (default: every core).
     #[arg(long, value_parser = threads_parser())]
     threads: Option<usize>,
+    /// `points`: the point-level noise models (fast); `image`: rendered images and the LED
+    /// detector, each physical mechanism alone.
+    #[arg(long, default_value = "points", value_parser = ["points", "image"])]
+    level: String,
     /// Output directory (its files are replaced).
     #[arg(long, default_value = "forward-motion")]
     out: PathBuf,
@@ -570,10 +574,11 @@ fn forward_motion(args: &ForwardMotionArgs) -> Result<(), Failure> {
         base_seed: args.seed,
         iterations: args.iterations as usize,
         threads: threads(args.threads),
+        level: if args.level == "image" { fm::Level::Image } else { fm::Level::Points },
     };
     let command = format!(
-        "pbvs experiment forward-motion --seeds {} --seed {} --iterations {}",
-        args.seeds, args.seed, args.iterations
+        "pbvs experiment forward-motion --seeds {} --seed {} --iterations {} --level {}",
+        args.seeds, args.seed, args.iterations, args.level
     );
     let last = AtomicUsize::new(0);
     let (study, files) = fm::study_into(&options, &args.out, &command, |done, total| {
@@ -589,7 +594,7 @@ fn forward_motion(args: &ForwardMotionArgs) -> Result<(), Failure> {
     print!("{}", study.verdict.text());
     println!(
         "({} runs in {:.1} s on {} threads)",
-        2 * fm::Mechanism::ALL.len() * options.seeds,
+        2 * options.level.mechanisms().len() * options.seeds,
         study.seconds,
         options.threads
     );

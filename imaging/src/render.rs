@@ -37,11 +37,20 @@ pub struct EmitterConfig {
     /// The LEDs' axis in the object frame (unit vector). Default `(0, 0, −1)`: towards a camera
     /// that sees the target frontally.
     pub axis_in_object: [f64; 3],
+    /// A control for studies, not physics: every LED gives the electrons it would give on the
+    /// optical axis, facing the camera, at this distance (m), wherever it is. Default `None`
+    /// (the inverse-square law and both cosines).
+    pub constant_budget_at_m: Option<f64>,
 }
 
 impl Default for EmitterConfig {
     fn default() -> Self {
-        Self { intensity_photons_per_s_sr: 4e12, pattern_exponent: 1.0, axis_in_object: [0.0, 0.0, -1.0] }
+        Self {
+            intensity_photons_per_s_sr: 4e12,
+            pattern_exponent: 1.0,
+            axis_in_object: [0.0, 0.0, -1.0],
+            constant_budget_at_m: None,
+        }
     }
 }
 
@@ -175,6 +184,7 @@ pub struct Renderer {
     width: u32,
     height: u32,
     background: AliasTable,
+    background_median: u16,
     axis: Vector3<f64>,
 }
 
@@ -201,8 +211,26 @@ impl Renderer {
         check(&config)?;
         let a = config.emitter.axis_in_object;
         let axis = Vector3::new(a[0], a[1], a[2]).normalize();
-        let background = AliasTable::new(&config.sensor.grey_level_distribution(config.sensor.background_e));
-        Ok(Self { config, intrinsics, target, width: size.width, height: size.height, background, axis })
+        let p = config.sensor.grey_level_distribution(config.sensor.background_e);
+        let background = AliasTable::new(&p);
+        let mut acc = 0.0;
+        let background_median = p
+            .iter()
+            .position(|&q| {
+                acc += q;
+                acc >= 0.5
+            })
+            .unwrap_or(0) as u16;
+        Ok(Self {
+            config,
+            intrinsics,
+            target,
+            width: size.width,
+            height: size.height,
+            background,
+            background_median,
+            axis,
+        })
     }
 
     /// The settings.
@@ -234,13 +262,17 @@ impl Renderer {
         if !(p_c.z > 0.0 && r > 0.0) {
             return 0.0;
         }
+        let e = &self.config.emitter;
+        if let Some(d) = e.constant_budget_at_m {
+            return e.intensity_photons_per_s_sr * self.aperture_area_m2() / (d * d)
+                * self.config.sensor.quantum_efficiency;
+        }
         let towards_camera = -p_c.coords / r;
         let cos_theta = (c_from_o.rotation * self.axis).dot(&towards_camera);
         if cos_theta <= 0.0 {
             return 0.0;
         }
         let cos_alpha = p_c.z / r;
-        let e = &self.config.emitter;
         e.intensity_photons_per_s_sr
             * cos_theta.powf(e.pattern_exponent)
             * self.aperture_area_m2()
@@ -397,6 +429,70 @@ impl Renderer {
         Some((x0 as usize, y0 as usize, x1 as usize, y1 as usize))
     }
 
+    /// As [`Renderer::render`], with noise only in windows of half-size `radius_px` around each
+    /// LED's image (and each distractor); every other pixel is the background's median grey
+    /// level. Inside the windows the pixels are those of [`Renderer::render`]; a detector
+    /// tracking the LEDs within the windows sees the same image, at a fraction of the cost
+    /// (what a study of thousands of frames needs).
+    pub fn render_windows<R: Rng + ?Sized>(
+        &self,
+        c_from_o_at: &dyn Fn(f64) -> Pose,
+        t0: f64,
+        radius_px: f64,
+        rng: &mut R,
+    ) -> Rendered {
+        let mean = self.render_mean(c_from_o_at, t0);
+        let sensor = &self.config.sensor;
+        let mut image = GrayImage::from_pixels(
+            self.width,
+            self.height,
+            sensor.bit_depth,
+            vec![self.background_median; self.width as usize * self.height as usize],
+        )
+        .unwrap_or_else(|_| unreachable!("checked in Renderer::new"));
+        let centres = mean
+            .leds
+            .iter()
+            .filter_map(|l| l.uv_px)
+            .chain(self.config.distractors.iter().map(|d| Point2::new(d.uv_px[0], d.uv_px[1])));
+        let w = self.width as usize;
+        let mut done = vec![false; 0];
+        let mut windows: Vec<(usize, usize, usize, usize)> = Vec::new();
+        for c in centres {
+            let clamp = |v: f64, max: u32| v.clamp(0.0, f64::from(max)) as usize;
+            windows.push((
+                clamp((c.x - radius_px).floor(), self.width),
+                clamp((c.y - radius_px).floor(), self.height),
+                clamp((c.x + radius_px).ceil(), self.width),
+                clamp((c.y + radius_px).ceil(), self.height),
+            ));
+        }
+        if windows.len() > 1 {
+            done = vec![false; w * self.height as usize];
+        }
+        let pixels = image.pixels_mut();
+        for &(x0, y0, x1, y1) in &windows {
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    let i = y * w + x;
+                    if !done.is_empty() {
+                        if done[i] {
+                            continue;
+                        }
+                        done[i] = true;
+                    }
+                    let s = mean.signal_e[i];
+                    pixels[i] = if s < 1e-6 {
+                        self.background.sample(rng)
+                    } else {
+                        sensor.sample(s + sensor.background_e, rng)
+                    };
+                }
+            }
+        }
+        Rendered { image, leds: mean.leds }
+    }
+
     /// A noisy image of the exposure starting at `t0` (s), the camera's pose at time `t` being
     /// `c_from_o_at(t)`.
     pub fn render<R: Rng + ?Sized>(
@@ -429,6 +525,11 @@ fn check(c: &RenderConfig) -> Result<(), RenderError> {
     }
     if !(e.pattern_exponent >= 0.0 && e.pattern_exponent <= 1e3) {
         return Err(setting("emitter.pattern_exponent", e.pattern_exponent, "0 to 1000"));
+    }
+    if let Some(d) = e.constant_budget_at_m
+        && !(d > 0.0 && d <= 1e6)
+    {
+        return Err(setting("emitter.constant_budget_at_m", d, "above 0, at most 1e6 m"));
     }
     let axis = Vector3::new(e.axis_in_object[0], e.axis_in_object[1], e.axis_in_object[2]);
     if !(axis.iter().all(|v| v.is_finite()) && axis.norm() > 1e-9) {

@@ -332,3 +332,34 @@ fn a_distractor_is_one_more_blob_and_bad_input_is_a_typed_error() {
     );
     let _ = Vector3::<f64>::zeros();
 }
+
+/// Windowed rendering: the pixels near the LEDs are rendered as in a full frame, the rest is the
+/// background's median, and tracking finds the same LEDs.
+#[test]
+fn windowed_rendering_keeps_what_tracking_sees() {
+    let k = PinholeIntrinsics::default();
+    let target = LedTarget::tetrahedron(0.1);
+    let r = Renderer::new(RenderConfig::default(), k, target).unwrap();
+    let pose = at(0.03, 0.01, 0.9);
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let full = r.render(&|_| pose, 0.0, &mut rng);
+    let windowed = r.render_windows(&|_| pose, 0.0, 20.0, &mut rng);
+    assert_eq!(full.leds, windowed.leds);
+    let truths: Vec<Point2<f64>> = full.leds.iter().filter_map(|l| l.uv_px).collect();
+    let w = k.image_size.unwrap().width as usize;
+    let mut outside = std::collections::BTreeSet::new();
+    for (i, &v) in windowed.image.pixels().iter().enumerate() {
+        let p = Point2::new((i % w) as f64 + 0.5, (i / w) as f64 + 0.5);
+        if truths.iter().all(|t| (p.x - t.x).abs() > 21.0 || (p.y - t.y).abs() > 21.0) {
+            outside.insert(v);
+        }
+    }
+    assert_eq!(outside.len(), 1, "one grey level outside the windows: {outside:?}");
+    let mut detector = LedDetector::new(DetectorConfig::default()).unwrap();
+    detector.detect(&full.image).unwrap();
+    let d = detector.track(&windowed.image, &truths).unwrap();
+    assert_eq!(d.mode, Mode::Tracked);
+    for (b, t) in d.blobs.iter().zip(&truths) {
+        assert!((b.uv_px - t).norm() < 0.15, "{} px", (b.uv_px - t).norm());
+    }
+}

@@ -23,6 +23,10 @@ pub struct ImageSensorConfig {
     pub render: RenderConfig,
     /// The LED detector.
     pub detector: DetectorConfig,
+    /// Render only windows of this half-size (px) around the LEDs once they are tracked (the
+    /// rest of the frame is the background's median grey level): the same detections at a
+    /// fraction of the cost, for long studies. Default `None`: every pixel.
+    pub windows_px: Option<f64>,
 }
 
 /// How the detector did over a run.
@@ -46,6 +50,7 @@ pub struct ImagingPlant {
     rng: ChaCha8Rng,
     previous: Vec<Point2<f64>>,
     counts: DetectorCounts,
+    windows_px: Option<f64>,
 }
 
 impl ImagingPlant {
@@ -68,7 +73,22 @@ impl ImagingPlant {
         let detector = LedDetector::new(detector_config).map_err(|e| e.to_string())?;
         // The image noise has its own stream, so that the plant's other draws stay as they were.
         let rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1A6E_5E75_0D17_C0DE);
-        Ok(Self { inner, renderer, detector, rng, previous: Vec::new(), counts: DetectorCounts::default() })
+        if let Some(r) = config.windows_px
+            && !(r >= config.detector.search_radius_px + 4.0 && r <= 1e4)
+        {
+            return Err(format!(
+                "image.windows_px = {r} must exceed the detector's search radius by 4 px at least (and be at most 1e4)"
+            ));
+        }
+        Ok(Self {
+            inner,
+            renderer,
+            detector,
+            rng,
+            previous: Vec::new(),
+            counts: DetectorCounts::default(),
+            windows_px: config.windows_px,
+        })
     }
 
     /// How the detector did so far.
@@ -89,9 +109,14 @@ impl Plant for ImagingPlant {
         let t_start = t_end - exposure.duration_s;
         let mid = 0.5 * (t_start + t_end) + 0.5 * exposure.interlace_offset_s.unwrap_or(0.0);
         let inner = &self.inner;
-        let rendered = self.renderer.render(&|t| inner.true_c_from_o_at(t), t_start, &mut self.rng);
         let leds = inner.true_target().len();
-        let detection = if self.previous.len() == leds {
+        let tracking = self.previous.len() == leds;
+        let pose_at = |t: f64| inner.true_c_from_o_at(t);
+        let rendered = match self.windows_px {
+            Some(r) if tracking => self.renderer.render_windows(&pose_at, t_start, r, &mut self.rng),
+            _ => self.renderer.render(&pose_at, t_start, &mut self.rng),
+        };
+        let detection = if tracking {
             self.detector.track(&rendered.image, &self.previous)
         } else {
             self.detector.detect(&rendered.image)

@@ -2,11 +2,16 @@
 //! physics it rests on holds (geometry alone makes experiment 2's start noisier in depth), and
 //! every sentence of the report is backed by the typed result it is rendered from.
 
-use pbvs_lab::experiments::forward_motion::{Mechanism, Options, Quantity, run};
+use pbvs_lab::experiments::forward_motion::{Level, Mechanism, Options, Quantity, run};
 
 #[test]
 fn the_verdict_is_stable_across_base_seeds() {
-    let study = |seed| run(&Options { seeds: 200, base_seed: seed, iterations: 40, threads: 2 }, |_, _| {});
+    let study = |seed| {
+        run(
+            &Options { seeds: 200, base_seed: seed, iterations: 40, threads: 2, level: Level::Points },
+            |_, _| {},
+        )
+    };
     let (a, b) = (study(1), study(2));
     assert_eq!(a.rows.len(), Mechanism::ALL.len() * Quantity::ALL.len());
     assert_eq!(a.verdict.reproducing, Some(Mechanism::SmearNoise), "{}", a.verdict.text());
@@ -23,14 +28,23 @@ fn the_verdict_is_stable_across_base_seeds() {
     assert!(floor_z.ratio.low > 1.0, "{floor_z:?}");
     assert!(a.verdict.geometric.0.above_one());
     // Same seed, any thread count: the same numbers.
-    let one = run(&Options { seeds: 20, base_seed: 5, iterations: 40, threads: 1 }, |_, _| {});
-    let two = run(&Options { seeds: 20, base_seed: 5, iterations: 40, threads: 2 }, |_, _| {});
+    let one = run(
+        &Options { seeds: 20, base_seed: 5, iterations: 40, threads: 1, ..Options::default() },
+        |_, _| {},
+    );
+    let two = run(
+        &Options { seeds: 20, base_seed: 5, iterations: 40, threads: 2, ..Options::default() },
+        |_, _| {},
+    );
     assert_eq!(one.rows, two.rows);
 }
 
 #[test]
 fn each_sentence_rests_on_a_number_it_checked() {
-    let study = run(&Options { seeds: 200, base_seed: 1, iterations: 40, threads: 2 }, |_, _| {});
+    let study = run(
+        &Options { seeds: 200, base_seed: 1, iterations: 40, threads: 2, ..Options::default() },
+        |_, _| {},
+    );
     let v = &study.verdict;
     let text = v.text();
     // The plain-smear sentence appears exactly when its excess interval contains 1 in Z and y.
@@ -50,4 +64,30 @@ fn each_sentence_rests_on_a_number_it_checked() {
             assert!(text.contains(f.mechanism.name()), "{} missing from {text}", f.mechanism.name());
         }
     }
+}
+
+/// The image-level study: rendered images and the detector, each physical mechanism alone. Its
+/// floor (a constant photon budget) gives the geometric ratio; a 40 ms exposure makes
+/// experiment 1's near start the noisier in y — the opposite of the point-level κ model — and
+/// the report says so with its numbers.
+#[test]
+fn the_image_level_study_measures_each_mechanism_from_physics() {
+    let study =
+        run(&Options { seeds: 80, base_seed: 3, iterations: 40, threads: 2, level: Level::Image }, |_, _| {});
+    assert_eq!(study.rows.len(), Mechanism::IMAGE.len() * Quantity::ALL.len());
+    let v = &study.verdict;
+    assert_eq!(v.floor, Mechanism::ImageFloor);
+    let text = v.text();
+    assert!(text.contains("the image floor alone"), "{text}");
+    let smear = v.finding(Mechanism::ImageSmear).unwrap();
+    assert!(smear.excess_y.below_one(), "{smear:?}");
+    for f in &v.findings {
+        if f.below_geometry() {
+            assert!(text.contains("Below geometry") && text.contains(f.mechanism.name()), "{text}");
+        }
+    }
+    // Every configuration's noise is measured (no run lost its LEDs).
+    assert!(
+        study.rows.iter().all(|r| r.exp1.mean.is_finite() && r.exp2.mean.is_finite() && r.exp1.mean > 0.0)
+    );
 }

@@ -23,7 +23,8 @@ use std::path::{Path, PathBuf};
 use pbvs_control::{Episode, StopRule};
 use pbvs_core::{PbvsState, Pose};
 
-use crate::{EstimatorKind, FilterKind, Scenario, SensorConfig};
+use crate::imaging::ImageSensorConfig;
+use crate::{EstimatorKind, FilterKind, Scenario, SensorConfig, SensorKind};
 
 use super::{mean_ci95, parallel_map};
 
@@ -50,6 +51,12 @@ impl Interval {
     #[must_use]
     pub fn above_one(&self) -> bool {
         self.low > 1.0
+    }
+
+    /// Whether the whole interval is below 1.
+    #[must_use]
+    pub fn below_one(&self) -> bool {
+        self.high < 1.0
     }
 
     /// Whether the interval contains 1.
@@ -123,10 +130,71 @@ pub enum Mechanism {
     CvKalman,
     /// Every sensor mechanism together.
     All,
+    /// Images: the floor of the image-level study — a short exposure (1 ms), in focus, the same
+    /// photon budget at every distance (the electrons of 0.85 m), nothing saturated.
+    ImageFloor,
+    /// Images: + the photon budget falling with the square of the distance.
+    PhotonBudget,
+    /// Images: + a 40 ms exposure, the same electrons (a smeared spot).
+    ImageSmear,
+    /// Images: + defocus (f/1.4, focused at 0.706 m, where 0.5 m and 1.2 m — the experiments'
+    /// ends — are equally out of focus), the same electrons.
+    Defocus,
+    /// Images: + two interlaced 20 ms fields 20 ms apart, the same electrons.
+    ImageInterlace,
+    /// Images: + LEDs bright enough to saturate (8× the floor's electrons).
+    Saturation,
+    /// Images: the inverse-square budget, 20 ms interlaced fields, defocus and saturating LEDs
+    /// together.
+    ImageAll,
 }
 
+/// Which sensor the study simulates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Level {
+    /// LED points from the projection with the point-level noise models.
+    #[default]
+    Points,
+    /// Rendered images and the LED detector.
+    Image,
+}
+
+impl Level {
+    /// The configurations of this level, the floor first.
+    #[must_use]
+    pub fn mechanisms(self) -> &'static [Mechanism] {
+        match self {
+            Self::Points => &Mechanism::ALL,
+            Self::Image => &Mechanism::IMAGE,
+        }
+    }
+
+    /// `points` or `image`.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Points => "points",
+            Self::Image => "image",
+        }
+    }
+}
+
+/// The image floor's electrons per LED and exposure, at the budget's 0.85 m.
+const IMAGE_FLOOR_ELECTRONS: f64 = 17_000.0;
+
 impl Mechanism {
-    /// Every configuration, in report order.
+    /// The image-level configurations, in report order.
+    pub const IMAGE: [Mechanism; 7] = [
+        Mechanism::ImageFloor,
+        Mechanism::PhotonBudget,
+        Mechanism::ImageSmear,
+        Mechanism::Defocus,
+        Mechanism::ImageInterlace,
+        Mechanism::Saturation,
+        Mechanism::ImageAll,
+    ];
+
+    /// Every configuration of the point level, in report order.
     pub const ALL: [Mechanism; 11] = [
         Mechanism::PixelNoise,
         Mechanism::Latency,
@@ -156,6 +224,13 @@ impl Mechanism {
             Self::Ekf => "estimator ekf",
             Self::CvKalman => "posit + cv-kalman",
             Self::All => "all: latency, jitter, smear noise, interlace, clipping",
+            Self::ImageFloor => "images: 1 ms, in focus, constant budget (alone)",
+            Self::PhotonBudget => "+ photon budget ∝ 1/Z²",
+            Self::ImageSmear => "+ exposure 40 ms (smeared spots)",
+            Self::Defocus => "+ defocus (f/1.4, focus 0.71 m)",
+            Self::ImageInterlace => "+ interlaced fields, 20 ms",
+            Self::Saturation => "+ saturating LEDs (8× the electrons)",
+            Self::ImageAll => "images, all: 1/Z², 20 ms fields, defocus, saturation",
         }
     }
 
@@ -170,13 +245,78 @@ impl Mechanism {
                 | Self::SmearNoise
                 | Self::Interlace
                 | Self::Clipping
+                | Self::PhotonBudget
+                | Self::ImageSmear
+                | Self::Defocus
+                | Self::ImageInterlace
+                | Self::Saturation
         )
     }
 
     /// Whether it adds centroid noise that grows with motion blur.
     #[must_use]
     pub fn blurs_centroids(self) -> bool {
-        matches!(self, Self::SmearNoise | Self::Interlace | Self::Clipping | Self::All)
+        matches!(
+            self,
+            Self::SmearNoise
+                | Self::Interlace
+                | Self::Clipping
+                | Self::All
+                | Self::ImageSmear
+                | Self::ImageInterlace
+                | Self::ImageAll
+        )
+    }
+
+    /// The image sensor of an image-level configuration (`None` at the point level). Each keeps
+    /// the floor's electrons per LED unless its mechanism is the budget or saturation.
+    #[must_use]
+    pub fn image_setup(self) -> Option<ImageSensorConfig> {
+        let mut c = ImageSensorConfig { windows_px: Some(20.0), ..ImageSensorConfig::default() };
+        let r = &mut c.render;
+        r.optics.psf_sigma_px = 1.0;
+        r.exposure.duration_s = 0.001;
+        r.emitter.constant_budget_at_m = Some(0.85);
+        // I₀ giving the floor's electrons at 0.85 m in `exposure` with the f-number `n`:
+        // N = I₀·π(f/2N)²·QE·t/d².
+        let intensity = |exposure: f64, n: f64, electrons: f64| {
+            let area = std::f64::consts::PI * (0.008 / n).powi(2) / 4.0;
+            electrons * 0.85 * 0.85 / (area * 0.5 * exposure)
+        };
+        r.emitter.intensity_photons_per_s_sr = intensity(0.001, 4.0, IMAGE_FLOOR_ELECTRONS);
+        // Equal blur circles at 0.5 m and 1.2 m: 1/Z_f = (1/0.5 + 1/1.2)/2.
+        let focus = 2.0 / (1.0 / 0.5 + 1.0 / 1.2);
+        match self {
+            Self::ImageFloor => {}
+            Self::PhotonBudget => r.emitter.constant_budget_at_m = None,
+            Self::ImageSmear => {
+                r.exposure.duration_s = 0.04;
+                r.emitter.intensity_photons_per_s_sr = intensity(0.04, 4.0, IMAGE_FLOOR_ELECTRONS);
+            }
+            Self::Defocus => {
+                r.optics.focus_distance_m = Some(focus);
+                r.optics.f_number = 1.4;
+                r.emitter.intensity_photons_per_s_sr = intensity(0.001, 1.4, IMAGE_FLOOR_ELECTRONS);
+            }
+            Self::ImageInterlace => {
+                r.exposure.duration_s = 0.02;
+                r.exposure.interlace_offset_s = Some(0.02);
+                r.emitter.intensity_photons_per_s_sr = intensity(0.02, 4.0, IMAGE_FLOOR_ELECTRONS);
+            }
+            Self::Saturation => {
+                r.emitter.intensity_photons_per_s_sr = intensity(0.001, 4.0, 8.0 * IMAGE_FLOOR_ELECTRONS);
+            }
+            Self::ImageAll => {
+                r.emitter.constant_budget_at_m = None;
+                r.exposure.duration_s = 0.02;
+                r.exposure.interlace_offset_s = Some(0.02);
+                r.optics.focus_distance_m = Some(focus);
+                r.optics.f_number = 1.4;
+                r.emitter.intensity_photons_per_s_sr = intensity(0.02, 1.4, 4.0 * IMAGE_FLOOR_ELECTRONS);
+            }
+            _ => return None,
+        }
+        Some(c)
     }
 
     /// The sensor, estimator and filter of this configuration.
@@ -193,6 +333,14 @@ impl Mechanism {
             Self::Interlace => posit(SensorConfig { exposure_ms: 20.0, interlaced: true, ..floor }),
             Self::Clipping => posit(SensorConfig { exposure_ms: 40.0, threshold_clip: 0.3, ..floor }),
             Self::Lm => (floor, EstimatorKind::Lm, FilterKind::None),
+            // The image level's sensor is set by image_setup; its estimator is POSIT.
+            Self::ImageFloor
+            | Self::PhotonBudget
+            | Self::ImageSmear
+            | Self::Defocus
+            | Self::ImageInterlace
+            | Self::Saturation
+            | Self::ImageAll => posit(SensorConfig::default()),
             Self::Ekf => (floor, EstimatorKind::Ekf, FilterKind::None),
             Self::CvKalman => (floor, EstimatorKind::Posit, FilterKind::CvKalman),
             Self::All => posit(SensorConfig {
@@ -219,11 +367,19 @@ pub struct Options {
     pub iterations: usize,
     /// Worker threads.
     pub threads: usize,
+    /// Points or images.
+    pub level: Level,
 }
 
 impl Default for Options {
     fn default() -> Self {
-        Self { seeds: 200, base_seed: 1, iterations: 60, threads: super::available_threads() }
+        Self {
+            seeds: 200,
+            base_seed: 1,
+            iterations: 60,
+            threads: super::available_threads(),
+            level: Level::Points,
+        }
     }
 }
 
@@ -273,6 +429,12 @@ impl Finding {
         self.excess_z.above_one() && self.excess_y.above_one()
     }
 
+    /// Significantly below geometry in both Z and y: experiment 1 is the noisier one.
+    #[must_use]
+    pub fn below_geometry(&self) -> bool {
+        self.excess_z.below_one() && self.excess_y.below_one()
+    }
+
     /// Indistinguishable from the floor in both Z and y.
     #[must_use]
     pub fn neutral(&self) -> bool {
@@ -292,7 +454,9 @@ pub struct MotionFacts {
 /// The verdict, as numbers; [`Verdict::text`] renders it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Verdict {
-    /// exp 2 / exp 1 with pixel noise alone, in Z and in y: geometry.
+    /// The configuration that is the geometric reference (pixel noise alone, or the image floor).
+    pub floor: Mechanism,
+    /// exp 2 / exp 1 with the floor alone, in Z and in y: geometry.
     pub geometric: (Interval, Interval),
     /// Every other configuration.
     pub findings: Vec<Finding>,
@@ -387,6 +551,10 @@ fn scenario(experiment: u8, mechanism: Mechanism, seed: u64, iterations: usize) 
     s.estimator.kind = estimator;
     s.filter.kind = filter;
     s.iterations = iterations;
+    if let Some(image) = mechanism.image_setup() {
+        s.sensor = SensorConfig { seed, model: SensorKind::Image, ..SensorConfig::default() };
+        s.image = image;
+    }
     s
 }
 
@@ -414,7 +582,7 @@ pub const MIN_ITERATIONS: usize = EARLY_WINDOW.1 + DETREND_HALF_WIDTH;
 pub fn run(options: &Options, progress: impl Fn(usize, usize) + Sync) -> Study {
     assert!(options.iterations >= MIN_ITERATIONS, "too few iterations for the window");
     let start = std::time::Instant::now();
-    let configs = Mechanism::ALL;
+    let configs = options.level.mechanisms();
     let jobs: Vec<(usize, u8, usize)> = (0..configs.len())
         .flat_map(|c| [1u8, 2].into_iter().flat_map(move |e| (0..options.seeds).map(move |i| (c, e, i))))
         .collect();
@@ -473,7 +641,7 @@ pub fn run(options: &Options, progress: impl Fn(usize, usize) + Sync) -> Study {
         motion.peak_angular[usize::from(e - 1)] = peak;
         motion.start_depth_m[usize::from(e - 1)] = s.initial.z_m;
     }
-    let verdict = verdict(&rows, motion);
+    let verdict = verdict(&rows, configs, motion);
     Study { rows, verdict, options: options.clone(), seconds: start.elapsed().as_secs_f64(), example }
 }
 
@@ -500,9 +668,10 @@ fn excess(r: Interval, floor: Interval) -> Interval {
 /// The verdict from the rows: the geometric ratio of pixel noise alone, each configuration's
 /// excess over it, and the single sensor mechanism that raises it most in both Z and y.
 #[must_use]
-pub fn verdict(rows: &[Row], motion: MotionFacts) -> Verdict {
-    let geometric = ratios(rows, Mechanism::PixelNoise);
-    let findings: Vec<Finding> = Mechanism::ALL[1..]
+pub fn verdict(rows: &[Row], configs: &[Mechanism], motion: MotionFacts) -> Verdict {
+    let floor = configs[0];
+    let geometric = ratios(rows, floor);
+    let findings: Vec<Finding> = configs[1..]
         .iter()
         .map(|&mechanism| {
             let (ratio_z, ratio_y) = ratios(rows, mechanism);
@@ -522,7 +691,7 @@ pub fn verdict(rows: &[Row], motion: MotionFacts) -> Verdict {
             a.excess_z.value.min(a.excess_y.value).total_cmp(&b.excess_z.value.min(b.excess_y.value))
         })
         .map(|f| f.mechanism);
-    Verdict { geometric, findings, reproducing, motion }
+    Verdict { floor, geometric, findings, reproducing, motion }
 }
 
 impl Verdict {
@@ -541,9 +710,14 @@ impl Verdict {
         let [d1, d2] = self.motion.start_depth_m;
         let _ = writeln!(
             text,
-            "With pixel noise alone, experiment 2's early noise is {}× experiment 1's in Z and {}× in y \
+            "With {}, experiment 2's early noise is {}× experiment 1's in Z and {}× in y \
              (95 % intervals): {}; experiment 2 starts at {d2:.2} m and experiment 1 at {d1:.2} m, and \
              depth noise grows as Z², orientation noise as Z.",
+            if self.floor == Mechanism::PixelNoise {
+                "pixel noise alone".to_owned()
+            } else {
+                format!("the image floor alone ({})", self.floor.name())
+            },
             z0.text(),
             y0.text(),
             if z0.above_one() {
@@ -625,12 +799,25 @@ impl Verdict {
                 describe(f)
             );
         }
+        let below: Vec<String> = self
+            .findings
+            .iter()
+            .filter(|f| f.below_geometry())
+            .map(|f| format!("{} ({})", f.mechanism.name(), describe(f)))
+            .collect();
+        if !below.is_empty() {
+            let _ = writeln!(
+                text,
+                "Below geometry in both Z and y, that is making experiment 1 (moving away) the noisier: {}.",
+                below.join("; ")
+            );
+        }
         let neutral: Vec<&str> =
             self.findings.iter().filter(|f| f.neutral()).map(|f| f.mechanism.name()).collect();
         if !neutral.is_empty() {
             let _ = writeln!(
                 text,
-                "Indistinguishable from pixel noise alone (the excess interval contains 1 in Z and y): {}.",
+                "Indistinguishable from the floor alone (the excess interval contains 1 in Z and y): {}.",
                 neutral.join("; ")
             );
         }
