@@ -168,6 +168,7 @@ fn recording(c: &mut Criterion) {
                     twist: s.twist,
                     true_state: s.true_state,
                     estimated_state: s.estimated_state,
+                    image: None,
                 })
                 .unwrap();
                 total += start.elapsed();

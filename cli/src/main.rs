@@ -42,6 +42,9 @@ enum Command {
     Inspect(InspectArgs),
     /// Replay logs' LED points through every chosen estimator × filter and compare them.
     Evaluate(EvaluateArgs),
+    /// Turn an image log into a points log: the LEDs of every camera image detected
+    /// (docs/led-imaging.md), every other topic pbvs reads kept.
+    Detect(DetectArgs),
     /// Studies made of many runs.
     Experiment {
         #[command(subcommand)]
@@ -157,6 +160,10 @@ struct LogArgs {
     /// A logged estimate (pbvs.PoseEstimate, pbvs_msgs/msg/PoseEstimate).
     #[arg(long, value_name = "TOPIC")]
     estimate_topic: Option<String>,
+    /// Camera images (foxglove.CompressedImage / RawImage, sensor_msgs/msg/Image /
+    /// CompressedImage).
+    #[arg(long, value_name = "TOPIC")]
+    image_topic: Option<String>,
     /// The camera's frame in the transforms (default: the LED messages' frame_id).
     #[arg(long, value_name = "FRAME")]
     camera_frame: Option<String>,
@@ -213,6 +220,7 @@ impl LogArgs {
             truth: self.truth_topic.clone(),
             tf: (!self.tf_topic.is_empty()).then(|| self.tf_topic.clone()),
             estimate: self.estimate_topic.clone(),
+            image: self.image_topic.clone(),
             camera_frame: self.camera_frame.clone(),
             object_frame: self.object_frame.clone(),
             points_rectified: self.points_rectified,
@@ -317,6 +325,25 @@ struct ConvertArgs {
     /// The format to write.
     #[arg(long, value_parser = log_format())]
     to: pbvs_lab::logs::LogFormat,
+    #[command(flatten)]
+    log: LogArgs,
+}
+
+#[derive(clap::Args, Debug)]
+#[command(allow_negative_numbers = true)]
+struct DetectArgs {
+    /// The image log (a pbvs log or a ROS 2 bag with camera images).
+    #[arg(value_name = "IN.mcap")]
+    input: PathBuf,
+    /// The points log to write (replaced once complete).
+    #[arg(long, value_name = "OUT.mcap")]
+    out: PathBuf,
+    /// The format to write.
+    #[arg(long, value_parser = log_format(), default_value = "json")]
+    format: pbvs_lab::logs::LogFormat,
+    /// The sensor's gain (grey levels per electron), to weigh the centre fits by shot noise.
+    #[arg(long)]
+    gain_dn_per_e: Option<f64>,
     #[command(flatten)]
     log: LogArgs,
 }
@@ -720,6 +747,19 @@ fn convert(args: &ConvertArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+fn detect(args: &DetectArgs) -> Result<(), Failure> {
+    let input = args.log.input().map_err(usage)?;
+    let config = pbvs_lab::detect::DetectorConfig { gain_dn_per_e: args.gain_dn_per_e, ..Default::default() };
+    let (log, report) = pbvs_lab::logs::detect(&input, &args.input, &args.out, args.format, &config)
+        .map_err(|m| usage(anyhow::anyhow!(m)))?;
+    for w in &log.episode.warnings {
+        eprintln!("pbvs: warning: {}: {w}", args.input.display());
+    }
+    println!("{}: {}", args.input.display(), report.describe());
+    println!("{}: {} frames of LED points", args.out.display(), log.episode.observations.len());
+    Ok(())
+}
+
 fn generate(out: &std::path::Path) -> Result<(), Failure> {
     pbvs_lab::output::check_dir(out).map_err(usage)?;
     pbvs_lab::generate::generate(out)
@@ -740,6 +780,7 @@ fn main() -> ExitCode {
         Command::Dataset { command: DatasetCommand::ImportCsv(args) } => import_csv(args),
         Command::Dataset { command: DatasetCommand::Generate { out } } => generate(out),
         Command::Dataset { command: DatasetCommand::Convert(args) } => convert(args),
+        Command::Detect(args) => detect(args),
         Command::Experiment { command: ExperimentCommand::ForwardMotion(args) } => forward_motion(args),
         Command::Experiment { command: ExperimentCommand::Robustness(args) } => robustness(args),
     };

@@ -52,6 +52,14 @@ fn defaults(role: Role) -> &'static [&'static str] {
         Role::Truth => &[topics::TRUTH],
         Role::Transforms => &["/tf", "/tf_static"],
         Role::Estimate => &[topics::ESTIMATE],
+        Role::Image => &[
+            topics::IMAGE,
+            topics::IMAGE_COMPRESSED,
+            "/camera/image_raw",
+            "/camera/image_raw/compressed",
+            "/image_raw",
+            "/image_raw/compressed",
+        ],
     }
 }
 
@@ -233,8 +241,60 @@ pub(crate) fn assemble(
     }
     let one = |role: Role| selected[&role].first().copied();
 
-    // LED points.
-    let Some(leds) = one(Role::Leds) else {
+    // Camera images, one per stamp (the first kept).
+    if let Some(ii) = one(Role::Image) {
+        let mut repeated = 0;
+        for (t, item) in ordered(&mut channels[ii], &mut warnings) {
+            let Item::Image { frame_id, data } = item else { continue };
+            if episode.images.last().is_some_and(|l: &crate::image::LoggedImage| l.stamp.0 == t) {
+                repeated += 1;
+                continue;
+            }
+            episode.images.push(crate::image::LoggedImage { stamp: Timestamp(t), frame_id, data });
+        }
+        if repeated > 0 {
+            warnings.push(ReadWarning::DuplicateStamps {
+                topic: channels[ii].topic.clone(),
+                count: repeated,
+                differing: 0,
+            });
+        }
+    }
+
+    // LED points (an image log without them: one frame per image, its points to be detected).
+    let (led_topic, led_frame, mut frames) = if let Some(leds) = one(Role::Leds) {
+        let led_topic = channels[leds].topic.clone();
+        let led_frame = channels[leds].frame_id.clone();
+        let mut frames: Vec<(u64, Vec<LedPoint>)> = Vec::with_capacity(channels[leds].events.len());
+        let (mut duplicates, mut differing, mut unreadable) = (0, 0, 0);
+        for (t, item) in ordered(&mut channels[leds], &mut warnings) {
+            let Item::Leds { points, unreadable_ids } = item else { continue };
+            unreadable += unreadable_ids;
+            match frames.last() {
+                Some((last, kept)) if *last == t => {
+                    duplicates += 1;
+                    differing += usize::from(*kept != points);
+                }
+                _ => frames.push((t, points)),
+            }
+        }
+        if duplicates > 0 {
+            warnings.push(ReadWarning::DuplicateStamps {
+                topic: led_topic.clone(),
+                count: duplicates,
+                differing,
+            });
+        }
+        if unreadable > 0 {
+            warnings.push(ReadWarning::UnreadableIds { topic: led_topic.clone(), count: unreadable });
+        }
+        (led_topic, led_frame, frames)
+    } else if let (Some(ii), false) = (one(Role::Image), episode.images.is_empty()) {
+        let frame = episode.images.first().map(|i| i.frame_id.clone()).filter(|f| !f.is_empty());
+        let frames: Vec<(u64, Vec<LedPoint>)> =
+            episode.images.iter().map(|i| (i.stamp.0, Vec::new())).collect();
+        (channels[ii].topic.clone(), frame, frames)
+    } else {
         if truncated {
             episode.topics = channels.into_iter().map(|c| (c.topic, c.info)).collect();
             episode.warnings = warnings;
@@ -251,31 +311,6 @@ pub(crate) fn assemble(
         }
         return Err(DatasetError::MissingTopic { topic: topics::LEDS });
     };
-    let led_topic = channels[leds].topic.clone();
-    let led_frame = channels[leds].frame_id.clone();
-    let mut frames: Vec<(u64, Vec<LedPoint>)> = Vec::with_capacity(channels[leds].events.len());
-    let (mut duplicates, mut differing, mut unreadable) = (0, 0, 0);
-    for (t, item) in ordered(&mut channels[leds], &mut warnings) {
-        let Item::Leds { points, unreadable_ids } = item else { continue };
-        unreadable += unreadable_ids;
-        match frames.last() {
-            Some((last, kept)) if *last == t => {
-                duplicates += 1;
-                differing += usize::from(*kept != points);
-            }
-            _ => frames.push((t, points)),
-        }
-    }
-    if duplicates > 0 {
-        warnings.push(ReadWarning::DuplicateStamps {
-            topic: led_topic.clone(),
-            count: duplicates,
-            differing,
-        });
-    }
-    if unreadable > 0 {
-        warnings.push(ReadWarning::UnreadableIds { topic: led_topic.clone(), count: unreadable });
-    }
     let mut non_finite = 0;
     for (_, points) in &mut frames {
         let before = points.len();

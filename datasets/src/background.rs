@@ -30,6 +30,8 @@ pub struct StepMessages {
     pub true_state: Option<PbvsState>,
     /// The estimated `X`.
     pub estimated_state: Option<PbvsState>,
+    /// The camera image the points came from (an image sensor), written PNG-compressed.
+    pub image: Option<(Timestamp, crate::image::DecodedImage)>,
 }
 
 /// An [`EpisodeWriter`] running on its own thread.
@@ -56,6 +58,9 @@ impl BackgroundWriter {
         let handle = std::thread::Builder::new().name("pbvs-recorder".into()).spawn(move || {
             for s in rx {
                 pending.fetch_sub(1, Ordering::Relaxed);
+                if let Some((stamp, image)) = &s.image {
+                    writer.write_image(*stamp, image)?;
+                }
                 writer.write_observation(&s.observation)?;
                 writer.write_estimate(s.stamp, &estimator, s.estimate.as_ref(), s.error.as_ref())?;
                 writer.write_twist(s.stamp, &s.twist)?;

@@ -64,6 +64,9 @@ pub struct TopicMap {
     /// undistortion.
     #[serde(default)]
     pub points_rectified: bool,
+    /// Camera images (`foxglove.CompressedImage`/`RawImage`, `sensor_msgs/msg/Image`/
+    /// `CompressedImage`).
+    pub image: Option<String>,
 }
 
 impl TopicMap {
@@ -78,6 +81,7 @@ impl TopicMap {
             Role::Truth => self.truth.as_deref(),
             Role::Transforms => self.tf.as_ref().and_then(|t| t.first()).map(String::as_str),
             Role::Estimate => self.estimate.as_deref(),
+            Role::Image => self.image.as_deref(),
         }
     }
 }
@@ -327,6 +331,9 @@ pub struct Episode {
     pub truncated: Option<Truncation>,
     /// What the reader did about an untidy log.
     pub warnings: Vec<ReadWarning>,
+    /// Camera images, in time order, one per stamp, kept as logged ([`crate::image`]). A log
+    /// with images and no LED points has one frame per image, with no points.
+    pub images: Vec<crate::image::LoggedImage>,
     /// The camera and object frames ground truth was looked up between, and how.
     pub frames: Frames,
 }

@@ -43,6 +43,11 @@ pub(crate) enum Item {
     Estimate(Box<schema::PoseEstimate>),
     /// The servoing state's `x` and `y`.
     State(Vector3<f64>, Vector3<f64>),
+    /// A camera image, as logged.
+    Image {
+        frame_id: String,
+        data: crate::image::ImageData,
+    },
     /// Decoded and checked against its schema, nothing kept (viewing topics).
     Checked,
 }
@@ -57,6 +62,8 @@ pub(crate) enum JsonKind {
     Pose,
     Estimate,
     State,
+    CompressedImage,
+    RawImage,
     /// For viewers: counted, not decoded.
     Viewing,
 }
@@ -71,6 +78,8 @@ impl JsonKind {
             "foxglove.PoseInFrame" => Self::Pose,
             "pbvs.PoseEstimate" => Self::Estimate,
             "pbvs.State" => Self::State,
+            "foxglove.CompressedImage" => Self::CompressedImage,
+            "foxglove.RawImage" => Self::RawImage,
             "foxglove.ImageAnnotations" | "foxglove.FrameTransform" => Self::Viewing,
             _ => return None,
         })
@@ -102,11 +111,13 @@ pub enum Role {
     Transforms,
     /// A logged estimate.
     Estimate,
+    /// Camera images (an image log: `pbvs detect` turns it into LED points).
+    Image,
 }
 
 impl Role {
     /// Every role, in the order `inspect` prints them.
-    pub const ALL: [Self; 7] = [
+    pub const ALL: [Self; 8] = [
         Self::Leds,
         Self::Calibration,
         Self::Target,
@@ -114,6 +125,7 @@ impl Role {
         Self::Truth,
         Self::Transforms,
         Self::Estimate,
+        Self::Image,
     ];
 
     /// The role's name in `[topics]` and in flags (`--leds-topic`).
@@ -127,6 +139,7 @@ impl Role {
             Self::Truth => "truth",
             Self::Transforms => "tf",
             Self::Estimate => "estimate",
+            Self::Image => "image",
         }
     }
 }
@@ -150,6 +163,8 @@ impl Kind {
             Self::Json(JsonKind::Pose) | Self::Ros2(Ros2Kind::PoseStamped) => Role::Truth,
             Self::Ros2(Ros2Kind::TfMessage) => Role::Transforms,
             Self::Json(JsonKind::Estimate) | Self::Ros2(Ros2Kind::PoseEstimate) => Role::Estimate,
+            Self::Json(JsonKind::CompressedImage | JsonKind::RawImage)
+            | Self::Ros2(Ros2Kind::Image | Ros2Kind::CompressedImage) => Role::Image,
             Self::Json(JsonKind::State | JsonKind::Viewing) | Self::Ros2(Ros2Kind::State) => return None,
         })
     }
@@ -256,6 +271,29 @@ pub(crate) fn decode_json(kind: JsonKind, data: &[u8]) -> Result<(Option<u64>, I
         JsonKind::State => {
             let m: schema::State = json(data)?;
             (Some(time(m.timestamp)?), Item::State(convert::from_vec3(&m.x), convert::from_vec3(&m.y)))
+        }
+        JsonKind::CompressedImage => {
+            let m: schema::CompressedImage = json(data)?;
+            let bytes = crate::image::base64_decode(&m.data)?;
+            let data = if m.format.eq_ignore_ascii_case("png") {
+                crate::image::ImageData::Png(bytes)
+            } else {
+                crate::image::ImageData::Compressed { format: m.format, data: bytes }
+            };
+            (Some(time(m.timestamp)?), Item::Image { frame_id: m.frame_id, data })
+        }
+        JsonKind::RawImage => {
+            let m: schema::RawImage = json(data)?;
+            let bytes = crate::image::base64_decode(&m.data)?;
+            let raw = crate::image::ImageData::Raw {
+                width: m.width,
+                height: m.height,
+                encoding: m.encoding,
+                step: m.step,
+                big_endian: false,
+                data: bytes,
+            };
+            (Some(time(m.timestamp)?), Item::Image { frame_id: m.frame_id, data: raw })
         }
         JsonKind::Viewing => (None, Item::Checked),
     })

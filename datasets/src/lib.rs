@@ -41,6 +41,7 @@ mod csv;
 mod episode;
 mod error;
 mod fast_json;
+pub mod image;
 mod ingest;
 mod reader;
 pub mod ros2;
@@ -84,9 +85,13 @@ pub mod topics {
     pub const STATE_TRUE: &str = "/state/true";
     /// `pbvs.State`, the estimated `X`.
     pub const STATE_ESTIMATED: &str = "/state/estimated";
+    /// `foxglove.CompressedImage` (PNG), the camera image of an image sensor (optional).
+    pub const IMAGE: &str = "/camera/image";
+    /// `sensor_msgs/msg/CompressedImage` (PNG) in a ROS 2 bag, as `image_transport` names it.
+    pub const IMAGE_COMPRESSED: &str = "/camera/image/compressed";
 
     /// `(topic, schema name)` for every topic pbvs writes.
-    pub const ALL: [(&str, &str); 11] = [
+    pub const ALL: [(&str, &str); 12] = [
         (CALIBRATION, "foxglove.CameraCalibration"),
         (TARGET, "pbvs.LedTarget"),
         (LEDS, "pbvs.LedObservation"),
@@ -98,6 +103,7 @@ pub mod topics {
         (TWIST, "pbvs.Twist"),
         (STATE_TRUE, "pbvs.State"),
         (STATE_ESTIMATED, "pbvs.State"),
+        (IMAGE, "foxglove.CompressedImage"),
     ];
 
     /// `sensor_msgs/msg/CameraInfo` in a ROS 2 bag (once, before the first image).
@@ -107,7 +113,7 @@ pub mod topics {
     pub const DETECTIONS: &str = "/camera/leds/detections";
 
     /// `(topic, ROS 2 type)` for every topic of a ROS 2 bag pbvs writes.
-    pub const ROS2: [(&str, &str); 11] = [
+    pub const ROS2: [(&str, &str); 12] = [
         (CAMERA_INFO, "sensor_msgs/msg/CameraInfo"),
         (TARGET, "pbvs_msgs/msg/LedTarget"),
         (LEDS, "pbvs_msgs/msg/LedObservation"),
@@ -119,5 +125,6 @@ pub mod topics {
         (TWIST, "geometry_msgs/msg/TwistStamped"),
         (STATE_TRUE, "pbvs_msgs/msg/State"),
         (STATE_ESTIMATED, "pbvs_msgs/msg/State"),
+        (IMAGE_COMPRESSED, "sensor_msgs/msg/CompressedImage"),
     ];
 }

@@ -204,6 +204,29 @@ pub struct TextAnnotation {
     pub background_color: Color,
 }
 
+/// `foxglove.CompressedImage`: a camera image as PNG (base64 in JSON).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct CompressedImage {
+    pub timestamp: Time,
+    pub frame_id: String,
+    pub data: String,
+    pub format: String,
+}
+
+/// `foxglove.RawImage`: an uncompressed camera image (base64 in JSON).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct RawImage {
+    pub timestamp: Time,
+    pub frame_id: String,
+    pub width: u32,
+    pub height: u32,
+    pub encoding: String,
+    pub step: u32,
+    pub data: String,
+}
+
 /// `foxglove.ImageAnnotations`: the LED centroids as circles and their ids as text, drawn over
 /// the camera image in Foxglove's Image panel. For viewing only: pbvs does not read it back.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -252,6 +275,12 @@ pub fn json_schema(name: &str) -> Option<String> {
         ),
         "foxglove.FrameTransform" => format!(
             r#"{{"title":"foxglove.FrameTransform","type":"object","properties":{{"timestamp":{TIME},"parent_frame_id":{{"type":"string"}},"child_frame_id":{{"type":"string"}},"translation":{VEC3},"rotation":{{"type":"object","properties":{{"x":{{"type":"number"}},"y":{{"type":"number"}},"z":{{"type":"number"}},"w":{{"type":"number"}}}},"required":["x","y","z","w"]}}}},"required":["timestamp","parent_frame_id","child_frame_id","translation","rotation"]}}"#
+        ),
+        "foxglove.CompressedImage" => format!(
+            r#"{{"title":"foxglove.CompressedImage","description":"a compressed camera image; log_time = exposure time","type":"object","properties":{{"timestamp":{TIME},"frame_id":{{"type":"string"}},"data":{{"type":"string","contentEncoding":"base64"}},"format":{{"type":"string"}}}},"required":["timestamp","frame_id","data","format"]}}"#
+        ),
+        "foxglove.RawImage" => format!(
+            r#"{{"title":"foxglove.RawImage","description":"an uncompressed camera image; log_time = exposure time","type":"object","properties":{{"timestamp":{TIME},"frame_id":{{"type":"string"}},"width":{{"type":"integer","minimum":0}},"height":{{"type":"integer","minimum":0}},"encoding":{{"type":"string"}},"step":{{"type":"integer","minimum":0}},"data":{{"type":"string","contentEncoding":"base64"}}}},"required":["timestamp","frame_id","width","height","encoding","step","data"]}}"#
         ),
         "foxglove.ImageAnnotations" => {
             let p2 = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"}},"required":["x","y"]}"#;

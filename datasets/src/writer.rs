@@ -436,6 +436,65 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         self.write_json(topic, stamp, &message)
     }
 
+    /// One camera image, PNG-compressed: `foxglove.CompressedImage` on
+    /// [`topics::IMAGE`], or `sensor_msgs/msg/CompressedImage` on [`topics::IMAGE_COMPRESSED`]
+    /// in a ROS 2 bag (format `mono8; png compressed` or `mono16; png compressed`).
+    ///
+    /// # Errors
+    /// MCAP write errors; an image that cannot be encoded ([`DatasetError::Schema`]).
+    pub fn write_image(
+        &mut self,
+        stamp: Timestamp,
+        image: &crate::image::DecodedImage,
+    ) -> Result<(), DatasetError> {
+        let png = crate::image::encode_png(image).map_err(|e| DatasetError::Schema {
+            topic: topics::IMAGE.into(),
+            index: 0,
+            message: e.to_string(),
+        })?;
+        self.write_png(stamp, "camera", image.bit_depth, &png)
+    }
+
+    /// An image as a log holds it: a PNG as it is, raw pixels PNG-compressed (losslessly).
+    fn write_logged_image(&mut self, image: &crate::image::LoggedImage) -> Result<(), DatasetError> {
+        match &image.data {
+            crate::image::ImageData::Png(png) => {
+                // The bit depth from the PNG header (byte 24 of the IHDR chunk).
+                let bits = png.get(24).copied().unwrap_or(8);
+                self.write_png(image.stamp, &image.frame_id, bits, png)
+            }
+            crate::image::ImageData::Raw { .. } | crate::image::ImageData::Compressed { .. } => {
+                let decoded = image.decode().map_err(|e| DatasetError::Schema {
+                    topic: topics::IMAGE.into(),
+                    index: 0,
+                    message: e.to_string(),
+                })?;
+                self.write_image(image.stamp, &decoded)
+            }
+        }
+    }
+
+    fn write_png(
+        &mut self,
+        stamp: Timestamp,
+        frame_id: &str,
+        bit_depth: u8,
+        png: &[u8],
+    ) -> Result<(), DatasetError> {
+        if self.ros2() {
+            let format = if bit_depth <= 8 { "mono8; png compressed" } else { "mono16; png compressed" };
+            let bytes = encode::compressed_image(stamp, frame_id, format, png);
+            return self.write_bytes(topics::IMAGE_COMPRESSED, stamp, &bytes);
+        }
+        let message = schema::CompressedImage {
+            timestamp: convert::time(stamp),
+            frame_id: frame_id.to_owned(),
+            data: crate::image::base64_encode(png),
+            format: "png".into(),
+        };
+        self.write_json(topics::IMAGE, stamp, &message)
+    }
+
     /// Writes a whole episode read from a log (`pbvs dataset convert`): its metadata, its
     /// calibration (the pinhole intrinsics of its points: points undistorted when read are
     /// written undistorted, with zero distortion), its target model, and every frame, estimate,
@@ -469,19 +528,21 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         }
         // (time, order within a step, index): a step writes its image, estimate, twist, states.
         let mut items: Vec<(u64, u8, usize)> = Vec::new();
-        items.extend(e.observations.iter().enumerate().map(|(i, o)| (o.stamp.0, 0, i)));
-        items.extend(e.estimates.iter().enumerate().map(|(i, m)| (m.timestamp.nanos(), 1, i)));
-        items.extend(e.twists.iter().enumerate().map(|(i, (t, _))| (t.0, 2, i)));
-        items.extend(e.true_states.iter().enumerate().map(|(i, (t, ..))| (t.0, 3, i)));
-        items.extend(e.estimated_states.iter().enumerate().map(|(i, (t, ..))| (t.0, 4, i)));
+        items.extend(e.images.iter().enumerate().map(|(i, m)| (m.stamp.0, 0, i)));
+        items.extend(e.observations.iter().enumerate().map(|(i, o)| (o.stamp.0, 1, i)));
+        items.extend(e.estimates.iter().enumerate().map(|(i, m)| (m.timestamp.nanos(), 2, i)));
+        items.extend(e.twists.iter().enumerate().map(|(i, (t, _))| (t.0, 3, i)));
+        items.extend(e.true_states.iter().enumerate().map(|(i, (t, ..))| (t.0, 4, i)));
+        items.extend(e.estimated_states.iter().enumerate().map(|(i, (t, ..))| (t.0, 5, i)));
         items.sort_by_key(|&(t, rank, _)| (t, rank));
         for (t, rank, i) in items {
             let stamp = Timestamp(t);
             match rank {
-                0 => self.write_observation(&e.observations[i])?,
-                1 => self.write_estimate_message(stamp, &e.estimates[i])?,
-                2 => self.write_twist(stamp, &e.twists[i].1)?,
-                3 => self.write_state_vectors(stamp, &e.true_states[i].1, &e.true_states[i].2, false)?,
+                0 => self.write_logged_image(&e.images[i])?,
+                1 => self.write_observation(&e.observations[i])?,
+                2 => self.write_estimate_message(stamp, &e.estimates[i])?,
+                3 => self.write_twist(stamp, &e.twists[i].1)?,
+                4 => self.write_state_vectors(stamp, &e.true_states[i].1, &e.true_states[i].2, false)?,
                 _ => {
                     self.write_state_vectors(stamp, &e.estimated_states[i].1, &e.estimated_states[i].2, true)?
                 }

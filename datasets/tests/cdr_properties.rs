@@ -45,6 +45,14 @@ fn samples() -> Vec<(&'static str, Vec<u8>)> {
         ("tf2_msgs/msg/TFMessage", encode::tf_message(t, "cam", "object", &pose)),
         ("pbvs_msgs/msg/PoseEstimate", encode::pose_estimate(t, &estimate, Some(&pose))),
         ("pbvs_msgs/msg/State", encode::state(t, &Vector3::x(), &Vector3::y())),
+        (
+            "sensor_msgs/msg/Image",
+            encode::image(t, "cam", 2, 2, "mono16", true, 4, &[0, 1, 0, 2, 0, 3, 0, 4]),
+        ),
+        (
+            "sensor_msgs/msg/CompressedImage",
+            encode::compressed_image(t, "cam", "mono8; png compressed", &[137, 80, 78, 71, 13, 10, 26, 10]),
+        ),
     ]
 }
 

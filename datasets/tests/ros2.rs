@@ -129,7 +129,9 @@ fn a_pbvs_bag_is_a_ros2_bag() {
         })
         .unwrap();
     assert_eq!(header.profile, "ros2");
-    assert_eq!(summary.channels.len(), topics::ROS2.len());
+    // Every topic but the camera image, which a run of the point sensor has none of.
+    assert_eq!(summary.channels.len(), topics::ROS2.len() - 1);
+    assert!(summary.channels.values().all(|c| c.topic != topics::IMAGE_COMPRESSED));
     for ch in summary.channels.values() {
         let (_, ty) = topics::ROS2.iter().find(|(t, _)| *t == ch.topic).expect("a pbvs ROS 2 topic");
         assert_eq!(ch.message_encoding, "cdr");

@@ -259,6 +259,7 @@ mod background {
             twist: Twist::zero(),
             true_state: Some(PbvsState::from_cd_from_c(&pbvs_core::Pose::identity())),
             estimated_state: Some(PbvsState::from_cd_from_c(&pbvs_core::Pose::identity())),
+            image: None,
         }
     }
 

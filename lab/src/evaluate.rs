@@ -206,6 +206,21 @@ fn lag_ms(stamps_s: &[f64], estimated: &[Option<Pose>], truth: &[Option<Pose>]) 
     Some((best as f64 + offset) * period * 1e3)
 }
 
+/// The pose that seeds the matcher of a log of identical LEDs (a regular tetrahedron's image
+/// looks the same under its 12 rotations, so the labels need a starting pose): the first
+/// frame's ground truth, else the initial situation of the scenario the log was recorded from
+/// (its `pbvs` metadata), else none.
+#[must_use]
+pub fn label_prior(log: &Episode) -> Option<Pose> {
+    log.observations.first().and_then(|o| o.ground_truth_c_from_o).or_else(|| {
+        log.metadata
+            .get("pbvs")
+            .and_then(|m| m.get("scenario_toml"))
+            .and_then(|t| Scenario::from_toml(t).ok())
+            .map(|s| s.initial.to_pose())
+    })
+}
+
 /// Which reference `evaluate` scores against.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum ReferenceChoice {
@@ -350,7 +365,7 @@ pub fn reference_with_progress(
     };
     if let Some(smoother) = smoother {
         let mut twists = twists_per_frame(log);
-        let smoother = smoother.label_prior(log.observations.first().and_then(|o| o.ground_truth_c_from_o));
+        let smoother = smoother.label_prior(label_prior(log));
         let start = Instant::now();
         // Twists that do not fit the images would bend the reference: flipped, it uses them
         // negated; in another frame, it is smoothed without them (its velocity states carrying
@@ -513,11 +528,7 @@ pub fn evaluate(
     let unlabeled = log.observations.iter().any(|o| o.points.iter().any(|p| p.id.is_none()));
     // Identical LEDs: the matcher starts from the first frame's ground truth when there is one
     // (else it must find an unambiguous assignment on its own).
-    let labels = if unlabeled {
-        Labels::Unlabeled { prior: log.observations.first().and_then(|o| o.ground_truth_c_from_o) }
-    } else {
-        Labels::Labeled
-    };
+    let labels = if unlabeled { Labels::Unlabeled { prior: label_prior(log) } } else { Labels::Labeled };
     let sensing = Sensing { intrinsics: k, target, pixel_noise_px: pixel_noise.0, labels };
     let mut est =
         parts::estimator(&EstimatorConfig { kind: estimator_kind, ..EstimatorConfig::default() }, &sensing);
@@ -890,7 +901,12 @@ pub fn evaluate_log(
     progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<Vec<EvaluationRow>, String> {
     let read = options.input.read(path)?;
-    let log = read.episode;
+    let mut log = read.episode;
+    // An image log without points: detect the LEDs first.
+    if !log.images.is_empty() && log.topic_of(pbvs_datasets::Role::Leds).is_none() {
+        let report = crate::detect::detect_log(&mut log, &pbvs_imaging::DetectorConfig::default())?;
+        warnings.push(format!("{}: {}", path.display(), report.describe()));
+    }
     for note in &read.filled_in {
         warnings.push(format!("{}: {note}", path.display()));
     }

@@ -67,7 +67,7 @@ fn record(
         Some(schedule) => Box::new(Occluding::new(plant, schedule)),
     };
     scenario.build_with_plant(plant).run_streaming(scenario.stop_rule(), |s| {
-        recorder.step(&s);
+        recorder.step(&s, None);
         std::ops::ControlFlow::Continue(())
     });
     recorder.finish()

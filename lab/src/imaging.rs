@@ -9,6 +9,7 @@
 //! returns the points without ids, stamped at mid-exposure. The matcher labels them.
 
 use pbvs_core::{GroundTruth, Observation, Plant, PlantError, Timestamp, Twist, nalgebra::Point2};
+use pbvs_datasets::image::DecodedImage;
 use pbvs_imaging::{DetectorConfig, LedDetector, Mode, RenderConfig, Renderer};
 use pbvs_plants::SimulatedEyeInHand;
 use rand::SeedableRng;
@@ -27,6 +28,32 @@ pub struct ImageSensorConfig {
     /// rest of the frame is the background's median grey level): the same detections at a
     /// fraction of the cost, for long studies. Default `None`: every pixel.
     pub windows_px: Option<f64>,
+}
+
+/// Where an [`ImagingPlant`] leaves each image it renders (the latest only), for a recorder.
+#[derive(Clone, Debug, Default)]
+pub struct ImageSink(std::sync::Arc<std::sync::Mutex<Option<(Timestamp, DecodedImage)>>>);
+
+impl ImageSink {
+    /// The latest image, taken out.
+    #[must_use]
+    pub fn take(&self) -> Option<(Timestamp, DecodedImage)> {
+        self.0.lock().ok().and_then(|mut s| s.take())
+    }
+
+    fn put(&self, stamp: Timestamp, image: &pbvs_imaging::GrayImage) {
+        if let Ok(mut s) = self.0.lock() {
+            *s = Some((
+                stamp,
+                DecodedImage {
+                    width: image.width(),
+                    height: image.height(),
+                    bit_depth: if image.bit_depth() <= 8 { 8 } else { 16 },
+                    pixels: image.pixels().to_vec(),
+                },
+            ));
+        }
+    }
 }
 
 /// How the detector did over a run.
@@ -51,6 +78,7 @@ pub struct ImagingPlant {
     previous: Vec<Point2<f64>>,
     counts: DetectorCounts,
     windows_px: Option<f64>,
+    sink: Option<ImageSink>,
 }
 
 impl ImagingPlant {
@@ -88,7 +116,15 @@ impl ImagingPlant {
             previous: Vec::new(),
             counts: DetectorCounts::default(),
             windows_px: config.windows_px,
+            sink: None,
         })
+    }
+
+    /// Leaves each rendered image in `sink` (what `pbvs run --sensor image --record` writes).
+    #[must_use]
+    pub fn with_image_sink(mut self, sink: ImageSink) -> Self {
+        self.sink = Some(sink);
+        self
     }
 
     /// How the detector did so far.
@@ -131,11 +167,11 @@ impl Plant for ImagingPlant {
         }
         self.previous = detection.blobs.iter().map(|b| b.uv_px).collect();
         let distortion = self.renderer.config().optics.distortion;
-        let mut obs = detection.observation(
-            Timestamp::from_secs(mid.max(0.0)),
-            self.inner.intrinsics(),
-            Some(&distortion),
-        );
+        let stamp = Timestamp::from_secs(mid.max(0.0));
+        if let Some(sink) = &self.sink {
+            sink.put(stamp, &rendered.image);
+        }
+        let mut obs = detection.observation(stamp, self.inner.intrinsics(), Some(&distortion));
         obs.ground_truth_c_from_o = Some(self.inner.true_c_from_o_at(mid));
         Ok(obs)
     }

@@ -31,6 +31,7 @@
 //! # Ok::<(), pbvs_lab::ScenarioError>(())
 //! ```
 
+pub mod detect;
 pub mod evaluate;
 pub mod experiments;
 pub mod figures;

@@ -51,6 +51,7 @@ pub fn merge_topics(base: TopicMap, over: TopicMap) -> TopicMap {
         camera_frame: over.camera_frame.or(base.camera_frame),
         object_frame: over.object_frame.or(base.object_frame),
         points_rectified: over.points_rectified || base.points_rectified,
+        image: over.image.or(base.image),
     }
 }
 
@@ -116,8 +117,41 @@ pub fn convert(
     out: &Path,
     format: LogFormat,
 ) -> Result<ReadLog, String> {
+    rewrite(input, input_path, out, format, |_| Ok(()))
+}
+
+/// Turns the image log at `input_path` into a points log at `out` (`pbvs detect`): every image's
+/// LEDs detected ([`crate::detect::detect_log`]) into its frame's points, everything else
+/// written again as [`convert`] writes it. The points are written as the pinhole points the
+/// calibration made of them, with the calibration's pinhole intrinsics.
+///
+/// # Errors
+/// As [`convert`]; a log without images.
+pub fn detect(
+    input: &LogInput,
+    input_path: &Path,
+    out: &Path,
+    format: LogFormat,
+    config: &pbvs_imaging::DetectorConfig,
+) -> Result<(ReadLog, crate::detect::DetectReport), String> {
+    let mut report = None;
+    let log = rewrite(input, input_path, out, format, |episode| {
+        report = Some(crate::detect::detect_log(episode, config)?);
+        Ok(())
+    })?;
+    Ok((log, report.expect("set when the rewrite succeeds")))
+}
+
+fn rewrite(
+    input: &LogInput,
+    input_path: &Path,
+    out: &Path,
+    format: LogFormat,
+    change: impl FnOnce(&mut Episode) -> Result<(), String>,
+) -> Result<ReadLog, String> {
     crate::output::check_file(out, &["mcap"]).map_err(|e| e.to_string())?;
-    let log = input.read(input_path)?;
+    let mut log = input.read(input_path)?;
+    change(&mut log.episode).map_err(|e| format!("{}: {e}", input_path.display()))?;
     let write = || -> Result<(), DatasetError> {
         let mut file = AtomicFile::create(out)?;
         let handle = file.take_file().ok_or_else(|| DatasetError::Io(std::io::Error::other("no file")))?;

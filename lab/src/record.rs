@@ -42,8 +42,9 @@ impl Recorder {
         Ok(Self { writer: BackgroundWriter::spawn(writer, estimator, 32)?, file, error: None })
     }
 
-    /// Records one step; the first error is kept and returned by [`Recorder::finish`].
-    pub fn step(&mut self, s: &StepRecord) {
+    /// Records one step, with the camera image it came from when there is one; the first error
+    /// is kept and returned by [`Recorder::finish`].
+    pub fn step(&mut self, s: &StepRecord, image: Option<(Timestamp, pbvs_datasets::image::DecodedImage)>) {
         if self.error.is_some() {
             return;
         }
@@ -55,6 +56,7 @@ impl Recorder {
             twist: s.twist,
             true_state: s.true_state,
             estimated_state: s.estimated_state,
+            image,
         };
         if let Err(e) = self.writer.send(step) {
             self.error = Some(e);

@@ -140,7 +140,18 @@ pub fn run(
         ),
         None => None,
     };
-    let mut servo = scenario.build().map_err(RunError::Scenario)?;
+    // An image sensor's images go into the recording beside the points detected in them.
+    let sink = (recorder.is_some() && scenario.sensor.model == crate::SensorKind::Image)
+        .then(crate::imaging::ImageSink::default);
+    let mut servo = match &sink {
+        Some(sink) => {
+            let plant = crate::parts::image_plant(scenario)
+                .map_err(RunError::Scenario)?
+                .with_image_sink(sink.clone());
+            scenario.build_with_plant(Box::new(plant))
+        }
+        None => scenario.build().map_err(RunError::Scenario)?,
+    };
     let mut summary = SummaryBuilder::new();
     let mut trace = outputs.plot.as_ref().map(|_| Trace::default());
     let end = servo.run_streaming(scenario.stop_rule(), |step| {
@@ -155,7 +166,7 @@ pub fn run(
             *error = Some(e);
         }
         if let Some(r) = &mut recorder {
-            r.step(&step);
+            r.step(&step, sink.as_ref().and_then(crate::imaging::ImageSink::take));
         }
         if cancel() { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
     });

@@ -60,3 +60,69 @@ fn image_settings_are_checked_and_named_and_round_trip_through_toml() {
     let again = Scenario::from_toml(&parsed.to_toml().unwrap()).unwrap();
     assert_eq!(again, parsed);
 }
+
+/// `--record` writes the camera images; `pbvs detect` turns them back into points at the
+/// detector's accuracy (against the log's truth), for both formats; an image log without LED
+/// points is detected by `evaluate` first and scored.
+#[test]
+fn recorded_images_are_detected_back_and_an_image_only_log_evaluates() {
+    use pbvs_datasets::{EpisodeWriter, LogFormat, read_episode};
+    use pbvs_lab::{detect::DetectorConfig, evaluate, logs, run};
+
+    let dir = std::env::temp_dir().join(format!("pbvs-image-log-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut s = image_scenario(1);
+    s.iterations = 30;
+    for format in [LogFormat::Json, LogFormat::Ros2] {
+        let recorded = dir.join(format!("run-{}.mcap", format.name()));
+        let outputs =
+            run::Outputs { record: Some(recorded.clone()), record_format: format, ..run::Outputs::default() };
+        run::run(&s, &outputs, &|| false).unwrap();
+        let log = read_episode(&std::fs::read(&recorded).unwrap()).unwrap();
+        assert_eq!(log.images.len(), 30, "{format:?}");
+        let out = dir.join(format!("detected-{}.mcap", format.name()));
+        let (_, report) =
+            logs::detect(&logs::LogInput::default(), &recorded, &out, format, &DetectorConfig::default())
+                .unwrap();
+        assert_eq!((report.images, report.blobs, report.undecodable), (30, 120, 0), "{report:?}");
+        let (median, p95) = report.centroid_error_px.unwrap();
+        assert!(median < 0.03 && p95 < 0.1, "centroid error {median} / {p95} px");
+        let detected = read_episode(&std::fs::read(&out).unwrap()).unwrap();
+        assert!(detected.observations.iter().all(|o| o.points.len() == 4));
+        assert_eq!(detected.images.len(), 30, "the images are kept");
+    }
+    // Images alone (a camera's log): evaluate detects first, then scores against the smoother.
+    let recorded = read_episode(&std::fs::read(dir.join("run-json.mcap")).unwrap()).unwrap();
+    let only = dir.join("images-only.mcap");
+    {
+        let mut w = EpisodeWriter::options().create(std::fs::File::create(&only).unwrap()).unwrap();
+        // The scenario metadata gives the identical LEDs' matcher its starting pose.
+        for (name, entries) in &recorded.metadata {
+            w.write_metadata(name, entries.clone()).unwrap();
+        }
+        w.write_calibration(&recorded.intrinsics.unwrap(), pbvs_core::Timestamp(0)).unwrap();
+        w.write_target(recorded.target.as_ref().unwrap(), pbvs_core::Timestamp(0)).unwrap();
+        for image in &recorded.images {
+            w.write_image(image.stamp, &image.decode().unwrap()).unwrap();
+        }
+        for (t, u) in &recorded.twists {
+            w.write_twist(*t, u).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let mut warnings = Vec::new();
+    let rows =
+        evaluate::evaluate_log(&only, &evaluate::Options::default(), &mut warnings, &mut |_| {}).unwrap();
+    assert!(warnings.iter().any(|w| w.contains("detected 120 blobs in 30 images")), "{warnings:?}");
+    for r in rows.iter().filter(|r| r.estimator != evaluate::SMOOTHER_ROW.0) {
+        assert_eq!(
+            r.reference,
+            evaluate::ReferenceKind::Smoother,
+            "{}+{}: {warnings:?}",
+            r.estimator,
+            r.filter
+        );
+        assert_eq!(r.estimated, 30, "{}+{}: {:?}", r.estimator, r.filter, r.failures);
+    }
+}

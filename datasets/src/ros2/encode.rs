@@ -167,3 +167,44 @@ pub fn pose_estimate(stamp: Timestamp, e: &schema::PoseEstimate, c_from_o: Optio
     w.string(e.error.as_deref().unwrap_or(""));
     w.finish()
 }
+
+/// `sensor_msgs/msg/CompressedImage`: `format` as `image_transport` names it
+/// (`"mono8; png compressed"`), `data` the compressed bytes.
+#[must_use]
+pub fn compressed_image(stamp: Timestamp, frame_id: &str, format: &str, data: &[u8]) -> Vec<u8> {
+    let mut w = CdrWriter::new();
+    header(&mut w, stamp, frame_id);
+    w.string(format);
+    w.sequence_len(data.len());
+    for &b in data {
+        w.u8(b);
+    }
+    w.finish()
+}
+
+/// `sensor_msgs/msg/Image`: `height` rows of `step` bytes in `encoding` (`mono8`, `mono16`, …).
+#[must_use]
+#[allow(clippy::too_many_arguments)]
+pub fn image(
+    stamp: Timestamp,
+    frame_id: &str,
+    width: u32,
+    height: u32,
+    encoding: &str,
+    big_endian: bool,
+    step: u32,
+    data: &[u8],
+) -> Vec<u8> {
+    let mut w = CdrWriter::new();
+    header(&mut w, stamp, frame_id);
+    w.u32(height);
+    w.u32(width);
+    w.string(encoding);
+    w.u8(u8::from(big_endian));
+    w.u32(step);
+    w.sequence_len(data.len());
+    for &b in data {
+        w.u8(b);
+    }
+    w.finish()
+}

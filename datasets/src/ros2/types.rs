@@ -29,6 +29,8 @@ pub const MESSAGES: &[(&str, &str)] = msg! {
     "std_msgs/msg/Header" => "standard/std_msgs/msg/Header.msg",
     "sensor_msgs/msg/CameraInfo" => "standard/sensor_msgs/msg/CameraInfo.msg",
     "sensor_msgs/msg/RegionOfInterest" => "standard/sensor_msgs/msg/RegionOfInterest.msg",
+    "sensor_msgs/msg/Image" => "standard/sensor_msgs/msg/Image.msg",
+    "sensor_msgs/msg/CompressedImage" => "standard/sensor_msgs/msg/CompressedImage.msg",
     "geometry_msgs/msg/Vector3" => "standard/geometry_msgs/msg/Vector3.msg",
     "geometry_msgs/msg/Point" => "standard/geometry_msgs/msg/Point.msg",
     "geometry_msgs/msg/Quaternion" => "standard/geometry_msgs/msg/Quaternion.msg",
@@ -134,7 +136,7 @@ pub fn read_message(
 }
 
 /// The ROS 2 types pbvs reads (topics of other types are listed by `inspect` and skipped).
-pub const READ: [&str; 9] = [
+pub const READ: [&str; 11] = [
     "sensor_msgs/msg/CameraInfo",
     "vision_msgs/msg/Detection2DArray",
     "pbvs_msgs/msg/LedObservation",
@@ -144,6 +146,8 @@ pub const READ: [&str; 9] = [
     "tf2_msgs/msg/TFMessage",
     "pbvs_msgs/msg/PoseEstimate",
     "pbvs_msgs/msg/State",
+    "sensor_msgs/msg/Image",
+    "sensor_msgs/msg/CompressedImage",
 ];
 
 /// A ROS 2 type pbvs reads.
@@ -158,6 +162,8 @@ pub(crate) enum Ros2Kind {
     TfMessage,
     PoseEstimate,
     State,
+    Image,
+    CompressedImage,
 }
 
 impl Ros2Kind {
@@ -172,6 +178,8 @@ impl Ros2Kind {
             "tf2_msgs/TFMessage" => Self::TfMessage,
             "pbvs_msgs/PoseEstimate" => Self::PoseEstimate,
             "pbvs_msgs/State" => Self::State,
+            "sensor_msgs/Image" => Self::Image,
+            "sensor_msgs/CompressedImage" => Self::CompressedImage,
             _ => return None,
         })
     }
@@ -309,6 +317,8 @@ impl Ros2Channel {
             Ros2Kind::TfMessage => &["transforms"],
             Ros2Kind::PoseEstimate => &["estimator", "valid", "c_from_o.position.x", "covariance", "error"],
             Ros2Kind::State => &["x.x", "y.z"],
+            Ros2Kind::Image => &["height", "width", "encoding", "is_bigendian", "step", "data"],
+            Ros2Kind::CompressedImage => &["format", "data"],
         };
         for path in need {
             required(&self.defs, 0, path)?;
@@ -392,6 +402,37 @@ impl Ros2Channel {
             }
             Ros2Kind::PoseEstimate => pose_estimate(&m, stamp)?,
             Ros2Kind::State => Item::State(vector3(m.field("x"))?, vector3(m.field("y"))?),
+            Ros2Kind::Image => {
+                let u32_of = |f: &str| {
+                    m.field(f)
+                        .and_then(|v| v.as_i64())
+                        .and_then(|v| u32::try_from(v).ok())
+                        .ok_or(format!("no {f}"))
+                };
+                let data = m.field("data").and_then(|v| v.bytes()).ok_or("no data")?;
+                Item::Image {
+                    frame_id: frame.unwrap_or("").to_owned(),
+                    data: crate::image::ImageData::Raw {
+                        width: u32_of("width")?,
+                        height: u32_of("height")?,
+                        encoding: m.field("encoding").and_then(|v| v.as_str()).unwrap_or("").to_owned(),
+                        step: u32_of("step")?,
+                        big_endian: u32_of("is_bigendian")? != 0,
+                        data: data.to_vec(),
+                    },
+                }
+            }
+            Ros2Kind::CompressedImage => {
+                let format = m.field("format").and_then(|v| v.as_str()).unwrap_or("");
+                let data = m.field("data").and_then(|v| v.bytes()).ok_or("no data")?;
+                // image_transport's `ORIG_PIXFMT; CODEC compressed`, or the bare codec.
+                let data = if format.to_ascii_lowercase().contains("png") {
+                    crate::image::ImageData::Png(data.to_vec())
+                } else {
+                    crate::image::ImageData::Compressed { format: format.to_owned(), data: data.to_vec() }
+                };
+                Item::Image { frame_id: frame.unwrap_or("").to_owned(), data }
+            }
         };
         Ok((stamp, frame.map(str::to_owned), item))
     }

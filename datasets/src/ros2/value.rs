@@ -539,6 +539,20 @@ impl<'s> Value<'s> {
         (0..n).filter_map(move |k| this.element(k))
     }
 
+    /// The bytes of a `uint8[]`, `byte[]` or `int8[]` array, borrowed from the payload (no copy:
+    /// an image's data).
+    #[must_use]
+    pub fn bytes(&self) -> Option<&'s [u8]> {
+        match self.node() {
+            Node::Prims {
+                prim: Primitive::UInt8 | Primitive::Byte | Primitive::Int8 | Primitive::Char,
+                start,
+                n,
+            } => Some(&self.body[start as usize..start as usize + n as usize]),
+            _ => None,
+        }
+    }
+
     /// The elements of an array of numbers as `f64` (empty for anything else).
     pub fn floats(&self) -> impl Iterator<Item = f64> + 's {
         let (prim, start, n) = match self.node() {

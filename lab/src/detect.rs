@@ -1,0 +1,156 @@
+//! `pbvs detect`: an image log into a points log. Each image is decoded, its LEDs found by
+//! [`pbvs_imaging::LedDetector`] (tracking windows around the previous image's blobs, the full
+//! frame when one is lost), and mapped through the log's calibration (undistorted, rectified)
+//! to the pinhole points pbvs's estimators take. `evaluate` does the same first on a log that has
+//! images and no points.
+
+use std::time::Instant;
+
+use pbvs_core::{LedPoint, nalgebra::Point2};
+use pbvs_datasets::Episode;
+pub use pbvs_imaging::DetectorConfig;
+use pbvs_imaging::{GrayImage, LedDetector, Mode};
+
+/// What detection did over a log.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DetectReport {
+    /// Images detected.
+    pub images: usize,
+    /// Blobs found in all.
+    pub blobs: usize,
+    /// Images whose tracking lost a blob (the full frame was searched).
+    pub fell_back: usize,
+    /// Images that could not be decoded (their frame keeps no points), with the first reason.
+    pub undecodable: usize,
+    /// The first undecodable image's error.
+    pub first_error: Option<String>,
+    /// Detection time per image, median and 99th percentile (µs).
+    pub time_us: (f64, f64),
+    /// Where the log has truth: the distance (px) from each true LED projection to the nearest
+    /// detected point, median and 95th percentile, over frames with truth.
+    pub centroid_error_px: Option<(f64, f64)>,
+}
+
+fn quantile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() { f64::NAN } else { sorted[((sorted.len() - 1) as f64 * p).round() as usize] }
+}
+
+/// Detects the LEDs of every image of `log` into its frames' points (replacing any), in place.
+///
+/// # Errors
+/// The log has no images, or the detector's settings are out of range.
+pub fn detect_log(log: &mut Episode, config: &DetectorConfig) -> Result<DetectReport, String> {
+    if log.images.is_empty() {
+        return Err(
+            "the log has no camera images (foxglove.CompressedImage, sensor_msgs/msg/Image, …)".into()
+        );
+    }
+    let mut detector = LedDetector::new(*config).map_err(|e| e.to_string())?;
+    let correction =
+        log.calibration.as_ref().and_then(|c| c.model.as_ref().ok()).and_then(|m| m.correction.clone());
+    let intrinsics = log.intrinsics;
+    let leds = log.target.as_ref().map_or(0, pbvs_core::LedTarget::len);
+    let mut previous: Vec<Point2<f64>> = Vec::new();
+    let (mut times, mut errors) = (Vec::new(), Vec::new());
+    let mut report = DetectReport {
+        images: 0,
+        blobs: 0,
+        fell_back: 0,
+        undecodable: 0,
+        first_error: None,
+        time_us: (f64::NAN, f64::NAN),
+        centroid_error_px: None,
+    };
+    let mut by_stamp = std::collections::BTreeMap::new();
+    for (i, o) in log.observations.iter().enumerate() {
+        by_stamp.insert(o.stamp, i);
+    }
+    for logged in &log.images {
+        let Some(&frame) = by_stamp.get(&logged.stamp) else { continue };
+        let decoded = logged.decode().map_err(|e| e.to_string()).and_then(|d| {
+            GrayImage::from_pixels(d.width, d.height, d.bit_depth, d.pixels).map_err(|e| e.to_string())
+        });
+        let image = match decoded {
+            Ok(image) => image,
+            Err(e) => {
+                report.undecodable += 1;
+                report.first_error.get_or_insert(e);
+                log.observations[frame].points.clear();
+                continue;
+            }
+        };
+        let start = Instant::now();
+        let detection = if leds > 0 && previous.len() == leds {
+            detector.track(&image, &previous)
+        } else {
+            detector.detect(&image)
+        }
+        .map_err(|e| e.to_string())?;
+        times.push(start.elapsed().as_secs_f64() * 1e6);
+        report.images += 1;
+        report.blobs += detection.blobs.len();
+        if matches!(detection.mode, Mode::FellBack { .. }) {
+            report.fell_back += 1;
+        }
+        previous = detection.blobs.iter().map(|b| b.uv_px).collect();
+        let points: Vec<LedPoint> = detection
+            .blobs
+            .iter()
+            .filter_map(|b| {
+                let uv = match &correction {
+                    Some(c) => c.apply(b.uv_px)?,
+                    None => b.uv_px,
+                };
+                Some(LedPoint { id: None, uv })
+            })
+            .collect();
+        let obs = &mut log.observations[frame];
+        if let (Some(truth), Some(k), Some(target)) = (obs.ground_truth_c_from_o, intrinsics, &log.target) {
+            for p in target.points_in_object() {
+                if let Some(ideal) = k.project(&(truth * p))
+                    && k.contains(&ideal)
+                {
+                    let nearest = points.iter().map(|q| (q.uv - ideal).norm()).fold(f64::INFINITY, f64::min);
+                    if nearest.is_finite() {
+                        errors.push(nearest);
+                    }
+                }
+            }
+        }
+        obs.points = points;
+    }
+    times.sort_by(f64::total_cmp);
+    errors.sort_by(f64::total_cmp);
+    report.time_us = (quantile(&times, 0.5), quantile(&times, 0.99));
+    report.centroid_error_px =
+        (!errors.is_empty()).then(|| (quantile(&errors, 0.5), quantile(&errors, 0.95)));
+    Ok(report)
+}
+
+impl DetectReport {
+    /// One line for a user.
+    #[must_use]
+    pub fn describe(&self) -> String {
+        let mut s = format!(
+            "detected {} blobs in {} images ({:.1} per image; {} by the full frame after a lost blob), {:.1} µs per image \
+             (median; p99 {:.1})",
+            self.blobs,
+            self.images,
+            self.blobs as f64 / self.images.max(1) as f64,
+            self.fell_back,
+            self.time_us.0,
+            self.time_us.1
+        );
+        if let Some((median, p95)) = self.centroid_error_px {
+            s += &format!("; centroid error against the truth {median:.3} px median, {p95:.3} px p95");
+        }
+        if self.undecodable > 0 {
+            s += &format!(
+                "; {} images not decoded (first: {})",
+                self.undecodable,
+                self.first_error.as_deref().unwrap_or("?")
+            );
+        }
+        s
+    }
+}
