@@ -16,6 +16,38 @@ use pbvs_control::StopReason;
 use pbvs_lab::experiments::{forward_motion as fm, robustness as rb};
 use pbvs_lab::{ControllerKind, EstimatorKind, FilterKind, Kind, Scenario};
 
+// `print!` and `println!` that end the process quietly with 141 (128 + SIGPIPE, what a shell
+// reports for a tool killed by it) when standard output is closed (`pbvs inspect … | head -1`),
+// instead of panicking as the standard macros do.
+macro_rules! print {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = write!(std::io::stdout(), $($arg)*) {
+            stdout_failed(&e)
+        }
+    }};
+}
+
+macro_rules! println {
+    () => { print!("\n") };
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout(), $($arg)*) {
+            stdout_failed(&e)
+        }
+    }};
+}
+
+/// Standard output failed: a closed pipe ends the process as SIGPIPE would; anything else is
+/// reported.
+fn stdout_failed(e: &std::io::Error) -> ! {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        std::process::exit(141);
+    }
+    eprintln!("pbvs: error: writing to standard output: {e}");
+    std::process::exit(1)
+}
+
 /// A clap parser for a [`Kind`], listing its names in `--help`.
 fn kind<K: Kind + Send + Sync + Clone>() -> impl clap::builder::TypedValueParser<Value = K> {
     PossibleValuesParser::new(

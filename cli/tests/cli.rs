@@ -756,3 +756,23 @@ fn sigint_and_sigterm_finish_the_log_and_print_the_table() {
     interrupted_run("INT", 130);
     interrupted_run("TERM", 143);
 }
+
+/// A closed standard output (`pbvs … | head -1`) ends the process quietly with 141, as SIGPIPE
+/// would, instead of a panic.
+#[test]
+fn a_closed_stdout_is_not_a_panic() {
+    let data = concat!(env!("CARGO_MANIFEST_DIR"), "/../datasets/data/exp1-0.5px.mcap");
+    for args in [vec!["inspect", data], vec!["run", "--iterations", "50"]] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_pbvs"))
+            .args(&args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take()); // the reader goes away before the first line is written
+        let out = child.wait_with_output().unwrap();
+        let err = stderr(&out);
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert!(matches!(out.status.code(), Some(141) | Some(0)), "{args:?}: {:?} {err}", out.status);
+    }
+}

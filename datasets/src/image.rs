@@ -183,7 +183,16 @@ fn decode_png(bytes: &[u8]) -> Result<DecodedImage, ImageDecodeError> {
     let mut reader = decoder.read_info().map_err(png_error)?;
     let (width, height) = (reader.info().width, reader.info().height);
     let n = check_size(width, height)?;
-    let mut buffer = vec![0; reader.output_buffer_size()];
+    // Deflate expands at most 1032:1, so a header claiming more pixels than the file's data
+    // can hold is refused before its frame buffer exists.
+    let size = reader.output_buffer_size();
+    if size as u64 > 1032 * bytes.len() as u64 + 4096 {
+        return Err(ImageDecodeError::Png(format!(
+            "its header claims {width} × {height} pixels, more than its {} bytes can hold",
+            bytes.len()
+        )));
+    }
+    let mut buffer = vec![0; size];
     let frame = reader.next_frame(&mut buffer).map_err(png_error)?;
     let data = &buffer[..frame.buffer_size()];
     let (color, depth) = (frame.color_type, frame.bit_depth);
@@ -241,6 +250,37 @@ pub fn encode_png(image: &DecodedImage) -> Result<Vec<u8>, ImageDecodeError> {
         w.write_image_data(&data).map_err(|e| ImageDecodeError::Png(e.to_string()))?;
     }
     Ok(out)
+}
+
+/// The logged image a fuzz input stands for (the fuzz target and its replay on stable share it):
+/// byte 0 even → the rest is a PNG; odd → a raw image whose encoding is picked by byte 0 / 2,
+/// width and height are bytes 1–2 and 3–4 (little-endian), step bytes 5–6, big-endian if byte 7
+/// is odd, the rest its data.
+#[must_use]
+pub fn fuzz_case(data: &[u8]) -> LoggedImage {
+    let (stamp, frame_id) = (Timestamp(0), String::new());
+    let Some((&pick, rest)) = data.split_first() else {
+        return LoggedImage { stamp, frame_id, data: ImageData::Png(Vec::new()) };
+    };
+    if pick % 2 == 0 {
+        return LoggedImage { stamp, frame_id, data: ImageData::Png(rest.to_vec()) };
+    }
+    let word = |i: usize| {
+        u32::from(u16::from_le_bytes([*rest.get(i).unwrap_or(&0), *rest.get(i + 1).unwrap_or(&0)]))
+    };
+    let encodings = ["mono8", "mono16", "8UC1", "16UC1", "rgb8", "bgr8", "yuv422", ""];
+    LoggedImage {
+        stamp,
+        frame_id,
+        data: ImageData::Raw {
+            width: word(0),
+            height: word(2),
+            encoding: encodings[usize::from(pick / 2) % encodings.len()].to_owned(),
+            step: word(4),
+            big_endian: rest.get(6).is_some_and(|b| b % 2 == 1),
+            data: rest.get(7..).unwrap_or(&[]).to_vec(),
+        },
+    }
 }
 
 const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";

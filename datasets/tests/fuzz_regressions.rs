@@ -98,3 +98,27 @@ fn every_schema_and_payload_case_parses_and_decodes_or_fails_typed() {
     }
     assert!(decoded >= 9, "the seeds are valid messages");
 }
+
+#[test]
+fn every_image_case_decodes_to_its_size_or_fails_typed() {
+    let cases = files("image_decode");
+    assert!(cases.len() >= 4, "seed corpus missing: {cases:?}");
+    let mut decoded = 0;
+    for path in cases {
+        let data = std::fs::read(&path).unwrap();
+        let image = pbvs_datasets::image::fuzz_case(&data);
+        match image.decode() {
+            Ok(d) => {
+                assert_eq!(
+                    d.pixels.len() as u64,
+                    u64::from(d.width) * u64::from(d.height),
+                    "{}",
+                    path.display()
+                );
+                decoded += 1;
+            }
+            Err(e) => assert!(!e.to_string().is_empty() && !e.kind().is_empty(), "{}", path.display()),
+        }
+    }
+    assert!(decoded >= 2, "the seeds include valid images");
+}

@@ -61,13 +61,19 @@ fn record(
 ) -> Result<(), DatasetError> {
     let mut recorder = Recorder::create(path, scenario, pbvs_datasets::LogFormat::Json)?;
     scenario.validate().map_err(invalid)?;
-    let plant = parts::plant(scenario).map_err(invalid)?;
-    let plant: Box<dyn Plant> = match occlusion {
-        None => Box::new(plant),
-        Some(schedule) => Box::new(Occluding::new(plant, schedule)),
+    // An image sensor's run records its images too.
+    let sink = (scenario.sensor.model == crate::SensorKind::Image).then(crate::imaging::ImageSink::default);
+    let plant: Box<dyn Plant> = match (&sink, occlusion) {
+        (Some(sink), _) => {
+            Box::new(parts::image_plant(scenario).map_err(invalid)?.with_image_sink(sink.clone()))
+        }
+        (None, None) => Box::new(parts::plant(scenario).map_err(invalid)?),
+        (None, Some(schedule)) => {
+            Box::new(Occluding::new(parts::plant(scenario).map_err(invalid)?, schedule))
+        }
     };
     scenario.build_with_plant(plant).run_streaming(scenario.stop_rule(), |s| {
-        recorder.step(&s, None);
+        recorder.step(&s, sink.as_ref().and_then(crate::imaging::ImageSink::take));
         std::ops::ControlFlow::Continue(())
     });
     recorder.finish()
@@ -103,7 +109,7 @@ fn static_poses(path: &Path, sigma: f64, seed: u64) -> Result<(), DatasetError> 
 }
 
 /// The shipped datasets: `(file name, what it holds)`.
-pub const DATASETS: [(&str, &str); 9] = [
+pub const DATASETS: [(&str, &str); 10] = [
     ("exp1-0px.mcap", "experiment 1, POSIT + non-linear law, ideal sensor, 200 iterations"),
     ("exp1-0.5px.mcap", "experiment 1, 0.5 px noise (seed 1)"),
     ("exp2-0px.mcap", "experiment 2 (the reverse motion), ideal sensor"),
@@ -113,6 +119,10 @@ pub const DATASETS: [(&str, &str); 9] = [
     ("static-1px.mcap", "the same at 1 px (seed 12)"),
     ("occlusion.mcap", "experiment 1 with the EKF, 0.5 px; LEDs drop to 3, 2, 1, 0 for frames 40–79"),
     ("unlabeled.mcap", "experiment 1 with identical LEDs (ids null), 0.5 px, matched (seed 3)"),
+    (
+        "images-exp1.mcap",
+        "experiment 1 through rendered 768 × 576 8-bit images (PNG) and the detector, first 30 frames (seed 5)",
+    ),
 ];
 
 /// Writes every dataset of [`DATASETS`] into `dir`.
@@ -146,5 +156,9 @@ pub fn generate(dir: &Path) -> Result<(), DatasetError> {
     let mut unlabeled = exp(1, 0.5, 3);
     unlabeled.sensor.unlabeled = true;
     record(&unlabeled, &dir.join(DATASETS[8].0), None)?;
+    let mut images = exp(1, 0.0, 5);
+    images.sensor.model = crate::SensorKind::Image;
+    images.iterations = 30;
+    record(&images, &dir.join(DATASETS[9].0), None)?;
     Ok(())
 }
