@@ -86,6 +86,23 @@ fn the_image_level_study_measures_each_mechanism_from_physics() {
             assert!(text.contains("Below geometry") && text.contains(f.mechanism.name()), "{text}");
         }
     }
+    // The detector's centroid noise from physics: with the electrons falling as 1/Z², a static
+    // LED's noise grows with its distance; a 12 px streak (40 ms at 300 px/s) multiplies it
+    // along the motion, at every distance.
+    let cell = |depth: f64, exposure: f64, speed: f64| {
+        study
+            .centroid
+            .iter()
+            .find(|r| r.depth_m == depth && r.exposure_ms == exposure && r.speed_px_s == speed)
+            .unwrap_or_else(|| panic!("no cell {depth} m, {exposure} ms, {speed} px/s"))
+    };
+    let still: Vec<f64> = [0.5, 0.85, 1.2].iter().map(|&d| cell(d, 1.0, 0.0).along_px).collect();
+    assert!(still[0] < still[1] && still[1] < still[2], "{still:?}");
+    for d in [0.5, 0.85, 1.2] {
+        let (s, m) = (cell(d, 1.0, 0.0), cell(d, 40.0, 300.0));
+        assert!(m.along_px > 3.0 * s.along_px, "{d} m: {} vs {}", m.along_px, s.along_px);
+        assert!((m.smear_px - 12.0).abs() < 1e-9 && (m.electrons / s.electrons - 1.0).abs() < 1e-3);
+    }
     // Every configuration's noise is measured (no run lost its LEDs).
     assert!(
         study.rows.iter().all(|r| r.exp1.mean.is_finite() && r.exp2.mean.is_finite() && r.exp1.mean > 0.0)

@@ -481,6 +481,118 @@ pub struct Study {
     /// One run of each experiment under the all-mechanisms sensor, for the overlay figure:
     /// `(experiment, Z residual per iteration, y residual norm per iteration)`.
     pub example: Vec<(u8, Vec<f64>, Vec<f64>)>,
+    /// At the image level: the detector's centroid noise against distance, exposure and image
+    /// speed ([`centroid_noise`]); empty at the point level.
+    pub centroid: Vec<CentroidRow>,
+}
+
+/// The detector's centroid error for one LED at one distance, exposure and image speed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CentroidRow {
+    /// Distance on the optical axis (m).
+    pub depth_m: f64,
+    /// Exposure (ms).
+    pub exposure_ms: f64,
+    /// Image speed of the LED, along u (px/s).
+    pub speed_px_s: f64,
+    /// The streak's length (px).
+    pub smear_px: f64,
+    /// Expected electrons of the LED in the exposure.
+    pub electrons: f64,
+    /// RMS error along the motion (px), against the exposure's mean image point.
+    pub along_px: f64,
+    /// RMS error across it (px).
+    pub across_px: f64,
+}
+
+/// The centroid noise of the image-level floor's LED (the inverse-square budget on: the
+/// electrons fall as 1/Z²) over `frames` images per cell of distance × exposure × image speed,
+/// each at a sub-pixel position of its own, detected in full frames of 160 × 120 px. As in the
+/// study's smear configuration, a longer exposure keeps the 1 ms exposure's electrons (the LED
+/// dimmed in proportion), so that the streak, not saturation, is what changes.
+#[must_use]
+pub fn centroid_noise(frames: usize, seed: u64) -> Vec<CentroidRow> {
+    use pbvs_core::{
+        LedTarget, PinholeIntrinsics,
+        nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion},
+    };
+    use rand::SeedableRng;
+    let k = PinholeIntrinsics::centred(800.0, 160, 120);
+    let one = LedTarget::from_points(vec![Point3::origin()]);
+    let base = Mechanism::PhotonBudget.image_setup().expect("an image configuration").render;
+    let mut out = Vec::new();
+    for &depth in &[0.5, 0.85, 1.2] {
+        for &exposure_ms in &[1.0, 10.0, 40.0] {
+            for &speed in &[0.0, 100.0, 300.0] {
+                let mut config = base.clone();
+                config.exposure.duration_s = exposure_ms * 1e-3;
+                config.emitter.intensity_photons_per_s_sr *= 1.0 / exposure_ms;
+                let Ok(r) = pbvs_imaging::Renderer::new(config.clone(), k, one.clone()) else { continue };
+                let gain = config.sensor.gain();
+                let Ok(mut detector) = pbvs_imaging::LedDetector::new(pbvs_imaging::DetectorConfig {
+                    gain_dn_per_e: Some(gain),
+                    ..pbvs_imaging::DetectorConfig::default()
+                }) else {
+                    continue;
+                };
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(mix(seed
+                    ^ (depth * 1e3) as u64
+                    ^ (exposure_ms as u64) << 20
+                    ^ (speed as u64) << 40));
+                let (mut along, mut across, mut n, mut electrons) = (0.0, 0.0, 0usize, 0.0);
+                for i in 0..frames {
+                    // Lateral speed giving `speed` px/s at this depth; the streak centred on a
+                    // sub-pixel offset of its own.
+                    let v = speed * depth / k.fx;
+                    let (dx, dy) = ((i % 10) as f64 / 10.0, (i / 10 % 10) as f64 / 10.0);
+                    let x0 = dx * depth / k.fx - 0.5 * v * config.exposure.duration_s;
+                    let y0 = dy * depth / k.fy;
+                    let at = move |t: f64| {
+                        Isometry3::from_parts(
+                            Translation3::new(x0 + v * t, y0, depth),
+                            UnitQuaternion::identity(),
+                        )
+                    };
+                    let rendered = r.render(&at, 0.0, &mut rng);
+                    let Some(truth) = rendered.leds[0].uv_px else { continue };
+                    electrons = rendered.leds[0].electrons;
+                    let Ok(d) = detector.detect(&rendered.image) else { continue };
+                    let Some(b) = d.blobs.first() else { continue };
+                    let e = b.uv_px - truth;
+                    along += e.x * e.x;
+                    across += e.y * e.y;
+                    n += 1;
+                }
+                if n > 0 {
+                    out.push(CentroidRow {
+                        depth_m: depth,
+                        exposure_ms,
+                        speed_px_s: speed,
+                        smear_px: speed * exposure_ms * 1e-3,
+                        electrons,
+                        along_px: (along / n as f64).sqrt(),
+                        across_px: (across / n as f64).sqrt(),
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The centroid-noise table as text.
+#[must_use]
+pub fn centroid_table(rows: &[CentroidRow]) -> String {
+    let mut out =
+        String::from("depth m  exposure ms  speed px/s  smear px   electrons  RMS along px  RMS across px\n");
+    for r in rows {
+        let _ = writeln!(
+            out,
+            "{:>7.2}  {:>11.0}  {:>10.0}  {:>8.1}  {:>10.0}  {:>12.4}  {:>13.4}",
+            r.depth_m, r.exposure_ms, r.speed_px_s, r.smear_px, r.electrons, r.along_px, r.across_px
+        );
+    }
+    out
 }
 
 /// SplitMix64's finaliser: a bijection of `u64` that scatters neighbouring inputs.
@@ -642,7 +754,16 @@ pub fn run(options: &Options, progress: impl Fn(usize, usize) + Sync) -> Study {
         motion.start_depth_m[usize::from(e - 1)] = s.initial.z_m;
     }
     let verdict = verdict(&rows, configs, motion);
-    Study { rows, verdict, options: options.clone(), seconds: start.elapsed().as_secs_f64(), example }
+    let centroid =
+        if options.level == Level::Image { centroid_noise(100, options.base_seed) } else { Vec::new() };
+    Study {
+        centroid,
+        rows,
+        verdict,
+        options: options.clone(),
+        seconds: start.elapsed().as_secs_f64(),
+        example,
+    }
 }
 
 /// exp 2 / exp 1 of one configuration: in Z, and the geometric mean over y's components.
@@ -943,7 +1064,7 @@ pub fn write(study: &Study, dir: &Path, command: &str) -> Result<Vec<PathBuf>, c
          Noise: RMS over iterations {}–{} (t ≈ {:.2}–{:.2} s at T = {} ms, the fast start of the motion) of the \
          residual against the truth at the control instant, detrended by a centred {}-sample moving average. Z in \
          mm, y in units of 1e-3. Intervals: 95 % (normal approximation over seeds; the ratio's by the delta \
-         method on its logarithm).\n\n## Verdict\n\n{}\n## Table\n\n```text\n{}```\n\n\
+         method on its logarithm).\n\n## Verdict\n\n{}\n## Table\n\n```text\n{}```\n\n{}\
          ![experiments 1 and 2 overlaid](overlay.png)\n\nThe numbers are also in `forward-motion.csv`.\n",
         o.seeds,
         o.iterations,
@@ -957,7 +1078,17 @@ pub fn write(study: &Study, dir: &Path, command: &str) -> Result<Vec<PathBuf>, c
         dt * 1e3,
         2 * DETREND_HALF_WIDTH + 1,
         study.verdict.text(),
-        table(study)
+        table(study),
+        if study.centroid.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "## The detector's centroid noise\n\nOne LED on the axis, the image floor's optics and sensor with the \
+                 inverse-square budget, 100 frames per cell at sub-pixel positions of their own; the error is \
+                 against the exposure's mean image point.\n\n```text\n{}```\n\n",
+                centroid_table(&study.centroid)
+            )
+        }
     );
     let path = dir.join("forward-motion.md");
     crate::output::write(&path, md.as_bytes()).map_err(|e| io(&path, e))?;
