@@ -150,7 +150,11 @@ fn decode_raw(
         other => return Err(ImageDecodeError::Encoding(other.to_owned())),
     };
     let row = u64::from(width) * channels * bytes;
-    let step = u64::from(step).max(row);
+    // A row shorter than its pixels is a malformed header, not a layout to guess at.
+    if u64::from(step) < row {
+        return Err(ImageDecodeError::DataLength { expected: row, actual: u64::from(step) });
+    }
+    let step = u64::from(step);
     let expected = step * u64::from(height - 1) + row;
     if (data.len() as u64) < expected {
         return Err(ImageDecodeError::DataLength { expected, actual: data.len() as u64 });
@@ -256,6 +260,7 @@ pub fn encode_png(image: &DecodedImage) -> Result<Vec<u8>, ImageDecodeError> {
 /// byte 0 even → the rest is a PNG; odd → a raw image whose encoding is picked by byte 0 / 2,
 /// width and height are bytes 1–2 and 3–4 (little-endian), step bytes 5–6, big-endian if byte 7
 /// is odd, the rest its data.
+#[doc(hidden)]
 #[must_use]
 pub fn fuzz_case(data: &[u8]) -> LoggedImage {
     let (stamp, frame_id) = (Timestamp(0), String::new());
@@ -408,6 +413,11 @@ mod tests {
         );
         assert_eq!(raw("rgb8", 6, vec![255; 12]).decode().unwrap().pixels, vec![255; 4]);
         assert_eq!(raw("mono8", 2, vec![1, 2, 3]).decode().unwrap_err().kind(), "data_length");
+        assert_eq!(
+            raw("mono8", 1, vec![1, 2, 3, 4]).decode().unwrap_err().kind(),
+            "data_length",
+            "step < row"
+        );
         assert_eq!(raw("yuv422", 4, vec![0; 8]).decode().unwrap_err().kind(), "encoding");
         let big = LoggedImage {
             stamp: Timestamp(0),

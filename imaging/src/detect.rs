@@ -181,6 +181,8 @@ pub struct LedDetector {
     stack: Vec<u32>,
     pixels: Vec<u32>,
     histogram: Vec<u32>,
+    /// The histogram of distances from the median (the MAD's), kept between images.
+    distances: Vec<u32>,
     /// The last full frame's background and noise, for tracking windows.
     last_background: Option<(f64, f64)>,
 }
@@ -270,11 +272,14 @@ impl LedDetector {
         };
         let median = quantile(&self.histogram, n);
         // The MAD from the same histogram: counts at each distance from the median.
-        let mut distance = vec![0u32; levels];
+        let mut distance = std::mem::take(&mut self.distances);
+        distance.clear();
+        distance.resize(levels, 0);
         for (level, &c) in self.histogram.iter().enumerate() {
             distance[level.abs_diff(median)] += c;
         }
         let mad = quantile(&distance, n);
+        self.distances = distance;
         (median as f64, 1.4826 * mad as f64)
     }
 

@@ -456,41 +456,46 @@ impl Renderer {
             .filter_map(|l| l.uv_px)
             .chain(self.config.distractors.iter().map(|d| Point2::new(d.uv_px[0], d.uv_px[1])));
         let w = self.width as usize;
-        let mut done = vec![false; 0];
-        let mut windows: Vec<(usize, usize, usize, usize)> = Vec::new();
-        for c in centres {
-            let clamp = |v: f64, max: u32| v.clamp(0.0, f64::from(max)) as usize;
-            windows.push((
-                clamp((c.x - radius_px).floor(), self.width),
-                clamp((c.y - radius_px).floor(), self.height),
-                clamp((c.x + radius_px).ceil(), self.width),
-                clamp((c.y + radius_px).ceil(), self.height),
-            ));
-        }
-        if windows.len() > 1 {
-            done = vec![false; w * self.height as usize];
-        }
+        let clamp = |v: f64, max: u32| v.clamp(0.0, f64::from(max)) as usize;
+        let windows: Vec<(usize, usize, usize, usize)> = centres
+            .map(|c| {
+                (
+                    clamp((c.x - radius_px).floor(), self.width),
+                    clamp((c.y - radius_px).floor(), self.height),
+                    clamp((c.x + radius_px).ceil(), self.width),
+                    clamp((c.y + radius_px).ceil(), self.height),
+                )
+            })
+            .collect();
         let pixels = image.pixels_mut();
-        for &(x0, y0, x1, y1) in &windows {
+        for (k, &(x0, y0, x1, y1)) in windows.iter().enumerate() {
             for y in y0..y1 {
                 for x in x0..x1 {
-                    let i = y * w + x;
-                    if !done.is_empty() {
-                        if done[i] {
-                            continue;
-                        }
-                        done[i] = true;
+                    // A pixel an earlier window covered is drawn once.
+                    if windows[..k]
+                        .iter()
+                        .any(|&(a0, b0, a1, b1)| (a0..a1).contains(&x) && (b0..b1).contains(&y))
+                    {
+                        continue;
                     }
-                    let s = mean.signal_e[i];
-                    pixels[i] = if s < 1e-6 {
-                        self.background.sample(rng)
-                    } else {
-                        sensor.sample(s + sensor.background_e, rng)
-                    };
+                    let i = y * w + x;
+                    pixels[i] = self.pixel(mean.signal_e[i], rng);
                 }
             }
         }
         Rendered { image, leds: mean.leds }
+    }
+
+    /// One pixel's grey level for `signal_e` expected signal electrons: from the background's
+    /// table when there is no signal (below 1e-6 e⁻ a pixel's signal changes its grey level with
+    /// probability < 1e-6), else through the sensor's pipeline.
+    fn pixel<R: Rng + ?Sized>(&self, signal_e: f64, rng: &mut R) -> u16 {
+        let sensor = &self.config.sensor;
+        if signal_e < 1e-6 {
+            self.background.sample(rng)
+        } else {
+            sensor.sample(signal_e + sensor.background_e, rng)
+        }
     }
 
     /// A noisy image of the exposure starting at `t0` (s), the camera's pose at time `t` being

@@ -31,10 +31,6 @@ pub struct DetectReport {
     pub centroid_error_px: Option<(f64, f64)>,
 }
 
-fn quantile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() { f64::NAN } else { sorted[((sorted.len() - 1) as f64 * p).round() as usize] }
-}
-
 /// Detects the LEDs of every image of `log` into its frames' points (replacing any), in place.
 ///
 /// # Errors
@@ -119,11 +115,8 @@ pub fn detect_log(log: &mut Episode, config: &DetectorConfig) -> Result<DetectRe
         }
         obs.points = points;
     }
-    times.sort_by(f64::total_cmp);
-    errors.sort_by(f64::total_cmp);
-    report.time_us = (quantile(&times, 0.5), quantile(&times, 0.99));
-    report.centroid_error_px =
-        (!errors.is_empty()).then(|| (quantile(&errors, 0.5), quantile(&errors, 0.95)));
+    report.time_us = crate::evaluate::Stats::of(times).map_or((f64::NAN, f64::NAN), |s| (s.median, s.p99));
+    report.centroid_error_px = crate::evaluate::Stats::of(errors).map(|s| (s.median, s.p95));
     Ok(report)
 }
 

@@ -101,7 +101,9 @@ pub struct Stats {
 }
 
 impl Stats {
-    fn of(mut values: Vec<f64>) -> Option<Self> {
+    /// Nearest-rank statistics of `values` (`sorted[round((n − 1)·p)]`); `None` when empty.
+    #[must_use]
+    pub fn of(mut values: Vec<f64>) -> Option<Self> {
         if values.is_empty() {
             return None;
         }
