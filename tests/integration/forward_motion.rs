@@ -67,9 +67,10 @@ fn each_sentence_rests_on_a_number_it_checked() {
 }
 
 /// The image-level study: rendered images and the detector, each physical mechanism alone. Its
-/// floor (a constant photon budget) gives the geometric ratio; a 40 ms exposure makes
-/// experiment 1's near start the noisier in y — the opposite of the point-level κ model — and
-/// the report says so with its numbers.
+/// floor (a constant photon budget) gives the geometric ratio; the fading photon budget raises
+/// it; a 40 ms exposure with that budget — an LED of fixed intensity seen as the paper's camera
+/// saw it — raises it most, by more than the two alone multiply to; and the report says so with
+/// the image speeds and ratios it measured.
 #[test]
 fn the_image_level_study_measures_each_mechanism_from_physics() {
     let study =
@@ -79,8 +80,19 @@ fn the_image_level_study_measures_each_mechanism_from_physics() {
     assert_eq!(v.floor, Mechanism::ImageFloor);
     let text = v.text();
     assert!(text.contains("the image floor alone"), "{text}");
-    let smear = v.finding(Mechanism::ImageSmear).unwrap();
-    assert!(smear.excess_y.below_one(), "{smear:?}");
+    let budget = v.finding(Mechanism::PhotonBudget).unwrap();
+    assert!(budget.excess_z.above_one(), "{budget:?}");
+    let (smear, both) =
+        (v.finding(Mechanism::ImageSmear).unwrap(), v.finding(Mechanism::SmearBudget).unwrap());
+    assert!(both.above_geometry(), "{both:?}");
+    assert!(both.excess_z.low > smear.excess_z.value * budget.excess_z.value, "{both:?}");
+    assert!(text.contains("The two compound") && text.contains(&both.excess_z.text()), "{text}");
+    // The smear sentence states the image speeds it measured: the LEDs move fastest at the
+    // window's start, in both experiments.
+    for &(start, mean) in &v.motion.image_speed_px_s {
+        assert!(start > mean && mean > 0.0, "{:?}", v.motion);
+        assert!(text.contains(&format!("{start:.0} px/s")), "{text}");
+    }
     for f in &v.findings {
         if f.below_geometry() {
             assert!(text.contains("Below geometry") && text.contains(f.mechanism.name()), "{text}");

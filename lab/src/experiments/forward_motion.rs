@@ -4,9 +4,11 @@
 //!
 //! Both experiments run under the same sensor model over many seeds. For each run the residual of
 //! the estimate against the truth at the control instant, `r_k = ẑ_k − z_k` (the target's depth
-//! `Z` and each component of the orientation feature `y`), is detrended by a centred 9-sample
-//! moving average, which removes slow errors (the lag of a latency, a filter's bias), and its RMS
-//! over the fast first part of the motion ([`EARLY_WINDOW`]) is that run's noise. Per
+//! `Z` and each component of the orientation feature `y`), less the mean over the runs of its
+//! configuration and experiment (what every run shares: the error of a lag or a filter, with its
+//! onset when the motion starts), is detrended by a centred 9-sample moving average, which
+//! removes what is left of slow errors, and its RMS over the fast first part of the motion
+//! ([`EARLY_WINDOW`]) is that run's noise. Per
 //! experiment: the mean over seeds with a 95 % interval; the ratio exp 2 / exp 1 with its
 //! interval (delta method on the log). Pixel noise alone already gives a ratio above 1, because
 //! experiment 2 starts far (depth noise ∝ Z², orientation ∝ Z); a mechanism reproduces the
@@ -65,7 +67,9 @@ impl Interval {
         self.low <= 1.0 && self.high >= 1.0
     }
 
-    fn text(&self) -> String {
+    /// `value (low–high)`, two decimals: how reports print it.
+    #[must_use]
+    pub fn text(&self) -> String {
         format!("{:.2} ({:.2}–{:.2})", self.value, self.low, self.high)
     }
 }
@@ -137,6 +141,9 @@ pub enum Mechanism {
     PhotonBudget,
     /// Images: + a 40 ms exposure, the same electrons (a smeared spot).
     ImageSmear,
+    /// Images: + a 40 ms exposure and the photon budget falling as 1/Z²: an LED of fixed
+    /// intensity seen through the paper's 40 ms exposure.
+    SmearBudget,
     /// Images: + defocus (f/1.4, focused at 0.706 m, where 0.5 m and 1.2 m — the experiments'
     /// ends — are equally out of focus), the same electrons.
     Defocus,
@@ -184,10 +191,11 @@ const IMAGE_FLOOR_ELECTRONS: f64 = 17_000.0;
 
 impl Mechanism {
     /// The image-level configurations, in report order.
-    pub const IMAGE: [Mechanism; 7] = [
+    pub const IMAGE: [Mechanism; 8] = [
         Mechanism::ImageFloor,
         Mechanism::PhotonBudget,
         Mechanism::ImageSmear,
+        Mechanism::SmearBudget,
         Mechanism::Defocus,
         Mechanism::ImageInterlace,
         Mechanism::Saturation,
@@ -227,6 +235,7 @@ impl Mechanism {
             Self::ImageFloor => "images: 1 ms, in focus, constant budget (alone)",
             Self::PhotonBudget => "+ photon budget ∝ 1/Z²",
             Self::ImageSmear => "+ exposure 40 ms (smeared spots)",
+            Self::SmearBudget => "+ exposure 40 ms and photon budget ∝ 1/Z²",
             Self::Defocus => "+ defocus (f/1.4, focus 0.71 m)",
             Self::ImageInterlace => "+ interlaced fields, 20 ms",
             Self::Saturation => "+ saturating LEDs (8× the electrons)",
@@ -263,6 +272,7 @@ impl Mechanism {
                 | Self::Clipping
                 | Self::All
                 | Self::ImageSmear
+                | Self::SmearBudget
                 | Self::ImageInterlace
                 | Self::ImageAll
         )
@@ -289,9 +299,12 @@ impl Mechanism {
         match self {
             Self::ImageFloor => {}
             Self::PhotonBudget => r.emitter.constant_budget_at_m = None,
-            Self::ImageSmear => {
+            Self::ImageSmear | Self::SmearBudget => {
                 r.exposure.duration_s = 0.04;
                 r.emitter.intensity_photons_per_s_sr = intensity(0.04, 4.0, IMAGE_FLOOR_ELECTRONS);
+                if self == Self::SmearBudget {
+                    r.emitter.constant_budget_at_m = None;
+                }
             }
             Self::Defocus => {
                 r.optics.focus_distance_m = Some(focus);
@@ -337,6 +350,7 @@ impl Mechanism {
             Self::ImageFloor
             | Self::PhotonBudget
             | Self::ImageSmear
+            | Self::SmearBudget
             | Self::Defocus
             | Self::ImageInterlace
             | Self::Saturation
@@ -449,6 +463,9 @@ pub struct MotionFacts {
     pub peak_angular: [(f64, usize); 2],
     /// The target's depth at the start (m), experiment 1 then 2.
     pub start_depth_m: [f64; 2],
+    /// The LEDs' mean image speed (px/s) at the start of [`EARLY_WINDOW`] and over it, experiment
+    /// 1 then 2: what a long exposure smears.
+    pub image_speed_px_s: [(f64, f64); 2],
 }
 
 /// The verdict, as numbers; [`Verdict::text`] renders it.
@@ -683,6 +700,74 @@ fn one_run(experiment: u8, mechanism: Mechanism, seed: u64, iterations: usize) -
     residuals(&episode, &s.desired.to_pose())
 }
 
+/// The mean over runs of the residuals per iteration and quantity (NaN where no run has one).
+#[must_use]
+pub fn ensemble_mean(runs: &[&[[f64; 4]]]) -> Vec<[f64; 4]> {
+    let len = runs.iter().map(|r| r.len()).max().unwrap_or(0);
+    (0..len)
+        .map(|k| {
+            let mut out = [f64::NAN; 4];
+            for (q, slot) in out.iter_mut().enumerate() {
+                let values = runs.iter().filter_map(|r| r.get(k).map(|v| v[q])).filter(|v| v.is_finite());
+                let (sum, n) = values.fold((0.0, 0.0), |(s, n), v| (s + v, n + 1.0));
+                if n > 0.0 {
+                    *slot = sum / n;
+                }
+            }
+            out
+        })
+        .collect()
+}
+
+/// Each run's [`window_noise`] of its random part: the residual minus the mean over the runs of
+/// its configuration and experiment, which is what every run shares — the deterministic error of
+/// a lag or a filter, including its onset when the motion starts, which the moving average alone
+/// leaves in the window.
+fn random_part_noise(jobs: &[(usize, u8, usize)], runs: &[Vec<[f64; 4]>]) -> Vec<[f64; 4]> {
+    let mut noises = vec![[f64::NAN; 4]; jobs.len()];
+    let mut groups: Vec<(usize, u8)> = jobs.iter().map(|&(c, e, _)| (c, e)).collect();
+    groups.sort_unstable();
+    groups.dedup();
+    for (c, e) in groups {
+        let members: Vec<usize> = (0..jobs.len()).filter(|&j| jobs[j].0 == c && jobs[j].1 == e).collect();
+        let mean = ensemble_mean(&members.iter().map(|&j| runs[j].as_slice()).collect::<Vec<_>>());
+        // A deviation from a mean that includes it is smaller by √((n − 1)/n) on average.
+        let n = members.len() as f64;
+        let unbias = if n > 1.0 { (n / (n - 1.0)).sqrt() } else { f64::NAN };
+        for j in members {
+            let random: Vec<[f64; 4]> = runs[j]
+                .iter()
+                .zip(&mean)
+                .map(|(r, m)| std::array::from_fn(|q| (r[q] - m[q]) * unbias))
+                .collect();
+            noises[j] = window_noise(&random);
+        }
+    }
+    noises
+}
+
+/// The true image points' speed (px/s), the mean over the LEDs, per iteration of
+/// [`EARLY_WINDOW`]: the true poses one period apart.
+fn early_image_speeds(episode: &Episode, s: &Scenario) -> Vec<f64> {
+    let (k, target, cd_from_o) = (s.intrinsics(), s.target_model(), s.desired.to_pose());
+    let image = |state: &PbvsState| -> Vec<pbvs_core::nalgebra::Point2<f64>> {
+        let c_from_o = c_from_o_of(state, &cd_from_o);
+        target.points_in_object().iter().filter_map(|p| k.project(&(c_from_o * p))).collect()
+    };
+    let states: Vec<&PbvsState> = episode.true_states().collect();
+    let (a, b) = EARLY_WINDOW;
+    states
+        .get(a..=b.min(states.len().saturating_sub(1)))
+        .unwrap_or(&[])
+        .windows(2)
+        .map(|pair| {
+            let (p, q) = (image(pair[0]), image(pair[1]));
+            let speeds: Vec<f64> = p.iter().zip(&q).map(|(p, q)| (q - p).norm() / episode.dt_secs).collect();
+            speeds.iter().sum::<f64>() / speeds.len() as f64
+        })
+        .collect()
+}
+
 /// The fewest iterations a study accepts: the noise window plus the detrending half-width.
 pub const MIN_ITERATIONS: usize = EARLY_WINDOW.1 + DETREND_HALF_WIDTH;
 
@@ -699,14 +784,13 @@ pub fn run(options: &Options, progress: impl Fn(usize, usize) + Sync) -> Study {
         .flat_map(|c| [1u8, 2].into_iter().flat_map(move |e| (0..options.seeds).map(move |i| (c, e, i))))
         .collect();
     let total = jobs.len();
-    let noises = parallel_map(
+    let residual_runs = parallel_map(
         &jobs,
         options.threads,
-        |&(c, e, i)| {
-            window_noise(&one_run(e, configs[c], seed_of(options.base_seed, c, e, i), options.iterations))
-        },
+        |&(c, e, i)| one_run(e, configs[c], seed_of(options.base_seed, c, e, i), options.iterations),
         |done| progress(done, total),
     );
+    let noises = random_part_noise(&jobs, &residual_runs);
     let mut rows = Vec::new();
     for (c, &mechanism) in configs.iter().enumerate() {
         for (q, &quantity) in Quantity::ALL.iter().enumerate() {
@@ -736,7 +820,11 @@ pub fn run(options: &Options, progress: impl Fn(usize, usize) + Sync) -> Study {
     }
     let all = configs.len() - 1;
     let mut example = Vec::new();
-    let mut motion = MotionFacts { peak_angular: [(0.0, 0); 2], start_depth_m: [0.0; 2] };
+    let mut motion = MotionFacts {
+        peak_angular: [(0.0, 0); 2],
+        start_depth_m: [0.0; 2],
+        image_speed_px_s: [(0.0, 0.0); 2],
+    };
     for e in [1u8, 2] {
         let (s, run) = episode(e, configs[all], seed_of(options.base_seed, all, e, 0), options.iterations);
         let r = residuals(&run, &s.desired.to_pose());
@@ -752,6 +840,9 @@ pub fn run(options: &Options, progress: impl Fn(usize, usize) + Sync) -> Study {
             .fold((0.0, 0), |best, x| if x.0 > best.0 { x } else { best });
         motion.peak_angular[usize::from(e - 1)] = peak;
         motion.start_depth_m[usize::from(e - 1)] = s.initial.z_m;
+        let speeds = early_image_speeds(&run, &s);
+        motion.image_speed_px_s[usize::from(e - 1)] =
+            (speeds.first().copied().unwrap_or(f64::NAN), speeds.iter().sum::<f64>() / speeds.len() as f64);
     }
     let verdict = verdict(&rows, configs, motion);
     let centroid =
@@ -910,9 +1001,62 @@ impl Verdict {
                 plain.excess_y.text()
             );
         }
-        for f in
-            self.findings.iter().filter(|f| !f.mechanism.is_single_sensor_mechanism() && f.above_geometry())
+        if let (Some(smear), Some(exposure)) = (
+            self.finding(Mechanism::ImageSmear),
+            Mechanism::ImageSmear.image_setup().map(|c| c.render.exposure.duration_s),
+        ) && self.motion.image_speed_px_s.iter().all(|(a, b)| a.is_finite() && b.is_finite())
         {
+            let [(a1, m1), (a2, m2)] = self.motion.image_speed_px_s;
+            let ms = exposure * 1e3;
+            let _ = write!(
+                text,
+                "A {ms:.0} ms exposure streaks each LED by its image speed: at the window's start the LEDs \
+                 move {a1:.0} px/s in experiment 1 and {a2:.0} px/s in experiment 2 ({:.1} and {:.1} px \
+                 per exposure), over the window {m1:.0} and {m2:.0} px/s ({:.1} and {:.1} px); the smear's \
+                 excess over geometry is {}× in Z and {}× in y",
+                a1 * exposure,
+                a2 * exposure,
+                m1 * exposure,
+                m2 * exposure,
+                smear.excess_z.text(),
+                smear.excess_y.text()
+            );
+            if a1 > m1 && a2 > m2 && d2 > d1 {
+                let _ = write!(
+                    text,
+                    ". The streaks are longest at the start, where only experiment 2 is far ({d2:.2} m \
+                     against {d1:.2} m at iteration 0)"
+                );
+            }
+            let _ = writeln!(text, ".");
+        }
+        let mut compound_stated = false;
+        if let (Some(both), Some(smear), Some(budget)) = (
+            self.finding(Mechanism::SmearBudget),
+            self.finding(Mechanism::ImageSmear),
+            self.finding(Mechanism::PhotonBudget),
+        ) {
+            let product_z = smear.excess_z.value * budget.excess_z.value;
+            let product_y = smear.excess_y.value * budget.excess_y.value;
+            if both.excess_z.low > product_z && both.excess_y.low > product_y {
+                let _ = writeln!(
+                    text,
+                    "The two compound: with the 40 ms exposure and the inverse-square budget together (an \
+                     LED of fixed intensity, as the paper's camera saw it), the excess is {}× in Z and {}× \
+                     in y, above the product of the two alone ({product_z:.2}× and {product_y:.2}×): a \
+                     streak spreads the far LED's fewer electrons over more pixels, each with its own read \
+                     and background noise.",
+                    both.excess_z.text(),
+                    both.excess_y.text()
+                );
+                compound_stated = true;
+            }
+        }
+        for f in self.findings.iter().filter(|f| {
+            !f.mechanism.is_single_sensor_mechanism()
+                && f.above_geometry()
+                && !(compound_stated && f.mechanism == Mechanism::SmearBudget)
+        }) {
             let _ = writeln!(
                 text,
                 "Also above geometry in both Z and y: {}: {}.",
@@ -1062,7 +1206,9 @@ pub fn write(study: &Study, dir: &Path, command: &str) -> Result<Vec<PathBuf>, c
         "# Forward-motion noise study\n\n`{command}` — {} runs per experiment and configuration, {} iterations, \
          base seed {}, {:.1} s on {} threads.\n\n\
          Noise: RMS over iterations {}–{} (t ≈ {:.2}–{:.2} s at T = {} ms, the fast start of the motion) of the \
-         residual against the truth at the control instant, detrended by a centred {}-sample moving average. Z in \
+         residual against the truth at the control instant, less the mean over the runs of its configuration and \
+         experiment (what every run shares: a lag, a filter's bias, their onset), detrended by a centred \
+         {}-sample moving average. Z in \
          mm, y in units of 1e-3. Intervals: 95 % (normal approximation over seeds; the ratio's by the delta \
          method on its logarithm).\n\n## Verdict\n\n{}\n## Table\n\n```text\n{}```\n\n{}\
          ![experiments 1 and 2 overlaid](overlay.png)\n\nThe numbers are also in `forward-motion.csv`.\n",
@@ -1094,4 +1240,54 @@ pub fn write(study: &Study, dir: &Path, command: &str) -> Result<Vec<PathBuf>, c
     crate::output::write(&path, md.as_bytes()).map_err(|e| io(&path, e))?;
     written.push(path);
     Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    /// Runs that share a deterministic error — a step when the motion starts, as the onset of a
+    /// lag gives, 100σ high — plus independent white noise σ: the moving average alone counts
+    /// the step as noise (it sits inside the window's first detrending spans); removing the
+    /// ensemble mean first leaves the white noise, whose detrended RMS is σ·√(8/9).
+    #[test]
+    fn the_random_part_excludes_what_every_run_shares() {
+        let sigma = 1e-4;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        // Box–Muller.
+        let mut gauss = move || {
+            let (u, v): (f64, f64) = (rng.random(), rng.random());
+            sigma * (-2.0 * (1.0 - u).ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+        };
+        let jobs: Vec<(usize, u8, usize)> = (0..200).map(|i| (0, 1, i)).collect();
+        let runs: Vec<Vec<[f64; 4]>> = jobs
+            .iter()
+            .map(|_| {
+                (0..40)
+                    .map(|k| {
+                        let shared = if k >= 2 { -100.0 * sigma * (-0.05 * k as f64).exp() } else { 0.0 };
+                        std::array::from_fn(|_| shared + gauss())
+                    })
+                    .collect()
+            })
+            .collect();
+        let expected = sigma * (8.0f64 / 9.0).sqrt();
+        let mean = |noises: &[[f64; 4]]| noises.iter().map(|n| n[0]).sum::<f64>() / noises.len() as f64;
+        let moving_average_only: Vec<[f64; 4]> = runs.iter().map(|r| window_noise(r)).collect();
+        assert!(mean(&moving_average_only) > 3.0 * expected, "{}", mean(&moving_average_only));
+        let random = random_part_noise(&jobs, &runs);
+        let m = mean(&random);
+        assert!((m / expected - 1.0).abs() < 0.03, "{m} vs {expected}");
+    }
+
+    #[test]
+    fn the_ensemble_mean_skips_failed_frames() {
+        let a = [[1.0, f64::NAN, 2.0, 0.0]];
+        let b = [[3.0, 5.0, f64::NAN, 0.0], [7.0, 7.0, 7.0, 7.0]];
+        let m = ensemble_mean(&[&a, &b]);
+        assert_eq!(m.len(), 2);
+        assert_eq!(m[0], [2.0, 5.0, 2.0, 0.0]);
+        assert_eq!(m[1], [7.0, 7.0, 7.0, 7.0]);
+    }
 }
