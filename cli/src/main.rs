@@ -376,6 +376,13 @@ struct DetectArgs {
     /// The sensor's gain (grey levels per electron), to weigh the centre fits by shot noise.
     #[arg(long)]
     gain_dn_per_e: Option<f64>,
+    /// Search every image whole instead of windows around the previous image's LEDs.
+    #[arg(long)]
+    full_frame: bool,
+    /// Skip the Gaussian fit: each LED is the background-subtracted intensity centroid of its
+    /// blob (faster, less accurate; docs/led-imaging.md).
+    #[arg(long)]
+    no_refine: bool,
     #[command(flatten)]
     log: LogArgs,
 }
@@ -781,8 +788,15 @@ fn convert(args: &ConvertArgs) -> Result<(), Failure> {
 
 fn detect(args: &DetectArgs) -> Result<(), Failure> {
     let input = args.log.input().map_err(usage)?;
-    let config = pbvs_lab::detect::DetectorConfig { gain_dn_per_e: args.gain_dn_per_e, ..Default::default() };
-    let (log, report) = pbvs_lab::logs::detect(&input, &args.input, &args.out, args.format, &config)
+    let settings = pbvs_lab::detect::DetectSettings {
+        detector: pbvs_lab::detect::DetectorConfig {
+            gain_dn_per_e: args.gain_dn_per_e,
+            refine: !args.no_refine,
+            ..Default::default()
+        },
+        tracking: !args.full_frame,
+    };
+    let (log, report) = pbvs_lab::logs::detect(&input, &args.input, &args.out, args.format, &settings)
         .map_err(|m| usage(anyhow::anyhow!(m)))?;
     for w in &log.episode.warnings {
         eprintln!("pbvs: warning: {}: {w}", args.input.display());

@@ -384,9 +384,10 @@ impl LedDetector {
                     }
                 }
             }
-            match best
-                .and_then(|(_, i)| self.blob_from(image, i as u32, t, (x0, y0, x1, y1), background, noise))
-            {
+            // The window bounds the search for the seed, not the blob: a blob that moved to the
+            // window's edge is grown whole, or its centroid would be cut.
+            let whole = (0, 0, w as u32, h as u32);
+            match best.and_then(|(_, i)| self.blob_from(image, i as u32, t, whole, background, noise)) {
                 Some(b) => blobs.push(b),
                 None => lost += 1,
             }

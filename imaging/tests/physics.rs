@@ -293,6 +293,33 @@ fn a_lost_blob_falls_back_to_the_full_frame_and_distortion_is_undone() {
     }
 }
 
+/// A fast LED is where the previous image's prediction puts it at the edge of its search
+/// window: the window bounds the search for the blob, not the blob, so the centre is that of the
+/// whole spot — the full frame's — not that of the part inside the window.
+#[test]
+fn a_blob_at_the_search_window_s_edge_is_measured_whole() {
+    let k = PinholeIntrinsics::default();
+    let mut config = RenderConfig::default();
+    config.optics.psf_sigma_px = 2.0;
+    let r = Renderer::new(config, k, one_led()).unwrap();
+    let rendered = r.render(&|_| at(0.0, 0.0, 0.6), 0.0, &mut ChaCha8Rng::seed_from_u64(4));
+    let truth = rendered.leds[0].uv_px.unwrap();
+    let mut detector = LedDetector::new(DetectorConfig::default()).unwrap();
+    let full = detector.detect(&rendered.image).unwrap();
+    assert_eq!(full.blobs.len(), 1);
+    let radius = DetectorConfig::default().search_radius_px;
+    for offset in [radius - 0.5, radius + 0.5, radius + 1.5] {
+        for direction in [Vector3::x(), -Vector3::y()] {
+            let predicted = truth + offset * direction.xy();
+            let d = detector.track(&rendered.image, &[predicted]).unwrap();
+            assert_eq!(d.mode, Mode::Tracked, "{offset} px off");
+            let shift = (d.blobs[0].uv_px - full.blobs[0].uv_px).norm();
+            assert!(shift < 1e-3, "{offset} px off along {direction:?}: the centre moved {shift} px");
+            assert_eq!(d.blobs[0].area_px, full.blobs[0].area_px);
+        }
+    }
+}
+
 #[test]
 fn a_distractor_is_one_more_blob_and_bad_input_is_a_typed_error() {
     let k = PinholeIntrinsics::centred(800.0, 64, 64);

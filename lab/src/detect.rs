@@ -11,6 +11,22 @@ use pbvs_datasets::Episode;
 pub use pbvs_imaging::DetectorConfig;
 use pbvs_imaging::{GrayImage, LedDetector, Mode};
 
+/// How [`detect_log`] detects.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DetectSettings {
+    /// The detector's thresholds, gates and refinement.
+    pub detector: DetectorConfig,
+    /// Search windows around the previous image's blobs (the full frame when one is lost);
+    /// `false` searches every image whole.
+    pub tracking: bool,
+}
+
+impl Default for DetectSettings {
+    fn default() -> Self {
+        Self { detector: DetectorConfig::default(), tracking: true }
+    }
+}
+
 /// What detection did over a log.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DetectReport {
@@ -35,13 +51,13 @@ pub struct DetectReport {
 ///
 /// # Errors
 /// The log has no images, or the detector's settings are out of range.
-pub fn detect_log(log: &mut Episode, config: &DetectorConfig) -> Result<DetectReport, String> {
+pub fn detect_log(log: &mut Episode, settings: &DetectSettings) -> Result<DetectReport, String> {
     if log.images.is_empty() {
         return Err(
             "the log has no camera images (foxglove.CompressedImage, sensor_msgs/msg/Image, …)".into()
         );
     }
-    let mut detector = LedDetector::new(*config).map_err(|e| e.to_string())?;
+    let mut detector = LedDetector::new(settings.detector).map_err(|e| e.to_string())?;
     let correction =
         log.calibration.as_ref().and_then(|c| c.model.as_ref().ok()).and_then(|m| m.correction.clone());
     let intrinsics = log.intrinsics;
@@ -76,7 +92,7 @@ pub fn detect_log(log: &mut Episode, config: &DetectorConfig) -> Result<DetectRe
             }
         };
         let start = Instant::now();
-        let detection = if leds > 0 && previous.len() == leds {
+        let detection = if settings.tracking && leds > 0 && previous.len() == leds {
             detector.track(&image, &previous)
         } else {
             detector.detect(&image)

@@ -906,7 +906,7 @@ pub fn evaluate_log(
     let mut log = read.episode;
     // An image log without points: detect the LEDs first.
     if !log.images.is_empty() && log.topic_of(pbvs_datasets::Role::Leds).is_none() {
-        let report = crate::detect::detect_log(&mut log, &pbvs_imaging::DetectorConfig::default())?;
+        let report = crate::detect::detect_log(&mut log, &crate::detect::DetectSettings::default())?;
         warnings.push(format!("{}: {}", path.display(), report.describe()));
     }
     for note in &read.filled_in {

@@ -132,11 +132,11 @@ pub fn detect(
     input_path: &Path,
     out: &Path,
     format: LogFormat,
-    config: &pbvs_imaging::DetectorConfig,
+    settings: &crate::detect::DetectSettings,
 ) -> Result<(ReadLog, crate::detect::DetectReport), String> {
     let mut report = None;
     let log = rewrite(input, input_path, out, format, |episode| {
-        report = Some(crate::detect::detect_log(episode, config)?);
+        report = Some(crate::detect::detect_log(episode, settings)?);
         Ok(())
     })?;
     Ok((log, report.expect("set when the rewrite succeeds")))

@@ -67,7 +67,7 @@ fn image_settings_are_checked_and_named_and_round_trip_through_toml() {
 #[test]
 fn recorded_images_are_detected_back_and_an_image_only_log_evaluates() {
     use pbvs_datasets::{EpisodeWriter, LogFormat, read_episode};
-    use pbvs_lab::{detect::DetectorConfig, evaluate, logs, run};
+    use pbvs_lab::{detect::DetectSettings, evaluate, logs, run};
 
     let dir = std::env::temp_dir().join(format!("pbvs-image-log-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -83,7 +83,7 @@ fn recorded_images_are_detected_back_and_an_image_only_log_evaluates() {
         assert_eq!(log.images.len(), 30, "{format:?}");
         let out = dir.join(format!("detected-{}.mcap", format.name()));
         let (_, report) =
-            logs::detect(&logs::LogInput::default(), &recorded, &out, format, &DetectorConfig::default())
+            logs::detect(&logs::LogInput::default(), &recorded, &out, format, &DetectSettings::default())
                 .unwrap();
         assert_eq!((report.images, report.blobs, report.undecodable), (30, 120, 0), "{report:?}");
         let (median, p95) = report.centroid_error_px.unwrap();
@@ -91,6 +91,19 @@ fn recorded_images_are_detected_back_and_an_image_only_log_evaluates() {
         let detected = read_episode(&std::fs::read(&out).unwrap()).unwrap();
         assert!(detected.observations.iter().all(|o| o.points.len() == 4));
         assert_eq!(detected.images.len(), 30, "the images are kept");
+        // Searching every image whole finds the same centres as the tracking windows.
+        let whole = dir.join(format!("whole-{}.mcap", format.name()));
+        let settings = DetectSettings { tracking: false, ..DetectSettings::default() };
+        let (_, report) =
+            logs::detect(&logs::LogInput::default(), &recorded, &whole, format, &settings).unwrap();
+        assert_eq!((report.blobs, report.fell_back), (120, 0), "{report:?}");
+        let whole = read_episode(&std::fs::read(&whole).unwrap()).unwrap();
+        for (a, b) in detected.observations.iter().zip(&whole.observations) {
+            for p in &a.points {
+                let nearest = b.points.iter().map(|q| (q.uv - p.uv).norm()).fold(f64::INFINITY, f64::min);
+                assert!(nearest < 1e-3, "{nearest} px at {:?}: beyond the fit's step tolerance", a.stamp);
+            }
+        }
     }
     // Images alone (a camera's log): evaluate detects first, then scores against the smoother.
     let recorded = read_episode(&std::fs::read(dir.join("run-json.mcap")).unwrap()).unwrap();
