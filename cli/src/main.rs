@@ -383,6 +383,11 @@ struct DetectArgs {
     /// blob (faster, less accurate; docs/led-imaging.md).
     #[arg(long)]
     no_refine: bool,
+    /// The grey level at which the sensor saturates, for images whose container is deeper than
+    /// the sensor (a 12-bit camera's raw `mono16`: 4095); default: the image's largest value
+    /// (a PNG's `sBIT` chunk gives the sensor's depth).
+    #[arg(long)]
+    saturation_dn: Option<u16>,
     #[command(flatten)]
     log: LogArgs,
 }
@@ -792,6 +797,7 @@ fn detect(args: &DetectArgs) -> Result<(), Failure> {
         detector: pbvs_lab::detect::DetectorConfig {
             gain_dn_per_e: args.gain_dn_per_e,
             refine: !args.no_refine,
+            saturation_dn: args.saturation_dn,
             ..Default::default()
         },
         tracking: !args.full_frame,

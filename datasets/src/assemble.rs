@@ -345,7 +345,13 @@ pub(crate) fn assemble(
             if before > 0 {
                 warnings.push(ReadWarning::CalibrationLate { frames_before: before });
             }
-            let model = first.point_model(map.points_rectified);
+            let rectified = map.points_rectified
+                || episode
+                    .metadata
+                    .get(crate::POINTS_METADATA)
+                    .and_then(|m| m.get("rectified"))
+                    .is_some_and(|v| v == "true");
+            let model = first.point_model(rectified);
             if let Ok(m) = &model {
                 episode.intrinsics = Some(m.intrinsics);
                 if let Some(c) = &m.correction {

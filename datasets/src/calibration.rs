@@ -157,6 +157,21 @@ impl CameraCalibration {
         }
     }
 
+    /// A camera with lens distortion: `plumb_bob` (`D = [k1, k2, p1, p2, k3]`), or
+    /// `rational_polynomial` (8 coefficients) when the radial denominator is not zero.
+    #[must_use]
+    pub fn distorted(k: &PinholeIntrinsics, distortion: &Distortion, frame_id: &str) -> Self {
+        let (r, p, q) = (distortion.k, distortion.p, distortion.k_den);
+        let mut c = Self::pinhole(k, frame_id);
+        if q.iter().all(|&v| v == 0.0) {
+            c.d = vec![r[0], r[1], p[0], p[1], r[2]];
+        } else {
+            c.distortion_model = "rational_polynomial".into();
+            c.d = vec![r[0], r[1], p[0], p[1], r[2], q[0], q[1], q[2]];
+        }
+        c
+    }
+
     /// The distortion, `None` when every coefficient is zero.
     ///
     /// # Errors

@@ -68,6 +68,26 @@ pub(crate) fn calibration(k: &PinholeIntrinsics, stamp: Timestamp) -> schema::Ca
     }
 }
 
+/// A calibration as logged, for `foxglove.CameraCalibration` (which has no binning or region of
+/// interest: `None` when the calibration has either).
+pub(crate) fn logged_calibration(
+    c: &crate::calibration::CameraCalibration,
+    stamp: Timestamp,
+) -> Option<schema::CameraCalibration> {
+    let plain = c.binning.0 <= 1 && c.binning.1 <= 1 && c.roi == (0, 0, 0, 0);
+    plain.then(|| schema::CameraCalibration {
+        timestamp: time(stamp),
+        frame_id: c.frame_id.clone(),
+        width: c.width,
+        height: c.height,
+        distortion_model: c.distortion_model.clone(),
+        D: c.d.clone(),
+        K: c.k,
+        R: c.r,
+        P: c.p,
+    })
+}
+
 pub(crate) fn target(t: &LedTarget) -> schema::LedTarget {
     schema::LedTarget {
         frame_id: "object".into(),

@@ -59,9 +59,11 @@ pub struct DecodedImage {
     pub width: u32,
     /// Height (px).
     pub height: u32,
-    /// 8 or 16.
+    /// Significant bits per pixel, 1–16: a PNG's sample depth (8 or 16), or fewer when its
+    /// `sBIT` chunk says so (a 12-bit sensor in a 16-bit PNG), which is what tells a detector the
+    /// saturation level.
     pub bit_depth: u8,
-    /// Row-major from the top-left.
+    /// Row-major from the top-left, each value below `2^bit_depth`.
     pub pixels: Vec<u16>,
 }
 
@@ -219,29 +221,58 @@ fn decode_png(bytes: &[u8]) -> Result<DecodedImage, ImageDecodeError> {
     if pixels.len() != n {
         return Err(ImageDecodeError::DataLength { expected: n as u64, actual: pixels.len() as u64 });
     }
-    let bit_depth = if depth == png::BitDepth::Sixteen { 16 } else { 8 };
-    Ok(DecodedImage { width, height, bit_depth, pixels })
+    let container: u8 = if depth == png::BitDepth::Sixteen { 16 } else { 8 };
+    // A grey PNG whose sBIT chunk gives fewer significant bits holds samples scaled to the full
+    // range (PNG 1.2, 12.5); the right shift recovers the original values exactly.
+    let significant = match (color, reader.info().sbit.as_deref()) {
+        (png::ColorType::Grayscale | png::ColorType::GrayscaleAlpha, Some(&[bits, ..]))
+            if (1..container).contains(&bits) =>
+        {
+            bits
+        }
+        _ => container,
+    };
+    let mut pixels = pixels;
+    if significant < container {
+        let shift = container - significant;
+        pixels.iter_mut().for_each(|v| *v >>= shift);
+    }
+    Ok(DecodedImage { width, height, bit_depth: significant, pixels })
 }
 
 /// A grey PNG of `image` (8-bit when `bit_depth` ≤ 8, else 16-bit), with fixed settings so
-/// that the same pixels give the same bytes.
+/// that the same pixels give the same bytes. A depth other than 8 or 16 (a 12-bit sensor) is
+/// written as the PNG specification asks: samples scaled to the full range, `v·(2^c − 1)/(2^b −
+/// 1)` rounded, and an `sBIT` chunk giving `b`, so that viewers show the full range and
+/// [`LoggedImage::decode`] returns the original values and depth (the right shift by `c − b`
+/// inverts the scaling exactly).
 ///
 /// # Errors
-/// A size outside 1–[`MAX_IMAGE_PIXELS`], pixels that do not match it or exceed 8 bits in an
-/// 8-bit image.
+/// A size outside 1–[`MAX_IMAGE_PIXELS`], a depth outside 1–16, pixels that do not match the
+/// size or exceed the depth.
 pub fn encode_png(image: &DecodedImage) -> Result<Vec<u8>, ImageDecodeError> {
     let n = check_size(image.width, image.height)?;
     if image.pixels.len() != n {
         return Err(ImageDecodeError::DataLength { expected: n as u64, actual: image.pixels.len() as u64 });
     }
-    let eight = image.bit_depth <= 8;
+    let bits = image.bit_depth;
+    if !(1..=16).contains(&bits) {
+        return Err(ImageDecodeError::Encoding(format!("a bit depth of {bits}: 1–16 are written")));
+    }
+    let max = u32::MAX >> (32 - u32::from(bits));
+    if let Some(v) = image.pixels.iter().find(|&&v| u32::from(v) > max) {
+        return Err(ImageDecodeError::Encoding(format!("a {bits}-bit image with the value {v}")));
+    }
+    let eight = bits <= 8;
+    let container: u32 = if eight { 8 } else { 16 };
+    let full = (1u32 << container) - 1;
+    let scale = |v: u16| -> u32 {
+        if u32::from(bits) == container { u32::from(v) } else { (u32::from(v) * full + max / 2) / max }
+    };
     let data: Vec<u8> = if eight {
-        if image.pixels.iter().any(|&v| v > 255) {
-            return Err(ImageDecodeError::Encoding("an 8-bit image with values above 255".into()));
-        }
-        image.pixels.iter().map(|&v| v as u8).collect()
+        image.pixels.iter().map(|&v| scale(v) as u8).collect()
     } else {
-        image.pixels.iter().flat_map(|v| v.to_be_bytes()).collect()
+        image.pixels.iter().flat_map(|&v| (scale(v) as u16).to_be_bytes()).collect()
     };
     let mut out = Vec::new();
     {
@@ -251,6 +282,9 @@ pub fn encode_png(image: &DecodedImage) -> Result<Vec<u8>, ImageDecodeError> {
         e.set_compression(png::Compression::Default);
         e.set_filter(png::FilterType::Sub);
         let mut w = e.write_header().map_err(|e| ImageDecodeError::Png(e.to_string()))?;
+        if u32::from(bits) != container {
+            w.write_chunk(png::chunk::sBIT, &[bits]).map_err(|e| ImageDecodeError::Png(e.to_string()))?;
+        }
         w.write_image_data(&data).map_err(|e| ImageDecodeError::Png(e.to_string()))?;
     }
     Ok(out)
@@ -355,10 +389,32 @@ mod tests {
         assert!(base64_decode("c").is_err());
     }
 
+    /// A 12-bit image is a 16-bit PNG scaled to the full range with `sBIT` = 12, as the PNG
+    /// specification asks (viewers show its full range), and decodes to its own values and depth
+    /// (a detector then knows that 4095 is saturated).
+    #[test]
+    fn a_12_bit_image_is_a_full_range_png_with_its_significant_bits() {
+        let image = DecodedImage { width: 4, height: 1, bit_depth: 12, pixels: vec![0, 1, 2048, 4095] };
+        let png = encode_png(&image).unwrap();
+        let mut reader = png::Decoder::new(png.as_slice()).read_info().unwrap();
+        assert_eq!(reader.info().bit_depth, png::BitDepth::Sixteen);
+        assert_eq!(reader.info().sbit.as_deref(), Some(&[12u8][..]));
+        let mut buffer = vec![0; reader.output_buffer_size()];
+        reader.next_frame(&mut buffer).unwrap();
+        let stored: Vec<u16> = buffer.chunks_exact(2).map(|c| u16::from_be_bytes([c[0], c[1]])).collect();
+        assert_eq!(stored, [0, 16, 32776, 65535]);
+        let logged = LoggedImage { stamp: Timestamp(0), frame_id: String::new(), data: ImageData::Png(png) };
+        assert_eq!(logged.decode().unwrap(), image);
+        // Values beyond the depth, or a depth beyond 16, are refused.
+        let over = DecodedImage { pixels: vec![0, 0, 0, 4096], ..image.clone() };
+        assert_eq!(encode_png(&over).unwrap_err().kind(), "encoding");
+        assert_eq!(encode_png(&DecodedImage { bit_depth: 17, ..image }).unwrap_err().kind(), "encoding");
+    }
+
     #[test]
     fn png_round_trips_8_and_16_bit_and_bad_input_is_typed() {
-        for bits in [8u8, 16] {
-            let max = if bits == 8 { 255 } else { 4095 };
+        for bits in [1u8, 5, 8, 10, 12, 16] {
+            let max = (1u32 << bits) - 1;
             let pixels: Vec<u16> = (0..64 * 48).map(|i| (i * 7 % (max + 1)) as u16).collect();
             let image = DecodedImage { width: 64, height: 48, bit_depth: bits, pixels };
             let png = encode_png(&image).unwrap();

@@ -59,6 +59,12 @@ pub use ingest::Role;
 pub use reader::{MAX_CHUNK_EXPANSION, read_episode, read_episode_with};
 pub use writer::{EpisodeWriter, EpisodeWriterOptions, LogFormat};
 
+/// The MCAP metadata record that says a log's LED points are already undistorted and rectified
+/// (its calibration's `P`, else `K`, alone applies to them), while its calibration still
+/// describes its camera images. [`EpisodeWriter::write_episode`] writes it for a log with images
+/// whose calibration corrects points; the reader honours it as `points_rectified`.
+pub const POINTS_METADATA: &str = "pbvs.points";
+
 /// Topic names and their schema names.
 pub mod topics {
     /// `foxglove.CameraCalibration`, once, before the first image.

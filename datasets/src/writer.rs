@@ -497,17 +497,32 @@ impl<W: Write + Seek> EpisodeWriter<W> {
 
     /// Writes a whole episode read from a log (`pbvs dataset convert`): its metadata, its
     /// calibration (the pinhole intrinsics of its points: points undistorted when read are
-    /// written undistorted, with zero distortion), its target model, and every frame, estimate,
-    /// twist and state in time order, as one run records them.
+    /// written undistorted, with zero distortion — except in a log with camera images, whose
+    /// calibration still describes them: it is written as logged, with the
+    /// [`POINTS_METADATA`](crate::POINTS_METADATA) record saying the points are corrected), its
+    /// target model, and every image, frame, estimate, twist and state in time order, as one run
+    /// records them.
     ///
     /// # Errors
     /// MCAP write errors; [`DatasetError::Schema`] for an episode whose calibration could not be
-    /// used (its points are not pinhole points).
+    /// used (its points are not pinhole points), or, in pbvs's JSON format, whose images' calibration
+    /// has binning or a region of interest (a ROS 2 bag can hold it).
     pub fn write_episode(&mut self, e: &crate::Episode) -> Result<(), DatasetError> {
-        for (name, entries) in &e.metadata {
+        for (name, entries) in e.metadata.iter().filter(|(name, _)| name.as_str() != crate::POINTS_METADATA) {
             self.write_metadata(name, entries.clone())?;
         }
         if let Some(c) = &e.calibration {
+            // Images are the camera's: a calibration that corrects points still describes them,
+            // so it is written as logged, with the record that says the points are corrected.
+            let corrects_images = c.logged.point_model(false).is_ok_and(|m| m.correction.is_some());
+            if !e.images.is_empty() && c.model.is_ok() && corrects_images {
+                self.write_camera_calibration(&c.logged, c.stamp)?;
+                self.write_metadata(
+                    crate::POINTS_METADATA,
+                    [("rectified".to_owned(), "true".to_owned())].into(),
+                )?;
+                return self.write_frames(e);
+            }
             let k = match (&c.model, e.intrinsics) {
                 (Ok(_), Some(k)) => k,
                 (Err(err), _) => {
@@ -523,6 +538,35 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             };
             self.write_calibration(&k, c.stamp)?;
         }
+        self.write_frames(e)
+    }
+
+    /// A whole camera calibration (distortion, rectification, projection), for a log whose
+    /// images it describes; [`Self::write_calibration`] writes pinhole intrinsics.
+    ///
+    /// # Errors
+    /// MCAP write errors; in pbvs's JSON format, a calibration with binning or a region of
+    /// interest, which `foxglove.CameraCalibration` cannot hold ([`DatasetError::Schema`]).
+    pub fn write_camera_calibration(
+        &mut self,
+        c: &crate::calibration::CameraCalibration,
+        stamp: Timestamp,
+    ) -> Result<(), DatasetError> {
+        if self.ros2() {
+            return self.write_bytes(topics::CAMERA_INFO, stamp, &encode::camera_info(stamp, c));
+        }
+        let message = convert::logged_calibration(c, stamp).ok_or_else(|| DatasetError::Schema {
+            topic: topics::CALIBRATION.into(),
+            index: 0,
+            message: "a calibration with binning or a region of interest, which \
+                      foxglove.CameraCalibration cannot hold, describes the images: write a ROS 2 bag"
+                .into(),
+        })?;
+        self.write_json(topics::CALIBRATION, stamp, &message)
+    }
+
+    /// The target model and every image, frame, estimate, twist and state, in time order.
+    fn write_frames(&mut self, e: &crate::Episode) -> Result<(), DatasetError> {
         if let Some(t) = &e.target {
             self.write_target(t, e.target_stamp.unwrap_or(Timestamp(0)))?;
         }

@@ -58,8 +58,11 @@ pub fn detect_log(log: &mut Episode, settings: &DetectSettings) -> Result<Detect
         );
     }
     let mut detector = LedDetector::new(settings.detector).map_err(|e| e.to_string())?;
+    // The images are the camera's own, whatever the points are: their detections take the
+    // calibration's whole correction (undistortion, rectification), even in a log whose logged
+    // points are already corrected.
     let correction =
-        log.calibration.as_ref().and_then(|c| c.model.as_ref().ok()).and_then(|m| m.correction.clone());
+        log.calibration.as_ref().and_then(|c| c.logged.point_model(false).ok()).and_then(|m| m.correction);
     let intrinsics = log.intrinsics;
     let leds = log.target.as_ref().map_or(0, pbvs_core::LedTarget::len);
     let mut previous: Vec<Point2<f64>> = Vec::new();

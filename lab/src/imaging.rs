@@ -48,7 +48,7 @@ impl ImageSink {
                 DecodedImage {
                     width: image.width(),
                     height: image.height(),
-                    bit_depth: if image.bit_depth() <= 8 { 8 } else { 16 },
+                    bit_depth: image.bit_depth(),
                     pixels: image.pixels().to_vec(),
                 },
             ));

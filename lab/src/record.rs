@@ -36,7 +36,19 @@ impl Recorder {
         meta.insert("seed".to_owned(), scenario.sensor.seed.to_string());
         meta.insert("scenario_toml".to_owned(), toml);
         writer.write_metadata("pbvs", meta)?;
-        writer.write_calibration(&scenario.intrinsics(), Timestamp(0))?;
+        // Rendered images are distorted by the lens: their calibration says how.
+        let distortion = &scenario.image.render.optics.distortion;
+        if scenario.sensor.model == crate::SensorKind::Image && !distortion.is_zero() {
+            let c = pbvs_datasets::CameraCalibration::distorted(&scenario.intrinsics(), distortion, "camera");
+            writer.write_camera_calibration(&c, Timestamp(0))?;
+            // The loop's points, logged on the LED topic, are already undistorted.
+            writer.write_metadata(
+                pbvs_datasets::POINTS_METADATA,
+                [("rectified".to_owned(), "true".to_owned())].into(),
+            )?;
+        } else {
+            writer.write_calibration(&scenario.intrinsics(), Timestamp(0))?;
+        }
         writer.write_target(&scenario.target_model(), Timestamp(0))?;
         let estimator = scenario.estimator.kind.name().to_owned();
         Ok(Self { writer: BackgroundWriter::spawn(writer, estimator, 32)?, file, error: None })

@@ -139,3 +139,96 @@ fn recorded_images_are_detected_back_and_an_image_only_log_evaluates() {
         assert_eq!(r.estimated, 30, "{}+{}: {:?}", r.estimator, r.filter, r.failures);
     }
 }
+
+/// A 12-bit sensor's images keep their depth through a log (a 16-bit PNG with `sBIT` = 12), so
+/// `pbvs detect` knows that 4095 is the saturation level and flags the saturated LEDs, for both
+/// formats.
+#[test]
+fn a_12_bit_log_keeps_its_saturation_level() {
+    use pbvs_datasets::{LogFormat, read_episode};
+    use pbvs_imaging::{DetectorConfig, GrayImage, LedDetector};
+    use pbvs_lab::run;
+
+    let dir = std::env::temp_dir().join(format!("pbvs-12-bit-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut s = image_scenario(1);
+    s.iterations = 3;
+    s.image.render.sensor.bit_depth = 12;
+    // The default LEDs saturate the 10,000 e⁻ wells at 0.5 m.
+    for format in [LogFormat::Json, LogFormat::Ros2] {
+        let path = dir.join(format!("run-{}.mcap", format.name()));
+        let outputs =
+            run::Outputs { record: Some(path.clone()), record_format: format, ..run::Outputs::default() };
+        run::run(&s, &outputs, &|| false).unwrap();
+        let log = read_episode(&std::fs::read(&path).unwrap()).unwrap();
+        assert_eq!(log.images.len(), 3);
+        let mut detector = LedDetector::new(DetectorConfig::default()).unwrap();
+        for logged in &log.images {
+            let d = logged.decode().unwrap();
+            assert_eq!(d.bit_depth, 12, "{format:?}");
+            assert_eq!(d.pixels.iter().max(), Some(&4095), "{format:?}: the LEDs saturate");
+            let image = GrayImage::from_pixels(d.width, d.height, d.bit_depth, d.pixels).unwrap();
+            let found = detector.detect(&image).unwrap();
+            assert_eq!(found.blobs.len(), 4);
+            assert!(found.blobs.iter().all(|b| b.saturated), "{format:?}: {:?}", found.blobs);
+        }
+    }
+}
+
+/// Through a lens with distortion, the log says so: `--record` writes the distorted calibration
+/// with its already-undistorted points (the `pbvs.points` record), `pbvs detect` undistorts the
+/// images' detections and writes the calibration as logged, and detecting that log's images again
+/// gives the same points — the calibration still describes the images. Every generation reads
+/// back at the detector's accuracy against the truth.
+#[test]
+fn a_distorted_image_log_detects_the_same_points_twice() {
+    use pbvs_core::Distortion;
+    use pbvs_datasets::{LogFormat, read_episode};
+    use pbvs_lab::{detect::DetectSettings, logs, run};
+
+    let dir = std::env::temp_dir().join(format!("pbvs-distorted-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut s = image_scenario(1);
+    s.iterations = 10;
+    s.image.render.optics.distortion = Distortion::plumb_bob(-0.25, 0.08, 0.001, -0.0005, 0.0);
+    for format in [LogFormat::Json, LogFormat::Ros2] {
+        let name = |stem: &str| dir.join(format!("{stem}-{}.mcap", format.name()));
+        let outputs =
+            run::Outputs { record: Some(name("run")), record_format: format, ..run::Outputs::default() };
+        run::run(&s, &outputs, &|| false).unwrap();
+        let recorded = read_episode(&std::fs::read(name("run")).unwrap()).unwrap();
+        let calibration = recorded.calibration.as_ref().unwrap();
+        assert_eq!(calibration.logged.d, vec![-0.25, 0.08, 0.001, -0.0005, 0.0], "{format:?}");
+        let input = logs::LogInput::default();
+        // Weighed by the sensor's gain, as the loop's detector was.
+        let mut settings = DetectSettings::default();
+        settings.detector.gain_dn_per_e = Some(s.image.render.sensor.gain());
+        let (_, first) = logs::detect(&input, &name("run"), &name("once"), format, &settings).unwrap();
+        let (_, second) = logs::detect(&input, &name("once"), &name("twice"), format, &settings).unwrap();
+        for report in [&first, &second] {
+            let (median, p95) = report.centroid_error_px.unwrap();
+            assert!(median < 0.03 && p95 < 0.1, "{format:?}: centroid error {median} / {p95} px");
+        }
+        let logs: Vec<_> = ["run", "once", "twice"]
+            .iter()
+            .map(|stem| read_episode(&std::fs::read(name(stem)).unwrap()).unwrap())
+            .collect();
+        for log in &logs[1..] {
+            assert_eq!(log.calibration.as_ref().unwrap().logged.d, calibration.logged.d, "{format:?}");
+        }
+        for (k, ((a, b), c)) in
+            logs[0].observations.iter().zip(&logs[1].observations).zip(&logs[2].observations).enumerate()
+        {
+            assert_eq!((a.points.len(), b.points.len(), c.points.len()), (4, 4, 4), "frame {k}");
+            for p in &b.points {
+                let d = c.points.iter().map(|q| (q.uv - p.uv).norm()).fold(f64::INFINITY, f64::min);
+                assert!(d < 1e-3, "{format:?} frame {k}: the second detection moved a point {d} px");
+                // The loop's own points (undistorted when it ran) agree with the detections.
+                let d = a.points.iter().map(|q| (q.uv - p.uv).norm()).fold(f64::INFINITY, f64::min);
+                assert!(d < 1e-3, "{format:?} frame {k}: {d} px from the loop's point");
+            }
+        }
+    }
+}
