@@ -581,8 +581,9 @@ impl LedDetector {
         let gain = self.config.gain_dn_per_e;
         let var_floor = (noise * noise).max(1.0 / 12.0);
         let mut theta = Vector5::new(start.x, start.y, flux.max(1.0), sigma0, background);
-        let mut gx = vec![(0.0, 0.0, 0.0); nx];
-        let mut gy = vec![(0.0, 0.0, 0.0); ny];
+        // The window is at most 2·16 + 1 px a side: the per-axis fractions live on the stack.
+        let (mut gx_store, mut gy_store) = ([(0.0, 0.0, 0.0); 33], [(0.0, 0.0, 0.0); 33]);
+        let (gx, gy) = (&mut gx_store[..nx], &mut gy_store[..ny]);
         let eval =
             |theta: &Vector5<f64>, gx: &mut [(f64, f64, f64)], gy: &mut [(f64, f64, f64)], normal: bool| {
                 psf::fast_fractions_with_derivatives(x0, theta[0], theta[3], gx);
@@ -627,7 +628,7 @@ impl LedDetector {
                 }
                 (jtj, jtr, cost, n)
             };
-        let (mut jtj, mut jtr, mut cost, n) = eval(&theta, &mut gx, &mut gy, true);
+        let (mut jtj, mut jtr, mut cost, n) = eval(&theta, gx, gy, true);
         if n < 6 {
             return None;
         }
@@ -656,7 +657,7 @@ impl LedDetector {
                 theta = next;
                 break;
             }
-            let (j2, r2, c2, _) = eval(&next, &mut gx, &mut gy, true);
+            let (j2, r2, c2, _) = eval(&next, gx, gy, true);
             evaluations += 1;
             if c2 <= cost {
                 theta = next;
