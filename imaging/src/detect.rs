@@ -187,6 +187,99 @@ pub struct LedDetector {
     last_background: Option<(f64, f64)>,
 }
 
+/// The normal equations `(JᵀJ, Jᵀr, Σr², pixels used)` of the pixel-integrated Gaussian
+/// `B + A·g_x·g_y` over a window with equal weights, saturated pixels (`≥ sat`) left out, from
+/// sums along each axis. `window` starts at the window's top-left pixel, rows `stride` apart;
+/// `gx`, `gy` hold each pixel's `(g, ∂g/∂centre, ∂g/∂σ)` along its axis at `theta = (u, v, A, σ,
+/// B)`. Every Jacobian column is a sum of products `X(x)·Y(y)` of the factors `(g, ∂g/∂c, ∂g/∂σ,
+/// 1)`, so `Σ colₚ·col_q` is a product of one Gram sum along x and one along y; only `Σ v·X·Y` and
+/// `Σ v²` need the pixels, 5 operations each. The saturated pixels' terms are then subtracted.
+fn separable_normal_equations(
+    window: &[u16],
+    stride: usize,
+    sat: u16,
+    theta: &Vector5<f64>,
+    gx: &[(f64, f64, f64)],
+    gy: &[(f64, f64, f64)],
+) -> (Matrix5<f64>, Vector5<f64>, f64, usize) {
+    // Factor indices: 0 = g, 1 = ∂g/∂centre, 2 = ∂g/∂σ, 3 = 1.
+    let gram = |g: &[(f64, f64, f64)]| {
+        let mut m = [[0.0; 4]; 4];
+        for &(f, d, s) in g {
+            let v = [f, d, s, 1.0];
+            for (row, &vi) in m.iter_mut().zip(&v) {
+                for (cell, &vj) in row.iter_mut().zip(&v) {
+                    *cell += vi * vj;
+                }
+            }
+        }
+        m
+    };
+    let (mx, my) = (gram(gx), gram(gy));
+    // Σ v·X_i(x)·Y_j(y) for the pairs the columns use, and Σ v².
+    let (mut s, mut v2, mut saturated) = ([[0.0; 4]; 4], 0.0, false);
+    for (j, &(fy, dy, sy)) in gy.iter().enumerate() {
+        let row = &window[j * stride..][..gx.len()];
+        let (mut r_f, mut r_d, mut r_s, mut r_1) = (0.0, 0.0, 0.0, 0.0);
+        for (&v, &(fx, dx, sx)) in row.iter().zip(gx) {
+            saturated |= v >= sat;
+            let v = f64::from(v);
+            r_f += v * fx;
+            r_d += v * dx;
+            r_s += v * sx;
+            r_1 += v;
+            v2 += v * v;
+        }
+        s[0][0] += r_f * fy;
+        s[1][0] += r_d * fy;
+        s[0][1] += r_f * dy;
+        s[2][0] += r_s * fy;
+        s[0][2] += r_f * sy;
+        s[3][3] += r_1;
+    }
+    let (a, b) = (theta[2], theta[4]);
+    // Column p = Σ coef·X_i ⊗ Y_j over its terms (coef, i, j).
+    let columns: [&[(f64, usize, usize)]; 5] =
+        [&[(a, 1, 0)], &[(a, 0, 1)], &[(1.0, 0, 0)], &[(a, 2, 0), (a, 0, 2)], &[(1.0, 3, 3)]];
+    let mut jtj = Matrix5::zeros();
+    for p in 0..5 {
+        for q in p..5 {
+            let mut sum = 0.0;
+            for &(cp, ip, jp) in columns[p] {
+                for &(cq, iq, jq) in columns[q] {
+                    sum += cp * cq * mx[ip][iq] * my[jp][jq];
+                }
+            }
+            jtj[(p, q)] = sum;
+            jtj[(q, p)] = sum;
+        }
+    }
+    let col_v = |p: usize| columns[p].iter().map(|&(c, i, j)| c * s[i][j]).sum::<f64>();
+    // r = v − B − A·g_x·g_y: Σ colₚ·r = Σ colₚ·v − B·Σ colₚ·1 − A·Σ colₚ·(g_x g_y), and column 4
+    // is the 1, column 2 the g_x g_y.
+    let jtr = Vector5::from_fn(|p, _| col_v(p) - b * jtj[(p, 4)] - a * jtj[(p, 2)]);
+    let model_v = b * s[3][3] + a * s[0][0];
+    let model2 = b * b * jtj[(4, 4)] + 2.0 * a * b * jtj[(2, 4)] + a * a * jtj[(2, 2)];
+    let (mut jtr, mut cost, mut n) = (jtr, v2 - 2.0 * model_v + model2, gx.len() * gy.len());
+    if saturated {
+        // A saturated pixel's value is censored: its terms leave the sums.
+        for (j, &(fy, dyv, dys)) in gy.iter().enumerate() {
+            for (&v, &(fx, dxu, dxs)) in window[j * stride..][..gx.len()].iter().zip(gx) {
+                if v >= sat {
+                    let jrow =
+                        Vector5::new(a * dxu * fy, a * fx * dyv, fx * fy, a * (dxs * fy + fx * dys), 1.0);
+                    let res = f64::from(v) - (b + a * fx * fy);
+                    jtj -= jrow * jrow.transpose();
+                    jtr -= jrow * res;
+                    cost -= res * res;
+                    n -= 1;
+                }
+            }
+        }
+    }
+    (jtj, jtr, cost.max(0.0), n)
+}
+
 /// Blob statistics over its pixels.
 struct Moments {
     area: usize,
@@ -628,7 +721,21 @@ impl LedDetector {
                 }
                 (jtj, jtr, cost, n)
             };
-        let (mut jtj, mut jtr, mut cost, n) = eval(&theta, gx, gy, true);
+        // With equal weights the normal equations separate into sums along each axis (5
+        // operations a pixel instead of 25; the same numbers), saturated pixels taken out one by one.
+        let separable = gain.is_none();
+        let stride = w as usize;
+        let eval = |theta: &Vector5<f64>, gx: &mut [(f64, f64, f64)], gy: &mut [(f64, f64, f64)]| {
+            if separable {
+                psf::fast_fractions_with_derivatives(x0, theta[0], theta[3], gx);
+                psf::fast_fractions_with_derivatives(y0, theta[1], theta[3], gy);
+                let window = &image.pixels()[y0 as usize * stride + x0 as usize..];
+                separable_normal_equations(window, stride, sat, theta, gx, gy)
+            } else {
+                eval(theta, gx, gy, true)
+            }
+        };
+        let (mut jtj, mut jtr, mut cost, n) = eval(&theta, gx, gy);
         if n < 6 {
             return None;
         }
@@ -657,7 +764,7 @@ impl LedDetector {
                 theta = next;
                 break;
             }
-            let (j2, r2, c2, _) = eval(&next, gx, gy, true);
+            let (j2, r2, c2, _) = eval(&next, gx, gy);
             evaluations += 1;
             if c2 <= cost {
                 theta = next;
@@ -680,5 +787,43 @@ impl LedDetector {
             (0.5 * (inv[(0, 0)] + inv[(1, 1)]) * scale).max(0.0).sqrt()
         });
         Some((uv, theta[3], std, evaluations))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The separable normal equations are the per-pixel sums over the unsaturated pixels.
+    #[test]
+    fn the_separable_normal_equations_are_the_pixel_sums() {
+        let (nx, ny, stride) = (9usize, 11usize, 13usize);
+        let window: Vec<u16> = (0..ny * stride).map(|i| ((i * 37 + 11) % 200) as u16).collect();
+        let theta = Vector5::new(4.3, 5.6, 900.0, 1.2, 7.5);
+        let (mut gx, mut gy) = (vec![(0.0, 0.0, 0.0); nx], vec![(0.0, 0.0, 0.0); ny]);
+        psf::fast_fractions_with_derivatives(0, theta[0], theta[3], &mut gx);
+        psf::fast_fractions_with_derivatives(0, theta[1], theta[3], &mut gy);
+        // Pixels at 180 and above are saturated: they leave the sums.
+        let sat = 180;
+        let (jtj, jtr, cost, n) = separable_normal_equations(&window, stride, sat, &theta, &gx, &gy);
+        let (mut j2, mut r2, mut c2, mut n2) = (Matrix5::<f64>::zeros(), Vector5::<f64>::zeros(), 0.0, 0);
+        let a = theta[2];
+        for (y, &(fy, dyv, dys)) in gy.iter().enumerate() {
+            for (x, &(fx, dxu, dxs)) in gx.iter().enumerate() {
+                if window[y * stride + x] >= sat {
+                    continue;
+                }
+                n2 += 1;
+                let jrow = Vector5::new(a * dxu * fy, a * fx * dyv, fx * fy, a * (dxs * fy + fx * dys), 1.0);
+                let res = f64::from(window[y * stride + x]) - (theta[4] + a * fx * fy);
+                j2 += jrow * jrow.transpose();
+                r2 += jrow * res;
+                c2 += res * res;
+            }
+        }
+        assert!((jtj - j2).norm() <= 1e-10 * j2.norm(), "{jtj} vs {j2}");
+        assert!((jtr - r2).norm() <= 1e-10 * r2.norm(), "{jtr} vs {r2}");
+        assert!((cost - c2).abs() <= 1e-9 * c2, "{cost} vs {c2}");
+        assert!(n == n2 && n < nx * ny, "{n} vs {n2}");
     }
 }
