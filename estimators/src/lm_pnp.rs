@@ -56,6 +56,7 @@ pub struct LmPnp {
     init: LmInit,
     max_iterations: u32,
     step_tolerance: f64,
+    noise_fraction: f64,
     pixel_noise_std_px: Option<f64>,
     previous: Option<Pose>,
     correspondences: Correspondences,
@@ -81,6 +82,7 @@ impl LmPnp {
             init: LmInit::Posit,
             max_iterations: 50,
             step_tolerance: 1e-10,
+            noise_fraction: 1e-2,
             pixel_noise_std_px: None,
             previous: None,
             correspondences: Correspondences::new(),
@@ -108,12 +110,37 @@ impl LmPnp {
         self
     }
 
+    /// Also converged when a step is shorter than this fraction of the estimate's own standard
+    /// deviation along it: `δᵀHδ < f²·σ²`, with `σ²` the residual's `Σ‖rᵢ‖²/(2n − 6)` (or the
+    /// known pixel variance if smaller), so `δᵀHδ/σ²` is the step's squared length in the metric
+    /// of the covariance `σ²H⁻¹`. Further steps would move the pose by less than `f` of its noise;
+    /// noise-free points (σ² → 0) still run to the step and cost tolerances. 0 turns it off.
+    /// Default: 1e-2.
+    #[must_use]
+    pub fn noise_fraction(mut self, fraction: f64) -> Self {
+        self.noise_fraction = fraction.max(0.0);
+        self
+    }
+
     /// Known pixel noise σ (px) for the covariance `σ² H⁻¹`. Default: `None`, estimate σ² from the
     /// residual over `2n − 6` degrees of freedom (no covariance then at `n = 3`).
     #[must_use]
     pub fn pixel_noise_std_px(mut self, sigma: Option<f64>) -> Self {
         self.pixel_noise_std_px = sigma;
         self
+    }
+
+    /// The pixel variance `σ²` (px²) the noise stop compares a step with: the residual's over
+    /// `2n − 6` degrees of freedom, or the known one if smaller (0 without either), so that
+    /// points that fit better than the stated noise — noise-free ones — still run to the tight
+    /// stops.
+    fn noise_variance(&self, cost: f64) -> f64 {
+        let n = self.correspondences.len();
+        let residual = if 2 * n > 6 { cost / (2 * n - 6) as f64 } else { 0.0 };
+        match self.pixel_noise_std_px {
+            Some(s) => residual.min(s * s),
+            None => residual,
+        }
     }
 
     /// `H`, `g` and the cost at `c_from_o`; `Err(id, depth)` if a point is not in front.
@@ -186,8 +213,15 @@ impl LmPnp {
             // The model's predicted decrease, −(2gᵀδ + δᵀHδ): when it is negligible, take the step
             // and stop without paying for another linearisation (H, g stay those of the last
             // iterate, which differs by a step below round-off).
-            let predicted = -(2.0 * lin.g.dot(&delta) + (delta.transpose() * lin.h * delta)[(0, 0)]);
-            if delta.norm() < self.step_tolerance || predicted.abs() <= COST_TOLERANCE * lin.cost {
+            let quadratic = (delta.transpose() * lin.h * delta)[(0, 0)];
+            let predicted = -(2.0 * lin.g.dot(&delta) + quadratic);
+            // The step in units of the estimate's standard deviation: δᵀHδ / σ².
+            let within_noise =
+                lambda < 1e-3 && quadratic < self.noise_fraction.powi(2) * self.noise_variance(lin.cost);
+            if delta.norm() < self.step_tolerance
+                || predicted.abs() <= COST_TOLERANCE * lin.cost
+                || within_noise
+            {
                 pose = candidate;
                 converged = true;
                 break;
@@ -316,6 +350,35 @@ mod tests {
                 2.0 * lin.g[axis]
             );
         }
+    }
+
+    /// A step shorter than 1 % of the estimate's standard deviation ends the iteration: fewer
+    /// steps, and no frame's pose further from the minimum `noise_fraction(0)` iterates to than
+    /// 0.1 % of the RMS error the noise causes; noise-free points still reach the minimum exactly.
+    #[test]
+    fn noisy_frames_stop_where_the_noise_dominates() {
+        use rand::SeedableRng;
+        let (k, target) = (PinholeIntrinsics::default(), LedTarget::default());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut early = LmPnp::new(k, target.clone());
+        let mut exact = LmPnp::new(k, target.clone()).noise_fraction(0.0);
+        let (mut steps_early, mut steps_exact) = (0, 0);
+        let (mut gap, mut err) = (0.0f64, 0.0);
+        let poses = pbvs_core::testing::random_poses(200, &mut rng);
+        for truth in &poses {
+            let clean = pbvs_core::testing::observe(&k, &target, truth);
+            let exact_clean = early.estimate(&clean).unwrap();
+            assert!((exact_clean.c_from_o.translation.vector - truth.translation.vector).norm() < 1e-9);
+            let frame = pbvs_core::testing::with_noise(&clean, 0.5, &mut rng);
+            let (a, b) = (early.estimate(&frame).unwrap(), exact.estimate(&frame).unwrap());
+            steps_early += a.iterations;
+            steps_exact += b.iterations;
+            gap = gap.max((a.c_from_o.translation.vector - b.c_from_o.translation.vector).norm());
+            err += (b.c_from_o.translation.vector - truth.translation.vector).norm_squared();
+        }
+        let rms = (err / poses.len() as f64).sqrt();
+        assert!(gap <= 1e-3 * rms, "{gap} m from the minimum; noise: {rms} m RMS");
+        assert!(steps_early < steps_exact, "{steps_early} vs {steps_exact}");
     }
 
     #[test]

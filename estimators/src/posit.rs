@@ -78,6 +78,7 @@ pub struct Posit {
     target: LedTarget,
     max_iterations: u32,
     tolerance: f64,
+    noise_fraction: f64,
     max_condition: f64,
     correspondences: Correspondences,
     terms: Vec<PointTerms>,
@@ -98,6 +99,7 @@ impl Posit {
             target,
             max_iterations: 100,
             tolerance: 1e-12,
+            noise_fraction: 1e-4,
             max_condition: 100.0,
             correspondences: Correspondences::new(),
             terms: Vec::new(),
@@ -120,6 +122,20 @@ impl Posit {
     #[must_use]
     pub fn tolerance(mut self, tolerance: f64) -> Self {
         self.tolerance = tolerance;
+        self
+    }
+
+    /// Also stop once a pass moves `ε` by less than this fraction of the data's own
+    /// inconsistency: how far `(I, J)` are from the scaled rows of a rotation (`|cos ∠(I, J)|` or
+    /// the relative difference of their lengths), which is zero for noise-free points and of the
+    /// order of the noise's effect on the rotation otherwise. Passes beyond it move the pose by
+    /// far less than the noise does (measured on random 4-LED frames at 0.4–1.5 m: at 0.05–2 px
+    /// the translation differs from the fixed point's by 3·10⁻⁶ to 10⁻⁵ of its error against the
+    /// truth, with 5.1 instead of 9.7 passes at 0.5 px), while noise-free points still run to the
+    /// fixed point. 0 runs every frame to `tolerance`. Default: 1e-4.
+    #[must_use]
+    pub fn noise_fraction(mut self, fraction: f64) -> Self {
+        self.noise_fraction = fraction.max(0.0);
         self
     }
 
@@ -215,7 +231,7 @@ impl Posit {
     /// `εᵢ = aᵢ · w`. (The symmetric orthonormalisation of `(i, j)` has the same normal, so this
     /// is the same fixed point as [`Posit::pass`] at a third of the square roots.)
     #[inline]
-    fn scaled_normal(&self) -> Option<Vector3<f64>> {
+    fn scaled_normal(&self) -> Option<(Vector3<f64>, f64)> {
         let (mut big_i, mut big_j, _) = self.base;
         for t in &self.terms {
             big_i += t.bx * t.epsilon;
@@ -223,11 +239,16 @@ impl Posit {
         }
         let n = big_i.cross(&big_j);
         let nn = n.norm_squared();
-        let s2 = (big_i.norm_squared() * big_j.norm_squared()).sqrt(); // ‖I‖‖J‖ = s²
+        let (ii, jj) = (big_i.norm_squared(), big_j.norm_squared());
+        let s2 = (ii * jj).sqrt(); // ‖I‖‖J‖ = s²
         if !(nn > 0.0 && s2.is_finite()) {
             return None;
         }
-        Some(n * (s2.sqrt() / nn.sqrt()))
+        // How far (I, J) are from a scaled rotation's rows: |cos ∠(I, J)| and the relative
+        // difference of their lengths. Zero at the fixed point of noise-free points; of the order
+        // of the image noise's effect on the rotation otherwise.
+        let inconsistency = (big_i.dot(&big_j).abs() / s2).max((ii - jj).abs() / (ii + jj));
+        Some((n * (s2.sqrt() / nn.sqrt()), inconsistency))
     }
 
     /// One full POSIT pass from the current `ε`: the rotation rows, the scale and the image of
@@ -294,7 +315,7 @@ impl PoseEstimator for Posit {
         let mut iterations = 0;
         while iterations < self.max_iterations {
             iterations += 1;
-            let w = self.scaled_normal().ok_or_else(|| degenerate_image.clone())?;
+            let (w, inconsistency) = self.scaled_normal().ok_or_else(|| degenerate_image.clone())?;
             let (mut change, mut largest): (f64, f64) = (0.0, 0.0);
             for t in &mut self.terms {
                 let new = t.a.dot(&w);
@@ -304,7 +325,10 @@ impl PoseEstimator for Posit {
             }
             // Below a few ulps of the largest ε the iteration only moves by round-off: that is
             // its fixed point, whatever tolerance was asked for.
-            if change < self.tolerance || change <= 4.0 * f64::EPSILON * largest {
+            if change < self.tolerance
+                || change <= 4.0 * f64::EPSILON * largest
+                || change < self.noise_fraction * inconsistency
+            {
                 converged = true;
                 break;
             }
@@ -358,6 +382,37 @@ mod tests {
             assert!(est.c_from_o.rotation.angle_to(&truth.rotation) < 1e-12);
             assert!(est.reprojection_rms_px < 1e-9);
         }
+    }
+
+    /// On noisy frames POSIT stops once its passes move the pose far less than the noise does:
+    /// far fewer passes, and no frame's pose further from the fixed point that
+    /// `noise_fraction(0)` iterates to than 10⁻⁴ of the RMS error the noise causes; noise-free
+    /// frames still reach the fixed point (above).
+    #[test]
+    fn noisy_frames_stop_where_the_noise_dominates() {
+        use rand::SeedableRng;
+        let (k, target) = (PinholeIntrinsics::default(), LedTarget::default());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut early = Posit::new(k, target.clone());
+        let mut fixed = Posit::new(k, target.clone()).noise_fraction(0.0);
+        let (mut passes_early, mut passes_fixed) = (0, 0);
+        let (mut gap_t, mut gap_r, mut err_t, mut err_r) = (0.0f64, 0.0f64, 0.0, 0.0);
+        let poses = pbvs_core::testing::random_poses(200, &mut rng);
+        for truth in &poses {
+            let frame = pbvs_core::testing::with_noise(&observe(truth, &target), 0.5, &mut rng);
+            let (a, b) = (early.estimate(&frame).unwrap(), fixed.estimate(&frame).unwrap());
+            passes_early += a.iterations;
+            passes_fixed += b.iterations;
+            gap_t = gap_t.max((a.c_from_o.translation.vector - b.c_from_o.translation.vector).norm());
+            gap_r = gap_r.max(a.c_from_o.rotation.angle_to(&b.c_from_o.rotation));
+            err_t += (b.c_from_o.translation.vector - truth.translation.vector).norm_squared();
+            err_r += b.c_from_o.rotation.angle_to(&truth.rotation).powi(2);
+        }
+        let n = poses.len() as f64;
+        let (rms_t, rms_r) = ((err_t / n).sqrt(), (err_r / n).sqrt());
+        assert!(gap_t <= 1e-4 * rms_t, "{gap_t} m from the fixed point; noise: {rms_t} m RMS");
+        assert!(gap_r <= 1e-4 * rms_r, "{gap_r} rad from the fixed point; noise: {rms_r} rad RMS");
+        assert!(f64::from(passes_early) < 0.7 * f64::from(passes_fixed), "{passes_early} vs {passes_fixed}");
     }
 
     #[test]

@@ -127,9 +127,11 @@ fn monte_carlo_lm_reaches_the_ml_error_and_posit_is_a_little_worse() {
 #[test]
 fn lm_from_cold_reaches_the_same_minimum_as_from_the_truth() {
     // Issue target: ≥ 99.9 % of frames at σ = 0.5 px, poses at 0.4–1.5 m, rotations up to 40°.
+    // Both run to the minimum (no stop at a fraction of the noise), so that reaching the same
+    // minimum can be checked to 1e-7; the noise stop's own accuracy is tested with LmPnp.
     let mut rng = ChaCha8Rng::seed_from_u64(99);
-    let mut lm = LmPnp::new(k(), target());
-    let mut reference = LmPnp::new(k(), target());
+    let mut lm = LmPnp::new(k(), target()).noise_fraction(0.0);
+    let mut reference = LmPnp::new(k(), target()).noise_fraction(0.0);
     let n = 4000;
     let mut same = 0;
     for _ in 0..n {
