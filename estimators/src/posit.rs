@@ -207,17 +207,9 @@ impl Posit {
             self.terms.push(PointTerms { a, bx: ba * xy.x, by: ba * xy.y, mean_share: share, epsilon: 0.0 });
         }
         self.base = (self.cache_inv_ata * base_x, self.cache_inv_ata * base_y, Point2::new(mean.x, mean.y));
-        // The image's spread (normalised units): with every point at one pixel, I and J are
-        // round-off, and so would be the pose.
-        let spread2 = self
-            .correspondences
-            .iter()
-            .map(|c| {
-                (self.intrinsics.normalise(&c.uv).coords - Vector3::new(mean.x, mean.y, 0.0).xy())
-                    .norm_squared()
-            })
-            .sum::<f64>()
-            / n;
+        // The image's spread (normalised units), mean ‖xyᵢ − mean‖² (each xyᵢ is n × its share):
+        // with every point at one pixel, I and J are round-off, and so would be the pose.
+        let spread2 = self.terms.iter().map(|t| (t.mean_share * n - mean).norm_squared()).sum::<f64>() / n;
         if spread2.is_nan() || spread2 <= 1e-18 {
             return Err(EstimateError::Degenerate {
                 reason: "image points are coincident",
