@@ -64,6 +64,12 @@ pub fn detect_log(log: &mut Episode, settings: &DetectSettings) -> Result<Detect
     let correction =
         log.calibration.as_ref().and_then(|c| c.logged.point_model(false).ok()).and_then(|m| m.correction);
     let intrinsics = log.intrinsics;
+    // The size the calibration gives the images (its region of interest, binned), if it gives one.
+    let expected_size = log.calibration.as_ref().map(|c| &c.logged).and_then(|c| {
+        let (w, h) = if c.roi.2 > 0 && c.roi.3 > 0 { (c.roi.2, c.roi.3) } else { (c.width, c.height) };
+        let (w, h) = (w / c.binning.0.max(1), h / c.binning.1.max(1));
+        (w > 0 && h > 0).then_some((w, h))
+    });
     let leds = log.target.as_ref().map_or(0, pbvs_core::LedTarget::len);
     let mut previous: Vec<Point2<f64>> = Vec::new();
     let (mut times, mut errors) = (Vec::new(), Vec::new());
@@ -83,6 +89,19 @@ pub fn detect_log(log: &mut Episode, settings: &DetectSettings) -> Result<Detect
     for logged in &log.images {
         let Some(&frame) = by_stamp.get(&logged.stamp) else { continue };
         let decoded = logged.decode().map_err(|e| e.to_string()).and_then(|d| {
+            // An image of another size than the calibration's is not the calibrated camera's:
+            // its points would be mapped with the wrong model.
+            if let Some((expected_width, expected_height)) = expected_size
+                && (d.width, d.height) != (expected_width, expected_height)
+            {
+                let e = pbvs_imaging::ImageError::SizeMismatch {
+                    width: d.width,
+                    height: d.height,
+                    expected_width,
+                    expected_height,
+                };
+                return Err(e.to_string());
+            }
             GrayImage::from_pixels(d.width, d.height, d.bit_depth, d.pixels).map_err(|e| e.to_string())
         });
         let image = match decoded {

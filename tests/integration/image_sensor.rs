@@ -232,3 +232,41 @@ fn a_distorted_image_log_detects_the_same_points_twice() {
         }
     }
 }
+
+/// An image of another size than the calibration's is not the calibrated camera's: `pbvs detect`
+/// counts it as undecodable with the typed size error (its frame keeps no points), instead of
+/// mapping its LEDs through the wrong model.
+#[test]
+fn an_image_of_the_wrong_size_for_the_calibration_is_refused() {
+    use pbvs_datasets::{EpisodeWriter, LogFormat, image::DecodedImage};
+    use pbvs_lab::{detect::DetectSettings, logs};
+
+    let dir = std::env::temp_dir().join(format!("pbvs-wrong-size-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("wrong.mcap");
+    {
+        let mut w = EpisodeWriter::options().create(std::fs::File::create(&path).unwrap()).unwrap();
+        let k = pbvs_core::PinholeIntrinsics::default();
+        assert!(k.image_size.is_some_and(|s| (s.width, s.height) == (768, 576)));
+        w.write_calibration(&k, pbvs_core::Timestamp(0)).unwrap();
+        w.write_target(&pbvs_core::LedTarget::default(), pbvs_core::Timestamp(0)).unwrap();
+        for i in 0..3u64 {
+            let image = DecodedImage { width: 64, height: 48, bit_depth: 8, pixels: vec![5; 64 * 48] };
+            w.write_image(pbvs_core::Timestamp(i * 80_000_000), &image).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let (log, report) = logs::detect(
+        &logs::LogInput::default(),
+        &path,
+        &dir.join("points.mcap"),
+        LogFormat::Json,
+        &DetectSettings::default(),
+    )
+    .unwrap();
+    assert_eq!((report.images, report.undecodable), (0, 3), "{report:?}");
+    let e = report.first_error.unwrap();
+    assert!(e.contains("64 × 48") && e.contains("768 × 576"), "{e}");
+    assert!(log.episode.observations.iter().all(|o| o.points.is_empty()));
+}
