@@ -52,12 +52,11 @@ def stamp_ns(message):
 
 def read_log(path):
     """Calibration, LED model, and per image (in stamp order) the grey image and the truth."""
-    images, truths, calibration, target, points = {}, {}, None, None, {}
+    images, truths, calibration, target = {}, {}, None, None
     with open(path, "rb") as f:
         for _, channel, message in make_reader(f).iter_messages():
             topic = channel.topic
-            if topic not in ("/camera/image", "/truth/c_from_o", "/camera/calibration", "/target/model",
-                             "/camera/leds"):
+            if topic not in ("/camera/image", "/truth/c_from_o", "/camera/calibration", "/target/model"):
                 continue
             m = json.loads(message.data)
             if topic == "/camera/image":
@@ -67,16 +66,14 @@ def read_log(path):
                 truths[stamp_ns(m)] = m["pose"]
             elif topic == "/camera/calibration":
                 calibration = m
-            elif topic == "/target/model":
-                target = np.array([[p["x"], p["y"], p["z"]] for p in m["points"]])
             else:
-                points[stamp_ns(m)] = np.array([[p["u"], p["v"]] for p in m["points"]]).reshape(-1, 2)
+                target = np.array([[p["x"], p["y"], p["z"]] for p in m["points"]])
     stamps = sorted(s for s in images if s in truths)
     if not stamps or calibration is None or target is None:
         sys.exit(f"{path}: needs /camera/image, /truth/c_from_o, /camera/calibration and /target/model")
     k = np.array(calibration["K"], dtype=float).reshape(3, 3)
     d = np.array(calibration["D"] or [0.0] * 5, dtype=float)
-    return stamps, [images[s] for s in stamps], [truths[s] for s in stamps], k, d, target, points
+    return stamps, [images[s] for s in stamps], [truths[s] for s in stamps], k, d, target
 
 
 def project(pose, target, k, d):
@@ -228,7 +225,7 @@ def pbvs_detect(binary, log, flags):
         out = os.path.join(tmp, "points.mcap")
         args = shlex.split(binary) + ["detect", log, "--out", out] + flags
         report = subprocess.run(args, capture_output=True, text=True, check=True).stdout
-        *_, points = read_log_points(out)
+        points = read_log_points(out)
     median = float(re.search(r"([\d.]+) µs per image \(median", report).group(1))
     return points, median
 
@@ -239,7 +236,7 @@ def read_log_points(path):
         for _, channel, message in make_reader(f).iter_messages(topics=["/camera/leds"]):
             m = json.loads(message.data)
             points[stamp_ns(m)] = np.array([[p["u"], p["v"]] for p in m["points"]]).reshape(-1, 2)
-    return (points,)
+    return points
 
 
 def main():
@@ -252,7 +249,7 @@ def main():
     print(f"OpenCV {cv2.__version__}; times are per image, median, detection only (no decoding)\n")
     failures = []
     for log in args.logs:
-        stamps, images, poses, k, d, target, _ = read_log(log)
+        stamps, images, poses, k, d, target = read_log(log)
         # Every detector's points are undistorted to the pinhole points the truth projects to.
         truths = [project(p, target, k, np.zeros(5)) for p in poses]
         peak = int(max(int(i.max()) for i in images))

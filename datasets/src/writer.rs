@@ -516,11 +516,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             // so it is written as logged, with the record that says the points are corrected.
             let corrects_images = c.logged.point_model(false).is_ok_and(|m| m.correction.is_some());
             if !e.images.is_empty() && c.model.is_ok() && corrects_images {
-                self.write_camera_calibration(&c.logged, c.stamp)?;
-                self.write_metadata(
-                    crate::POINTS_METADATA,
-                    [("rectified".to_owned(), "true".to_owned())].into(),
-                )?;
+                self.write_image_calibration(&c.logged, c.stamp)?;
                 return self.write_frames(e);
             }
             let k = match (&c.model, e.intrinsics) {
@@ -563,6 +559,22 @@ impl<W: Write + Seek> EpisodeWriter<W> {
                 .into(),
         })?;
         self.write_json(topics::CALIBRATION, stamp, &message)
+    }
+
+    /// The calibration of a log's camera images, whose LED points are logged already corrected:
+    /// the calibration as [`Self::write_camera_calibration`] writes it, then the
+    /// [`POINTS_METADATA`](crate::POINTS_METADATA) record that tells a reader not to undistort the
+    /// points again.
+    ///
+    /// # Errors
+    /// As [`Self::write_camera_calibration`].
+    pub fn write_image_calibration(
+        &mut self,
+        c: &crate::calibration::CameraCalibration,
+        stamp: Timestamp,
+    ) -> Result<(), DatasetError> {
+        self.write_camera_calibration(c, stamp)?;
+        self.write_metadata(crate::POINTS_METADATA, [("rectified".to_owned(), "true".to_owned())].into())
     }
 
     /// The target model and every image, frame, estimate, twist and state, in time order.

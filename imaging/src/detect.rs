@@ -187,6 +187,58 @@ pub struct LedDetector {
     last_background: Option<(f64, f64)>,
 }
 
+/// The Gauss–Newton normal equations `(JᵀWJ, JᵀWr, rᵀWr, n)` of the pixel-integrated Gaussian
+/// `θ = (u, v, flux, σ, background)` over the window, each unsaturated pixel weighted by its
+/// inverse variance `var_floor + gain·signal` (Poisson photons plus a read-noise floor).
+#[allow(clippy::too_many_arguments)]
+fn weighted_normal_equations(
+    window: &[u16],
+    stride: usize,
+    sat: u16,
+    theta: &Vector5<f64>,
+    gx: &[(f64, f64, f64)],
+    gy: &[(f64, f64, f64)],
+    var_floor: f64,
+    gain: f64,
+) -> (Matrix5<f64>, Vector5<f64>, f64, usize) {
+    let (mut jtr, mut cost, mut n) = (Vector5::zeros(), 0.0, 0usize);
+    let mut upper = [0.0; 15];
+    let a = theta[2];
+    for (j, &(fy, dyv, dys)) in gy.iter().enumerate() {
+        for (&v, &(fx, dxu, dxs)) in window[j * stride..][..gx.len()].iter().zip(gx) {
+            if v >= sat {
+                continue;
+            }
+            let signal = a * fx * fy;
+            let wgt = 1.0 / (var_floor + gain * signal.max(0.0));
+            let res = f64::from(v) - (theta[4] + signal);
+            cost += wgt * res * res;
+            n += 1;
+            let jrow = [a * dxu * fy, a * fx * dyv, fx * fy, a * (dxs * fy + fx * dys), 1.0];
+            // The upper triangle only (15 products), mirrored below after the loop.
+            let mut k = 0;
+            for r in 0..5 {
+                let wr = wgt * jrow[r];
+                jtr[r] += wr * res;
+                for &jc in &jrow[r..] {
+                    upper[k] += wr * jc;
+                    k += 1;
+                }
+            }
+        }
+    }
+    let mut jtj = Matrix5::zeros();
+    let mut k = 0;
+    for r in 0..5 {
+        for c in r..5 {
+            jtj[(r, c)] = upper[k];
+            jtj[(c, r)] = upper[k];
+            k += 1;
+        }
+    }
+    (jtj, jtr, cost, n)
+}
+
 /// The normal equations `(JᵀJ, Jᵀr, Σr², pixels used)` of the pixel-integrated Gaussian
 /// `B + A·g_x·g_y` over a window with equal weights, saturated pixels (`≥ sat`) left out, from
 /// sums along each axis. `window` starts at the window's top-left pixel, rows `stride` apart;
@@ -677,62 +729,17 @@ impl LedDetector {
         // The window is at most 2·16 + 1 px a side: the per-axis fractions live on the stack.
         let (mut gx_store, mut gy_store) = ([(0.0, 0.0, 0.0); 33], [(0.0, 0.0, 0.0); 33]);
         let (gx, gy) = (&mut gx_store[..nx], &mut gy_store[..ny]);
-        let eval =
-            |theta: &Vector5<f64>, gx: &mut [(f64, f64, f64)], gy: &mut [(f64, f64, f64)], normal: bool| {
-                psf::fast_fractions_with_derivatives(x0, theta[0], theta[3], gx);
-                psf::fast_fractions_with_derivatives(y0, theta[1], theta[3], gy);
-                let (mut jtj, mut jtr, mut cost, mut n) = (Matrix5::zeros(), Vector5::zeros(), 0.0, 0usize);
-                let mut upper = [0.0; 15];
-                for (j, &(fy, dyv, dys)) in gy.iter().enumerate() {
-                    let row = &image.pixels()[((y0 as usize + j) * w as usize + x0 as usize)..][..nx];
-                    for (&v, &(fx, dxu, dxs)) in row.iter().zip(gx.iter()) {
-                        if v >= sat {
-                            continue;
-                        }
-                        let a = theta[2];
-                        let model = theta[4] + a * fx * fy;
-                        let var = var_floor + gain.map_or(0.0, |g| g * (model - theta[4]).max(0.0));
-                        let wgt = if gain.is_some() { 1.0 / var } else { 1.0 };
-                        let res = f64::from(v) - model;
-                        cost += wgt * res * res;
-                        n += 1;
-                        if normal {
-                            let jrow = [a * dxu * fy, a * fx * dyv, fx * fy, a * (dxs * fy + fx * dys), 1.0];
-                            // The upper triangle only (15 products), mirrored below after the loop.
-                            let mut k = 0;
-                            for r in 0..5 {
-                                let wr = wgt * jrow[r];
-                                jtr[r] += wr * res;
-                                for &jc in &jrow[r..] {
-                                    upper[k] += wr * jc;
-                                    k += 1;
-                                }
-                            }
-                        }
-                    }
-                }
-                let mut k = 0;
-                for r in 0..5 {
-                    for c in r..5 {
-                        jtj[(r, c)] = upper[k];
-                        jtj[(c, r)] = upper[k];
-                        k += 1;
-                    }
-                }
-                (jtj, jtr, cost, n)
-            };
         // With equal weights the normal equations separate into sums along each axis (5
-        // operations a pixel instead of 25; the same numbers), saturated pixels taken out one by one.
-        let separable = gain.is_none();
+        // operations a pixel instead of 25; the same numbers), saturated pixels taken out one by
+        // one; with Poisson weights they are summed pixel by pixel.
         let stride = w as usize;
+        let window = &image.pixels()[y0 as usize * stride + x0 as usize..];
         let eval = |theta: &Vector5<f64>, gx: &mut [(f64, f64, f64)], gy: &mut [(f64, f64, f64)]| {
-            if separable {
-                psf::fast_fractions_with_derivatives(x0, theta[0], theta[3], gx);
-                psf::fast_fractions_with_derivatives(y0, theta[1], theta[3], gy);
-                let window = &image.pixels()[y0 as usize * stride + x0 as usize..];
-                separable_normal_equations(window, stride, sat, theta, gx, gy)
-            } else {
-                eval(theta, gx, gy, true)
+            psf::fast_fractions_with_derivatives(x0, theta[0], theta[3], gx);
+            psf::fast_fractions_with_derivatives(y0, theta[1], theta[3], gy);
+            match gain {
+                None => separable_normal_equations(window, stride, sat, theta, gx, gy),
+                Some(g) => weighted_normal_equations(window, stride, sat, theta, gx, gy, var_floor, g),
             }
         };
         let (mut jtj, mut jtr, mut cost, n) = eval(&theta, gx, gy);

@@ -40,12 +40,8 @@ impl Recorder {
         let distortion = &scenario.image.render.optics.distortion;
         if scenario.sensor.model == crate::SensorKind::Image && !distortion.is_zero() {
             let c = pbvs_datasets::CameraCalibration::distorted(&scenario.intrinsics(), distortion, "camera");
-            writer.write_camera_calibration(&c, Timestamp(0))?;
             // The loop's points, logged on the LED topic, are already undistorted.
-            writer.write_metadata(
-                pbvs_datasets::POINTS_METADATA,
-                [("rectified".to_owned(), "true".to_owned())].into(),
-            )?;
+            writer.write_image_calibration(&c, Timestamp(0))?;
         } else {
             writer.write_calibration(&scenario.intrinsics(), Timestamp(0))?;
         }
