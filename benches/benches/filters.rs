@@ -46,8 +46,8 @@ fn lag_ms(make: &dyn Fn() -> Pipeline, decay: f64) -> f64 {
                 offset += out.c_from_o.translation.z - c_from_o.translation.z;
                 travelled += speed;
             }
-            estimator.apply_camera_motion(&u, DT);
-            filter.apply_camera_motion(&u, DT);
+            estimator.apply_camera_motion(&u, obs.stamp, DT);
+            filter.apply_camera_motion(&u, obs.stamp, DT);
             c_from_o = u.scaled(-1.0).exp(DT) * c_from_o;
         }
     }

@@ -123,6 +123,11 @@ struct RunArgs {
     /// from physics, `[image]` in the scenario, and the LED detector; points come unlabeled).
     #[arg(long, value_parser = ["points", "image"])]
     sensor: Option<String>,
+    /// Take every image as MS old at the command instant, whatever its stamp (0: act on every
+    /// pose as if it were current, the uncompensated loop). Default: measure each image's age
+    /// from its stamp.
+    #[arg(long, value_name = "MS")]
+    assumed_latency_ms: Option<f64>,
     /// Number of iterations (at most 10,000,000).
     #[arg(long)]
     iterations: Option<usize>,
@@ -520,6 +525,10 @@ fn scenario_of(args: &RunArgs) -> anyhow::Result<Scenario> {
     }
     if let Some(v) = args.iterations {
         scenario.iterations = v;
+    }
+    if let Some(ms) = args.assumed_latency_ms {
+        scenario.latency =
+            pbvs_lab::LatencyConfig { assumed_ms: ms, ..pbvs_lab::LatencyConfig::uncompensated() };
     }
     scenario.validate().context("invalid scenario")?;
     Ok(scenario)

@@ -18,6 +18,12 @@ pub enum LoopError {
     /// The filter rejected a measurement.
     #[error("filter: {0}")]
     Filter(FilterError),
+    /// The loop takes the latency from the images' stamps ([`crate::Latency::FromStamps`]) but
+    /// the plant has no clock to compare them with.
+    #[error(
+        "the plant has no clock, so the images' age cannot be measured from their stamps: configure the latency"
+    )]
+    NoClock,
     /// Too many consecutive frames without a usable pose.
     #[error("{consecutive} consecutive frames without a pose; last: {last}")]
     TooManyFailures {
@@ -37,6 +43,7 @@ impl LoopError {
             Self::Plant(e) => format!("plant.{}", e.kind()),
             Self::Control(e) => format!("controller.{}", e.kind()),
             Self::Filter(e) => format!("filter.{}", e.kind()),
+            Self::NoClock => "no_clock".to_owned(),
             Self::TooManyFailures { .. } => "too_many_failures".to_owned(),
         }
     }

@@ -37,7 +37,7 @@ pub use metrics::SummaryBuilder;
 pub use nonlinear::{NonlinearPbvs, SingularityPolicy, a_inverse, interaction_a};
 pub use pd::PdBaseline;
 pub use saturation::VelocityLimits;
-pub use servo_loop::{Episode, RunEnd, ServoLoop, StepRecord, StopReason, StopRule};
+pub use servo_loop::{Episode, Latency, RunEnd, ServoLoop, StepRecord, StopReason, StopRule};
 pub use theta_u::ThetaUPbvs;
 
 use pbvs_core::{ControlError, PbvsState, PoseEstimate, nalgebra::Vector6};

@@ -3,12 +3,25 @@
 //! Each iteration `k` (period `T`):
 //!
 //! ```text
-//! observation_k = plant.observe()                  (image at t_k = k·T)
-//! estimate_k    = filter.update(estimator.estimate(observation_k))
+//! t_k           = plant.now()                      (the command instant)
+//! observation_k = plant.observe()                  (image exposed at s_k ≤ t_k)
+//! measured_k    = filter.update(estimator.estimate(observation_k))     (a pose at s_k)
+//! estimate_k    = history.propagate(measured_k, t_k)                  (moved to t_k)
 //! U_k           = controller.command(estimate_k, T)
-//! estimator/filter.apply_camera_motion(U_k, T)     (the control input of tracking models)
+//! history, estimator, filter ← (t_k, U_k)          (the control input of tracking models)
 //! plant.step(U_k, T)                               (held for T, exact SE(3) integration)
 //! ```
+//!
+//! **Latency.** An image is old when the command leaves: exposure, transfer and processing take
+//! tens of milliseconds. With [`Latency::FromStamps`] (the default) the image's stamp is its
+//! exposure instant on the plant's clock; the estimators and filters fuse it at that stamp
+//! (their motion models integrate the twists commanded since, from a [`TwistHistory`]), and
+//! the loop moves the pose from the stamp to the command instant along the same twists before
+//! the controller sees it, so the command is computed for the pose it will act on. For a static
+//! target this is exact up to the robot's execution error. [`Latency::Assumed`] takes the age
+//! of every image from configuration instead (a camera that stamps on arrival, or a plant
+//! without a clock); `Assumed { latency_s: 0.0 }` is the uncompensated loop, which acts on every
+//! pose as if it were current.
 //!
 //! **When the estimator fails** on a frame, the loop asks the filter for a prediction
 //! ([`PoseFilter::predict`]); if there is none (the passthrough filter has none) the robot is sent
@@ -27,9 +40,11 @@
 
 use std::ops::ControlFlow;
 
+use std::borrow::Cow;
+
 use pbvs_core::{
     ControlOutput, Controller, EstimateError, Observation, PbvsState, Plant, PoseEstimate, PoseEstimator,
-    PoseFilter, Timestamp, Twist,
+    PoseFilter, Timestamp, Twist, TwistHistory,
 };
 
 use crate::LoopError;
@@ -70,6 +85,23 @@ impl StopRule {
     }
 }
 
+/// How the loop places images and commands in time (see the module's documentation).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum Latency {
+    /// Every image's stamp is its exposure instant on the plant's clock ([`Plant::now`]); the
+    /// latency is measured, image by image, as `now − stamp`. A plant without a clock is refused
+    /// ([`LoopError::NoClock`]).
+    #[default]
+    FromStamps,
+    /// Every image is `latency_s` old at the command instant, whatever its stamp says: it is
+    /// fused at `now − latency_s` (for a plant without a clock, the command instant is the
+    /// stamp + `latency_s`). `0` is the uncompensated loop.
+    Assumed {
+        /// The images' age at the command instant (s).
+        latency_s: f64,
+    },
+}
+
 /// Why an episode ended.
 #[derive(Clone, Debug)]
 pub enum StopReason {
@@ -88,15 +120,18 @@ pub enum StopReason {
 pub struct StepRecord {
     /// Iteration index.
     pub k: usize,
-    /// Time of the image.
+    /// Time of the image (its exposure instant, as the plant stamped it).
     pub stamp: Timestamp,
+    /// The command instant: when the twist took effect, and the time of [`StepRecord::estimate`].
+    pub command_stamp: Timestamp,
     /// True state `X` before the command, when the plant knows it.
     pub true_state: Option<PbvsState>,
     /// Number of LEDs in the image.
     pub visible_points: usize,
     /// The image's LED points as the estimator saw them (with the plant's ground truth).
     pub observation: Observation,
-    /// The (filtered) pose the controller acted on, if any.
+    /// The (filtered) pose the controller acted on, if any: moved from the image's stamp to the
+    /// command instant along the commanded twists (its `stamp` is the command instant).
     pub estimate: Option<PoseEstimate>,
     /// `X` of that estimate.
     pub estimated_state: Option<PbvsState>,
@@ -157,13 +192,31 @@ pub struct ServoLoop<P, E, F, C> {
     pub controller: C,
     dt_secs: f64,
     max_consecutive_failures: usize,
+    latency: Latency,
+    history: TwistHistory,
 }
 
 impl<P: Plant, E: PoseEstimator, F: PoseFilter, C: Controller> ServoLoop<P, E, F, C> {
     /// Wires the four parts with the paper's 80 ms period.
     #[must_use]
     pub fn new(plant: P, estimator: E, filter: F, controller: C) -> Self {
-        Self { plant, estimator, filter, controller, dt_secs: 0.08, max_consecutive_failures: 10 }
+        Self {
+            plant,
+            estimator,
+            filter,
+            controller,
+            dt_secs: 0.08,
+            max_consecutive_failures: 10,
+            latency: Latency::default(),
+            history: TwistHistory::default(),
+        }
+    }
+
+    /// How images and commands are placed in time. Default: [`Latency::FromStamps`].
+    #[must_use]
+    pub fn latency(mut self, latency: Latency) -> Self {
+        self.latency = latency;
+        self
     }
 
     /// Sampling period (s). Default: 0.08, the paper's (twice the 40 ms image time).
@@ -191,14 +244,29 @@ impl<P: Plant, E: PoseEstimator, F: PoseFilter, C: Controller> ServoLoop<P, E, F
     pub fn step(&mut self, k: usize) -> Result<StepRecord, LoopError> {
         let true_state = self.true_state();
         let observation = self.plant.observe()?;
-        let (estimate, predicted, estimator_error) = match self.estimator.estimate(&observation) {
+        let clock = self.plant.now();
+        let (now, fused) = match self.latency {
+            Latency::FromStamps => (clock.ok_or(LoopError::NoClock)?, Cow::Borrowed(&observation)),
+            Latency::Assumed { latency_s } => {
+                let age = Timestamp::from_secs(latency_s).0;
+                let now = clock.unwrap_or(Timestamp(observation.stamp.0.saturating_add(age)));
+                let stamp = Timestamp(now.0.saturating_sub(age));
+                if stamp == observation.stamp {
+                    (now, Cow::Borrowed(&observation))
+                } else {
+                    (now, Cow::Owned(Observation { stamp, ..observation.clone() }))
+                }
+            }
+        };
+        let (measured, predicted, estimator_error) = match self.estimator.estimate(&fused) {
             Ok(raw) => (Some(self.filter.update(&raw)?), false, None),
             Err(error) => {
-                let prediction = self.filter.predict(observation.stamp);
+                let prediction = self.filter.predict(fused.stamp);
                 let predicted = prediction.is_some();
                 (prediction, predicted, Some(error))
             }
         };
+        let estimate = measured.map(|m| self.history.propagate(&m, now));
         let cd_from_o = *self.controller.cd_from_o();
         let (control, twist) = match &estimate {
             Some(e) => {
@@ -207,12 +275,14 @@ impl<P: Plant, E: PoseEstimator, F: PoseFilter, C: Controller> ServoLoop<P, E, F
             }
             None => (None, Twist::zero()),
         };
-        self.estimator.apply_camera_motion(&twist, self.dt_secs);
-        self.filter.apply_camera_motion(&twist, self.dt_secs);
+        self.history.push(now, twist);
+        self.estimator.apply_camera_motion(&twist, now, self.dt_secs);
+        self.filter.apply_camera_motion(&twist, now, self.dt_secs);
         self.plant.step(&twist, self.dt_secs)?;
         Ok(StepRecord {
             k,
             stamp: observation.stamp,
+            command_stamp: now,
             true_state,
             visible_points: observation.points.len(),
             observation,

@@ -40,6 +40,7 @@ pub use nalgebra;
 mod camera;
 mod error;
 mod geometry;
+mod history;
 mod motion;
 mod observation;
 mod state;
@@ -53,6 +54,7 @@ pub use error::{ControlError, EstimateError, FilterError, PlantError};
 pub use geometry::{
     Pose, Situation, Twist, adjoint, rotation_from_rpy, skew, theta_u, twist_from_vector, vee,
 };
+pub use history::TwistHistory;
 pub use motion::{Matrix12, ProcessNoise};
 pub use observation::{
     Correspondence, Correspondences, LedPoint, Observation, Timestamp, collect_correspondences,

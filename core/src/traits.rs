@@ -55,9 +55,11 @@ pub trait PoseEstimator {
     fn estimate(&mut self, observation: &Observation) -> Result<PoseEstimate, EstimateError>;
     /// Smallest number of LED points the method accepts.
     fn min_points(&self) -> usize;
-    /// Tells a tracking estimator that the camera will move with `camera_twist` (camera frame)
-    /// for the next `dt_secs`: the control input of a motion model. Per-frame methods ignore it.
-    fn apply_camera_motion(&mut self, _camera_twist: &Twist, _dt_secs: f64) {}
+    /// Tells a tracking estimator that the camera moves with `camera_twist` (camera frame) from
+    /// the command instant `start`, nominally for `dt_secs` (until the next command): the control
+    /// input of a motion model, kept in a [`crate::TwistHistory`] so that an image exposed before
+    /// `start` is still fused at its own stamp. Per-frame methods ignore it.
+    fn apply_camera_motion(&mut self, _camera_twist: &Twist, _start: Timestamp, _dt_secs: f64) {}
     /// Forgets any state carried between frames.
     fn reset(&mut self) {}
     /// Short name for tables and logs (`posit`, `truth`, …).
@@ -74,9 +76,10 @@ pub trait PoseFilter {
     /// The prediction at `stamp` without a measurement (a dropped frame); `None` before the first
     /// update, or for a filter without a motion model.
     fn predict(&mut self, stamp: Timestamp) -> Option<PoseEstimate>;
-    /// Tells the filter the camera will move with `camera_twist` for the next `dt_secs` (the
-    /// control input of its motion model). Default: ignored.
-    fn apply_camera_motion(&mut self, _camera_twist: &Twist, _dt_secs: f64) {}
+    /// Tells the filter the camera moves with `camera_twist` from the command instant `start`,
+    /// nominally for `dt_secs` (the control input of its motion model; see
+    /// [`PoseEstimator::apply_camera_motion`]). Default: ignored.
+    fn apply_camera_motion(&mut self, _camera_twist: &Twist, _start: Timestamp, _dt_secs: f64) {}
     /// Forgets the state.
     fn reset(&mut self);
     /// Short name (`none`, `cv-kalman`, …).
@@ -154,11 +157,18 @@ pub trait Plant {
     /// # Errors
     /// [`PlantError`] for a non-finite twist or period; the state is then left unchanged.
     fn step(&mut self, camera_twist: &Twist, dt_secs: f64) -> Result<(), PlantError>;
-    /// Takes an image of the target at the current time.
+    /// The latest image of the target. Its stamp is the instant it was exposed, on the plant's
+    /// clock; with latency that is before [`Plant::now`].
     ///
     /// # Errors
     /// [`PlantError`] if the sensor cannot produce an observation.
     fn observe(&mut self) -> Result<Observation, PlantError>;
+    /// The plant's clock: the instant a command sent now takes effect, on the clock of the
+    /// images' stamps. Default: `None` (a plant without a clock; the servo loop then needs a
+    /// configured latency to place its commands in time).
+    fn now(&self) -> Option<Timestamp> {
+        None
+    }
     /// The plant's true state, when it knows it (a simulator). Default: `None` (a real robot).
     fn ground_truth(&self) -> Option<GroundTruth> {
         None
@@ -174,14 +184,14 @@ macro_rules! forward_box {
 forward_box!(PoseEstimator {
     fn estimate(&mut self, o: &Observation) -> Result<PoseEstimate, EstimateError> { (**self).estimate(o) }
     fn min_points(&self) -> usize { (**self).min_points() }
-    fn apply_camera_motion(&mut self, t: &Twist, dt: f64) { (**self).apply_camera_motion(t, dt) }
+    fn apply_camera_motion(&mut self, t: &Twist, s: Timestamp, dt: f64) { (**self).apply_camera_motion(t, s, dt) }
     fn reset(&mut self) { (**self).reset() }
     fn name(&self) -> &str { (**self).name() }
 });
 forward_box!(PoseFilter {
     fn update(&mut self, m: &PoseEstimate) -> Result<PoseEstimate, FilterError> { (**self).update(m) }
     fn predict(&mut self, s: Timestamp) -> Option<PoseEstimate> { (**self).predict(s) }
-    fn apply_camera_motion(&mut self, t: &Twist, dt: f64) { (**self).apply_camera_motion(t, dt) }
+    fn apply_camera_motion(&mut self, t: &Twist, s: Timestamp, dt: f64) { (**self).apply_camera_motion(t, s, dt) }
     fn reset(&mut self) { (**self).reset() }
     fn name(&self) -> &str { (**self).name() }
 });
@@ -195,4 +205,5 @@ forward_box!(Plant {
     fn step(&mut self, t: &Twist, dt: f64) -> Result<(), PlantError> { (**self).step(t, dt) }
     fn observe(&mut self) -> Result<Observation, PlantError> { (**self).observe() }
     fn ground_truth(&self) -> Option<GroundTruth> { (**self).ground_truth() }
+    fn now(&self) -> Option<Timestamp> { (**self).now() }
 });

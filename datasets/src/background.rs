@@ -16,7 +16,8 @@ use crate::{DatasetError, EpisodeWriter};
 /// What one control step writes: the image, the estimate or its error, the twist, the states.
 #[derive(Clone, Debug)]
 pub struct StepMessages {
-    /// The step's time (the image's exposure).
+    /// The command instant: the time of the estimate, the twist and the states (the observation
+    /// and the image carry their own exposure stamps).
     pub stamp: Timestamp,
     /// The image's LED points (with ground truth, when known).
     pub observation: Observation,

@@ -20,6 +20,28 @@
 //! filter estimates a 3-vector error `δφ` with `R = exp([δφ]×)·R̂`, folded into `R̂` after each
 //! update (a multiplicative / error-state EKF): no chart, no singularity, a uniform metric.
 //!
+//! **Model error.** A wrong LED model or camera calibration, or an image older than the loop
+//! believes, gives residuals that no pose removes: systematic, not white, often several times the
+//! pixel noise. With `R = σ²I` alone the gate then rejects every point of every frame, the filter
+//! runs open loop and drifts (0.27 m median final error under a 1 mm LED error over 40 runs,
+//! where LM PnP ends at 20 mm). The filter therefore estimates the variance its model leaves
+//! unexplained from its innovations (innovation-based adaptive estimation, covariance matching:
+//! Mehra 1972; Mohamed & Schwarz 1999, eq. 21: `R̂ = C_ν − H P⁻ Hᵀ`), per coordinate and
+//! robustly (the median over the frame's points, so one outlier LED does not inflate it),
+//! smoothed over `noise_window` frames, before the frame's gate:
+//!
+//! ```text
+//! e_i = (‖z_i − π(T⁻P_i)‖² − tr(H_i P⁻ H_iᵀ))/2,   σ_m² ← max(0, σ_m² + (median_i e_i − σ² − σ_m²)/N)
+//! R = (σ² + σ_m²) I
+//! ```
+//! With a correct model `σ_m²` stays near zero (the median of the points' innovations is below
+//! their mean, so it errs low); with a model error the filter trusts the pixels as much as they
+//! deserve and ends where the per-frame estimators do instead of diverging. When `σ_m` passes
+//! `max_model_noise_px` (3 px), the innovations are beyond any model error the filter can carry:
+//! its velocity states took the systematic error for motion and it is diverging (seen in 3 runs of
+//! 20 under a 1 mm LED error, the residuals reaching 185 px). It then restarts from the frame's LM
+//! PnP pose (a frame with 4 LEDs), with `σ_m` at half the limit.
+//!
 //! **Start and loss.** The first frame with 4 LEDs initialises the state from LM PnP (pose and
 //! covariance). If the position uncertainty `√tr Σ_t` grows beyond `max_position_std_m` (too long
 //! without enough LEDs) the estimate is [`EstimateError::TrackLost`] and the next frame with 4 LEDs
@@ -27,7 +49,7 @@
 
 use pbvs_core::{
     Correspondences, EstimateError, LedTarget, Observation, PinholeIntrinsics, PoseEstimate, PoseEstimator,
-    ProcessNoise, Twist, collect_correspondences,
+    ProcessNoise, Timestamp, Twist, TwistHistory, collect_correspondences,
     nalgebra::{Matrix2, Matrix6, SMatrix, Vector2, Vector6},
 };
 
@@ -36,6 +58,11 @@ use crate::{
     projection::project_with_jacobian,
     se3_cv::{Se3Cv, Vector12},
 };
+
+/// The default initial velocity σ with the control input (m/s, rad/s): a static target.
+const STATIC_TARGET_VELOCITY_STD: [f64; 2] = [0.01, 0.01];
+/// The default initial velocity σ without it: the velocity states carry the camera's motion.
+const FREE_VELOCITY_STD: [f64; 2] = [0.5, 0.5];
 
 /// What the last update did.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -49,6 +76,8 @@ pub struct EkfUpdate {
     pub nis: f64,
     /// Whether this frame (re)initialised the filter.
     pub initialised: bool,
+    /// The estimated model-error standard deviation `σ_m` added to the pixel noise (px).
+    pub model_noise_px: f64,
 }
 
 /// The 12-state feature EKF.
@@ -61,10 +90,14 @@ pub struct FeatureEkf {
     process: ProcessNoise,
     pixel_std_px: f64,
     gate: f64,
-    initial_velocity_std: [f64; 2],
+    initial_velocity_std: Option<[f64; 2]>,
     max_position_std_m: f64,
+    max_model_noise_px: f64,
     use_control_input: bool,
-    pending: Twist,
+    noise_window: Option<f64>,
+    model_var: f64,
+    residuals: Vec<f64>,
+    history: TwistHistory,
     correspondences: Correspondences,
     last: EkfUpdate,
 }
@@ -73,6 +106,7 @@ impl FeatureEkf {
     /// The filter for a camera and a target, with the documented defaults.
     #[must_use]
     pub fn new(intrinsics: PinholeIntrinsics, target: LedTarget) -> Self {
+        let leds = target.len();
         Self {
             init: LmPnp::new(intrinsics, target.clone()).pixel_noise_std_px(Some(0.5)),
             intrinsics,
@@ -81,10 +115,14 @@ impl FeatureEkf {
             process: ProcessNoise::default(),
             pixel_std_px: 0.5,
             gate: 13.815,
-            initial_velocity_std: [0.5, 0.5],
+            initial_velocity_std: None,
             max_position_std_m: 0.1,
+            max_model_noise_px: 3.0,
             use_control_input: true,
-            pending: Twist::zero(),
+            noise_window: Some(5.0),
+            model_var: 0.0,
+            residuals: Vec::with_capacity(leds),
+            history: TwistHistory::default(),
             correspondences: Correspondences::new(),
             last: EkfUpdate::default(),
         }
@@ -112,10 +150,14 @@ impl FeatureEkf {
         self
     }
 
-    /// Initial velocity standard deviations (m/s, rad/s). Default: 0.5 and 0.5.
+    /// Initial standard deviations of the target's own velocity (m/s, rad/s). Default: with the
+    /// control input, 0.01 and 0.01 (a static target: the camera's motion is the commands'); without
+    /// it, 0.5 and 0.5 (the velocity states must carry the camera's motion). A large prior lets
+    /// the velocity states take a model error's slow drift for motion and extrapolate it: under a
+    /// 1 mm LED error, 3 runs in 20 diverged by 0.16–0.7 m with 0.5 m/s.
     #[must_use]
     pub fn initial_velocity_std(mut self, linear: f64, angular: f64) -> Self {
-        self.initial_velocity_std = [linear, angular];
+        self.initial_velocity_std = Some([linear, angular]);
         self
     }
 
@@ -130,6 +172,22 @@ impl FeatureEkf {
     #[must_use]
     pub fn use_control_input(mut self, on: bool) -> Self {
         self.use_control_input = on;
+        self
+    }
+
+    /// The model-error σ_m (px) beyond which the filter restarts from the frame's LM PnP pose
+    /// (module docs). Default: 3.
+    #[must_use]
+    pub fn max_model_noise_px(mut self, sigma_px: f64) -> Self {
+        self.max_model_noise_px = sigma_px;
+        self
+    }
+
+    /// Frames over which the model-error variance is smoothed; `None` turns the adaptation off
+    /// (`R = σ²I` always). Default: 5 (0.4 s at 80 ms).
+    #[must_use]
+    pub fn noise_window(mut self, frames: Option<f64>) -> Self {
+        self.noise_window = frames.filter(|n| n.is_finite() && *n >= 1.0);
         self
     }
 
@@ -151,22 +209,62 @@ impl FeatureEkf {
     fn output(&self, state: &Se3Cv, rms: f64) -> PoseEstimate {
         PoseEstimate {
             covariance: Some(state.pose_covariance()),
-            c_from_o_rate: Some(state.relative_rate(&self.control_input())),
+            c_from_o_rate: Some(state.relative_rate(&self.history.twist_at(state.stamp))),
             reprojection_rms_px: rms,
             iterations: 1,
             ..PoseEstimate::from_pose(state.stamp, state.c_from_o)
         }
     }
 
-    /// The camera twist the motion model uses (zero when the control input is off).
-    fn control_input(&self) -> Twist {
-        if self.use_control_input { self.pending } else { Twist::zero() }
+    /// Updates the model-error variance from the frame's innovations at the prediction, before
+    /// the frame is fused (module docs), so that its own gate already uses it.
+    fn adapt_noise(&mut self, state: &Se3Cv) {
+        let Some(window) = self.noise_window else { return };
+        self.residuals.clear();
+        let p_pp = state.p.fixed_view::<6, 6>(0, 0);
+        for c in &self.correspondences {
+            let p = state.c_from_o * c.point_in_object;
+            let Some((uv, j)) = project_with_jacobian(&self.intrinsics, &p) else { return };
+            let innovation = Vector2::new(c.uv.x - uv.x, c.uv.y - uv.y);
+            let e = 0.5 * (innovation.norm_squared() - (j * p_pp * j.transpose()).trace());
+            self.residuals.push(e);
+        }
+        // Fewer than 3 points leave no robust median (one outlier would set it).
+        if self.residuals.len() < 3 || self.residuals.iter().any(|e| !e.is_finite()) {
+            return;
+        }
+        self.residuals.sort_unstable_by(f64::total_cmp);
+        let n = self.residuals.len();
+        let median = if n % 2 == 1 {
+            self.residuals[n / 2]
+        } else {
+            0.5 * (self.residuals[n / 2 - 1] + self.residuals[n / 2])
+        };
+        let excess = median - self.pixel_std_px * self.pixel_std_px;
+        self.model_var = (self.model_var + (excess - self.model_var) / window).max(0.0);
     }
 
     fn initialise(&mut self, observation: &Observation) -> Result<PoseEstimate, EstimateError> {
         let first = self.init.estimate(observation)?;
-        let cov = first.covariance.unwrap_or_else(|| Matrix6::identity() * 1e-4);
-        let state = Se3Cv::new(observation.stamp, first.c_from_o, &cov, self.initial_velocity_std);
+        // The first frame's own residual tells the model error before any innovation can: its
+        // variance per coordinate over 2n − 6 degrees of freedom, beyond the pixel noise. The
+        // pose covariance (LM's, at σ) is scaled to the variance the pixels then have.
+        let sigma2 = self.pixel_std_px * self.pixel_std_px;
+        let n = 2 * self.correspondences.len();
+        if self.noise_window.is_some() && n > 6 {
+            let residual_var =
+                first.reprojection_rms_px * first.reprojection_rms_px * n as f64 / (n - 6) as f64;
+            let cap = self.max_model_noise_px * self.max_model_noise_px;
+            self.model_var = self.model_var.max((residual_var - sigma2).clamp(0.0, 0.25 * cap));
+        }
+        let scale = (sigma2 + self.model_var) / sigma2;
+        let cov = first.covariance.map_or_else(|| Matrix6::identity() * 1e-4, |c| c * scale);
+        let velocity_std = self.initial_velocity_std.unwrap_or(if self.use_control_input {
+            STATIC_TARGET_VELOCITY_STD
+        } else {
+            FREE_VELOCITY_STD
+        });
+        let state = Se3Cv::new(observation.stamp, first.c_from_o, &cov, velocity_std);
         let out = self.output(&state, first.reprojection_rms_px);
         self.state = Some(state);
         self.last = EkfUpdate { used: self.correspondences.len(), initialised: true, ..EkfUpdate::default() };
@@ -186,10 +284,19 @@ impl PoseEstimator for FeatureEkf {
         let Some(mut state) = self.state.take() else {
             return self.initialise(observation);
         };
-        let u = self.control_input();
-        state.predict(observation.stamp, &u, &self.process);
+        state.predict(observation.stamp, &self.history, &self.process);
+        self.adapt_noise(&state);
+        // Innovations this far beyond the pixel noise are not a model error the filter can carry:
+        // it has lost the target (its velocity states took the model error for motion). It
+        // restarts from this frame's LM PnP pose when the frame has four LEDs.
+        if self.model_var > self.max_model_noise_px * self.max_model_noise_px
+            && self.correspondences.len() >= 4
+        {
+            self.model_var = 0.25 * self.max_model_noise_px * self.max_model_noise_px;
+            return self.initialise(observation);
+        }
 
-        let r = Matrix2::identity() * (self.pixel_std_px * self.pixel_std_px);
+        let r = Matrix2::identity() * (self.pixel_std_px * self.pixel_std_px + self.model_var);
         let mut delta = Vector12::zeros();
         let mut update = EkfUpdate::default();
         let mut sum_sq = 0.0;
@@ -219,6 +326,7 @@ impl PoseEstimator for FeatureEkf {
             sum_sq += nu.norm_squared();
         }
         state.correct(&delta);
+        update.model_noise_px = self.model_var.sqrt();
         self.last = update;
         if !state.p.iter().all(|v| v.is_finite()) || state.position_std_m() > self.max_position_std_m {
             let position_std_m = state.position_std_m();
@@ -235,13 +343,18 @@ impl PoseEstimator for FeatureEkf {
         4
     }
 
-    fn apply_camera_motion(&mut self, camera_twist: &Twist, _dt_secs: f64) {
-        self.pending = *camera_twist;
+    /// Records the command in the motion model's twist history (nothing when the control input
+    /// is off: the model then sees a camera at rest).
+    fn apply_camera_motion(&mut self, camera_twist: &Twist, start: Timestamp, _dt_secs: f64) {
+        if self.use_control_input {
+            self.history.push(start, *camera_twist);
+        }
     }
 
     fn reset(&mut self) {
         self.state = None;
-        self.pending = Twist::zero();
+        self.model_var = 0.0;
+        self.history.clear();
         self.init.reset();
     }
 

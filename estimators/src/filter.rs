@@ -1,7 +1,7 @@
 //! Pose filters.
 
 use pbvs_core::{
-    FilterError, PoseEstimate, PoseFilter, ProcessNoise, Timestamp, Twist,
+    FilterError, PoseEstimate, PoseFilter, ProcessNoise, Timestamp, Twist, TwistHistory,
     nalgebra::{Matrix6, Vector6},
 };
 
@@ -67,7 +67,7 @@ pub struct CvKalman {
     default_std: [f64; 2],
     initial_velocity_std: [f64; 2],
     use_control_input: bool,
-    pending: Twist,
+    history: TwistHistory,
 }
 
 impl Default for CvKalman {
@@ -87,7 +87,7 @@ impl CvKalman {
             default_std: [2e-3, 0.2f64.to_radians()],
             initial_velocity_std: [0.5, 0.5],
             use_control_input: true,
-            pending: Twist::zero(),
+            history: TwistHistory::default(),
         }
     }
 
@@ -116,17 +116,12 @@ impl CvKalman {
     fn output(&self, state: &Se3Cv, measured: Option<&PoseEstimate>) -> PoseEstimate {
         PoseEstimate {
             covariance: Some(state.pose_covariance()),
-            c_from_o_rate: Some(state.relative_rate(&self.control_input())),
+            c_from_o_rate: Some(state.relative_rate(&self.history.twist_at(state.stamp))),
             reprojection_rms_px: measured.map_or(0.0, |m| m.reprojection_rms_px),
             iterations: measured.map_or(0, |m| m.iterations),
             condition_number: measured.and_then(|m| m.condition_number),
             ..PoseEstimate::from_pose(state.stamp, state.c_from_o)
         }
-    }
-
-    /// The camera twist the motion model uses (zero when the control input is off).
-    fn control_input(&self) -> Twist {
-        if self.use_control_input { self.pending } else { Twist::zero() }
     }
 
     fn measurement_covariance(&self, measured: &PoseEstimate) -> Matrix6<f64> {
@@ -150,7 +145,6 @@ impl PoseFilter for CvKalman {
             return Err(FilterError::NonFinite);
         }
         let r = self.measurement_covariance(measured);
-        let u = self.control_input();
         let Some(state) = self.state.as_mut() else {
             let state = Se3Cv::new(measured.stamp, measured.c_from_o, &r, self.initial_velocity_std);
             let out = self.output(&state, Some(measured));
@@ -160,7 +154,7 @@ impl PoseFilter for CvKalman {
         if measured.stamp < state.stamp {
             return Err(FilterError::OutOfOrder { stamp: measured.stamp, state: state.stamp });
         }
-        state.predict(measured.stamp, &u, &self.process);
+        state.predict(measured.stamp, &self.history, &self.process);
         let z = Twist::log(&(measured.c_from_o * state.c_from_o.inverse())).to_vector();
         let s = state.p.fixed_view::<6, 6>(0, 0) + r;
         let Some(s_inv) = s.try_inverse() else {
@@ -181,20 +175,23 @@ impl PoseFilter for CvKalman {
     }
 
     fn predict(&mut self, stamp: Timestamp) -> Option<PoseEstimate> {
-        let u = self.control_input();
         let state = self.state.as_mut()?;
-        state.predict(stamp, &u, &self.process);
+        state.predict(stamp, &self.history, &self.process);
         let state = state.clone();
         Some(self.output(&state, None))
     }
 
-    fn apply_camera_motion(&mut self, camera_twist: &Twist, _dt_secs: f64) {
-        self.pending = *camera_twist;
+    /// Records the command in the motion model's twist history (nothing when the control input
+    /// is off).
+    fn apply_camera_motion(&mut self, camera_twist: &Twist, start: Timestamp, _dt_secs: f64) {
+        if self.use_control_input {
+            self.history.push(start, *camera_twist);
+        }
     }
 
     fn reset(&mut self) {
         self.state = None;
-        self.pending = Twist::zero();
+        self.history.clear();
     }
 
     fn name(&self) -> &str {

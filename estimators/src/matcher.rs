@@ -25,7 +25,7 @@
 
 use pbvs_core::{
     EstimateError, LedPoint, LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimate, PoseEstimator,
-    Twist, nalgebra::Point2,
+    Timestamp, Twist, nalgebra::Point2,
 };
 
 use crate::{LmPnp, Posit};
@@ -400,9 +400,9 @@ impl<E: PoseEstimator> PoseEstimator for Matched<E> {
         self.inner.min_points()
     }
 
-    fn apply_camera_motion(&mut self, camera_twist: &Twist, dt_secs: f64) {
+    fn apply_camera_motion(&mut self, camera_twist: &Twist, start: Timestamp, dt_secs: f64) {
         self.matcher.predict(camera_twist, dt_secs);
-        self.inner.apply_camera_motion(camera_twist, dt_secs);
+        self.inner.apply_camera_motion(camera_twist, start, dt_secs);
     }
 
     fn reset(&mut self) {

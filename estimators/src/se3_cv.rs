@@ -3,7 +3,8 @@
 //! ```text
 //! state      T = c_from_o,  w = [v; ω]  (camera-frame left twist of the target's own motion)
 //! error      T = exp(δ)·T̂,  w = ŵ + δw,   12-vector [δρ; δφ; δv; δω]      (no Euler angles)
-//! predict    T⁻ = exp(−U·Δ) · exp(ŵ·Δ) · T̂          U: commanded camera twist (control input)
+//! predict    T⁻ = exp(−U·Δ) · exp(ŵ·Δ) · T̂          U: commanded camera twist (control input),
+//!            one stretch of constant U at a time between the two stamps (`TwistHistory`)
 //!            F  = | A   Δ·A |,   A = Ad(exp(−U·Δ)·exp(ŵ·Δ))
 //!                 | 0    I  |
 //!            P⁻ = F P Fᵀ + Q(Δ)   (white acceleration: `pbvs_core::ProcessNoise`)
@@ -13,7 +14,7 @@
 //! velocity states must carry the camera's motion instead (`ŵ = −U`), with the lag that implies.
 
 use pbvs_core::{
-    Pose, ProcessNoise, Timestamp, Twist, adjoint,
+    Pose, ProcessNoise, Timestamp, Twist, TwistHistory, adjoint,
     nalgebra::{Matrix6, SVector, Vector6},
     twist_from_vector,
 };
@@ -40,10 +41,20 @@ impl Se3Cv {
         Self { c_from_o, velocity: Vector6::zeros(), p, stamp }
     }
 
-    /// Moves the state to `stamp` with the camera twist `u` held meanwhile.
-    pub fn predict(&mut self, stamp: Timestamp, u: &Twist, q: &ProcessNoise) {
-        let dt = stamp.0.saturating_sub(self.stamp.0) as f64 * 1e-9;
-        self.stamp = self.stamp.max(stamp);
+    /// Moves the state to `stamp` along the commanded twists of `history`, one stretch of
+    /// constant twist at a time (a delayed image is fused at its own stamp: the twists held
+    /// between the two stamps are the ones commanded then, not the latest). A `stamp` at or before
+    /// the state's leaves it unchanged.
+    pub fn predict(&mut self, stamp: Timestamp, history: &TwistHistory, q: &ProcessNoise) {
+        if stamp <= self.stamp {
+            return;
+        }
+        history.for_each_piece(self.stamp, stamp, |u, dt| self.predict_piece(u, dt, q));
+        self.stamp = stamp;
+    }
+
+    /// Moves the state by `dt` with the camera twist `u` held (the stamp is the caller's).
+    fn predict_piece(&mut self, u: &Twist, dt: f64, q: &ProcessNoise) {
         if dt <= 0.0 {
             return;
         }

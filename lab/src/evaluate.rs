@@ -13,7 +13,7 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use pbvs_core::{Pose, ProcessNoise, Twist};
+use pbvs_core::{Pose, ProcessNoise, Twist, TwistHistory};
 use pbvs_datasets::Episode;
 use pbvs_estimators::PixelNoiseEstimate;
 use pbvs_smoother::{Smoother, Trajectory, TwistFit, TwistVerdict};
@@ -319,20 +319,31 @@ pub const MAX_PRIOR_CHI2: f64 = 50.0;
 /// Measured: 1.6–1.9 on the servo runs, 2.9e3–1.1e5 on the static poses.
 pub const MAX_PIXEL_CHI2: f64 = 10.0;
 
-/// The commanded twist held after each frame, or `None` when the log has no twist topic at all.
-/// A twist holds from its stamp until the next one (`docs/log-format.md`), so a frame takes the
-/// last twist stamped at or before it (zero before the first): twists need not share the
-/// images' stamps.
+/// The camera's motion between each frame and the next as one constant twist (the smoother's
+/// model, one twist per interval), or `None` when the log has no twist topic at all. A twist holds
+/// from its stamp until the next one (`docs/log-format.md`), zero before the first, so twists need
+/// not share the images' stamps: when a command lands between two exposures (latency), the
+/// interval's twist is the mean of the two stretches ([`TwistHistory::mean_twist`]). The last
+/// frame takes the twist held at its stamp.
 #[must_use]
 pub fn twists_per_frame(log: &Episode) -> Option<Vec<Twist>> {
     if log.twists.is_empty() {
         return None;
     }
-    let by_stamp: BTreeMap<u64, Twist> = log.twists.iter().map(|(t, w)| (t.0, *w)).collect();
+    let mut history = TwistHistory::unbounded();
+    let mut sorted = log.twists.clone();
+    sorted.sort_by_key(|(t, _)| *t);
+    for (t, u) in sorted {
+        history.push(t, u);
+    }
+    let obs = &log.observations;
     Some(
-        log.observations
-            .iter()
-            .map(|o| by_stamp.range(..=o.stamp.0).next_back().map(|(_, w)| *w).unwrap_or_default())
+        obs.iter()
+            .enumerate()
+            .map(|(i, o)| match obs.get(i + 1) {
+                Some(next) if next.stamp > o.stamp => history.mean_twist(o.stamp, next.stamp),
+                _ => history.twist_at(o.stamp),
+            })
             .collect(),
     )
 }
@@ -535,11 +546,19 @@ pub fn evaluate(
     let mut est =
         parts::estimator(&EstimatorConfig { kind: estimator_kind, ..EstimatorConfig::default() }, &sensing);
     let mut filter = parts::filter(&FilterConfig { kind: filter_kind });
-    let twists = twists_per_frame(log);
+    // The logged commands, each given to the motion models at its own instant before the first
+    // image exposed after it (an image older than a command is fused before that command).
+    let mut commands = log.twists.iter().peekable();
     let (mut rms, mut times) = (Vec::new(), Vec::new());
     let mut failures = BTreeMap::new();
     let (mut estimated_poses, mut stamps) = (Vec::new(), Vec::new());
-    for (i, obs) in log.observations.iter().enumerate() {
+    for obs in &log.observations {
+        while let Some((stamp, u)) = commands.next_if(|(stamp, _)| *stamp <= obs.stamp) {
+            let next = log.twists.iter().find(|(t, _)| t > stamp).map_or(*stamp, |(t, _)| *t);
+            let dt = (next.0.saturating_sub(stamp.0)) as f64 * 1e-9;
+            est.apply_camera_motion(u, *stamp, dt);
+            filter.apply_camera_motion(u, *stamp, dt);
+        }
         let start = Instant::now();
         let result = est
             .estimate(obs)
@@ -552,12 +571,6 @@ pub fn evaluate(
         }
         estimated_poses.push(result.ok().map(|e| e.c_from_o));
         stamps.push(obs.stamp.as_secs());
-        if let Some(next) = log.observations.get(i + 1) {
-            let u = twists.as_ref().map_or_else(Twist::zero, |t| t[i]);
-            let dt = next.stamp.as_secs() - obs.stamp.as_secs();
-            est.apply_camera_motion(&u, dt);
-            filter.apply_camera_motion(&u, dt);
-        }
     }
     let estimated = estimated_poses.iter().filter(|p| p.is_some()).count();
     let over_time = errors(&stamps, &estimated_poses, &reference.poses);

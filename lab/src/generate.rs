@@ -46,6 +46,10 @@ impl<P: Plant> Plant for Occluding<P> {
     fn ground_truth(&self) -> Option<GroundTruth> {
         self.inner.ground_truth()
     }
+
+    fn now(&self) -> Option<pbvs_core::Timestamp> {
+        self.inner.now()
+    }
 }
 
 fn invalid(e: impl std::fmt::Display) -> DatasetError {

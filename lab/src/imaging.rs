@@ -179,4 +179,8 @@ impl Plant for ImagingPlant {
     fn ground_truth(&self) -> Option<GroundTruth> {
         Some(self.inner.truth())
     }
+
+    fn now(&self) -> Option<Timestamp> {
+        self.inner.now()
+    }
 }

@@ -51,6 +51,7 @@ mod scenario;
 pub use kinds::{ControllerKind, EstimatorKind, FilterKind, Kind, UnknownKind};
 pub use scenario::{
     CameraConfig, ControllerConfig, ESTIMATOR_TOLERANCE_RANGE, EstimatorConfig, FilterConfig,
-    MAX_ESTIMATOR_ITERATIONS, MAX_ITERATIONS, PaperRow, RobotConfig, Scenario, ScenarioError, SensorConfig,
-    SensorKind, ServoLoopDyn, SingularityConfig, StopConfig, TargetConfig,
+    LatencyCompensation, LatencyConfig, MAX_ESTIMATOR_ITERATIONS, MAX_ITERATIONS, PaperRow, RobotConfig,
+    Scenario, ScenarioError, SensorConfig, SensorKind, ServoLoopDyn, SingularityConfig, StopConfig,
+    TargetConfig,
 };

@@ -57,7 +57,7 @@ impl Recorder {
             return;
         }
         let step = StepMessages {
-            stamp: s.stamp,
+            stamp: s.command_stamp,
             observation: s.observation.clone(),
             estimate: s.estimate.clone(),
             error: s.estimator_error.clone(),

@@ -442,6 +442,58 @@ pub struct Scenario {
     pub controller: ControllerConfig,
     /// Stop rule.
     pub stop: StopConfig,
+    /// How the loop knows the images' age.
+    pub latency: LatencyConfig,
+}
+
+/// How the loop learns each image's age at the command instant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LatencyCompensation {
+    /// The image's stamp is its exposure instant on the plant's clock (the simulated camera's
+    /// stamps are exact): its age is measured.
+    #[default]
+    Stamps,
+    /// Every image is `latency.assumed_ms` old, whatever its stamp; 0 is the uncompensated loop,
+    /// which acts on every pose as if it were current.
+    Assumed,
+}
+
+/// `[latency]`: how the loop places each image in time (estimators fuse it at its exposure and the
+/// pose is moved to the command instant along the commanded twists).
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LatencyConfig {
+    /// `stamps` or `assumed`. Default: `stamps`.
+    pub compensation: LatencyCompensation,
+    /// With `compensation = "assumed"`: every image's age at the command instant (ms, 0–1000).
+    /// Default: 0.
+    pub assumed_ms: f64,
+}
+
+impl Default for LatencyConfig {
+    fn default() -> Self {
+        Self { compensation: LatencyCompensation::Stamps, assumed_ms: 0.0 }
+    }
+}
+
+impl LatencyConfig {
+    /// An uncompensated loop: every image taken as current.
+    #[must_use]
+    pub fn uncompensated() -> Self {
+        Self { compensation: LatencyCompensation::Assumed, assumed_ms: 0.0 }
+    }
+
+    /// The servo loop's setting.
+    #[must_use]
+    pub fn loop_latency(&self) -> pbvs_control::Latency {
+        match self.compensation {
+            LatencyCompensation::Stamps => pbvs_control::Latency::FromStamps,
+            LatencyCompensation::Assumed => {
+                pbvs_control::Latency::Assumed { latency_s: self.assumed_ms * 1e-3 }
+            }
+        }
+    }
 }
 
 impl Default for Scenario {
@@ -470,6 +522,7 @@ impl Scenario {
             filter: FilterConfig::default(),
             controller: ControllerConfig::default(),
             stop: StopConfig::default(),
+            latency: LatencyConfig::default(),
         }
     }
 
@@ -614,6 +667,17 @@ impl Scenario {
         }
         if self.stop.max_consecutive_failures == 0 {
             return Err(bad("stop.max_consecutive_failures", "must be ≥ 1"));
+        }
+        let assumed = self.latency.assumed_ms;
+        if !(assumed.is_finite() && (0.0..=1000.0).contains(&assumed)) {
+            return Err(bad("latency.assumed_ms", format!("must be in [0, 1000] ms, got {}", num(assumed))));
+        }
+        if self.latency.compensation == LatencyCompensation::Stamps && assumed != 0.0 {
+            return Err(bad(
+                "latency.assumed_ms",
+                "is used only with latency.compensation = \"assumed\" (with \"stamps\" each image's age \
+                 is measured from its stamp)",
+            ));
         }
         Ok(())
     }
@@ -813,6 +877,7 @@ impl Scenario {
         )
         .dt_secs(self.dt_secs)
         .max_consecutive_failures(self.stop.max_consecutive_failures)
+        .latency(self.latency.loop_latency())
     }
 }
 

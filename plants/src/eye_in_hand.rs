@@ -401,4 +401,9 @@ impl<R: Rng> Plant for SimulatedEyeInHand<R> {
     fn ground_truth(&self) -> Option<GroundTruth> {
         Some(self.truth())
     }
+
+    /// The simulation clock (the instant of the next command; the images' stamps are on it).
+    fn now(&self) -> Option<Timestamp> {
+        Some(Timestamp(self.time_ns))
+    }
 }

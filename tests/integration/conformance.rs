@@ -267,7 +267,7 @@ fn ekf_keeps_tracking_with_three_two_one_and_no_led() {
         if visible < 4 {
             assert!(matches!(lm.estimate(&obs), Err(EstimateError::TooFewPoints { .. })));
         }
-        ekf.apply_camera_motion(&u, 0.08);
+        ekf.apply_camera_motion(&u, obs.stamp, 0.08);
         c_from_o = u.scaled(-1.0).exp(0.08) * c_from_o; // the camera moved
     }
     // Per-frame LM at 1 m and 0.3 px has σ_Z ≈ 3.8 mm; the EKF stays within 5 mm throughout.
@@ -333,7 +333,7 @@ fn ekf_covariance_stays_symmetric_positive_definite_in_a_noisy_loop() {
         let obs = with_noise(&at(&observe(&k(), &target(), &c_from_o), frame), 1.0, &mut rng);
         ekf.estimate(&obs).unwrap();
         assert_eq!(ekf.covariance_is_spd(), Some(true), "frame {frame}");
-        ekf.apply_camera_motion(&u, 0.08);
+        ekf.apply_camera_motion(&u, obs.stamp, 0.08);
         c_from_o = u.scaled(-1.0).exp(0.08) * c_from_o;
     }
 }
@@ -347,7 +347,7 @@ fn cv_kalman_predicts_dropped_frames_along_the_motion() {
     assert!(f.predict(Timestamp(0)).is_none(), "nothing to predict before the first update");
     for frame in 0..10u64 {
         f.update(&PoseEstimate::from_pose(Timestamp(frame * 80_000_000), c_from_o)).unwrap();
-        f.apply_camera_motion(&u, 0.08);
+        f.apply_camera_motion(&u, Timestamp(frame * 80_000_000), 0.08);
         c_from_o = u.scaled(-1.0).exp(0.08) * c_from_o;
     }
     let predicted = f.predict(Timestamp(10 * 80_000_000)).unwrap();
@@ -394,7 +394,7 @@ fn every_estimator_reports_its_error_paths() {
     ));
     let mut ekf = FeatureEkf::new(k(), target());
     ekf.estimate(&at(&clean, 0)).unwrap();
-    ekf.apply_camera_motion(&Twist::new(Vector3::new(0.0, 0.0, 10.0), Vector3::zeros()), 0.08);
+    ekf.apply_camera_motion(&Twist::new(Vector3::new(0.0, 0.0, 10.0), Vector3::zeros()), Timestamp(0), 0.08);
     assert!(matches!(ekf.estimate(&at(&clean, 1)), Err(EstimateError::PointBehindCamera { .. })));
     // A covariance of the wrong shape never reaches the filters: NaN poses are refused.
     let mut nan_pose = PoseEstimate::from_pose(Timestamp(0), truth);

@@ -140,7 +140,7 @@ fn noisy_unlabeled_tracking_keeps_the_labels() {
         let obs = with_noise(&observe(&k(), &target, &c_from_o), 0.5, &mut rng);
         let e = matched.estimate(&unlabel(&obs)).unwrap();
         assert!(pose_error(&e.c_from_o, &c_from_o).1 < 3f64.to_radians(), "frame {frame}: labels lost");
-        matched.apply_camera_motion(&u, 0.08);
+        matched.apply_camera_motion(&u, obs.stamp, 0.08);
         c_from_o = u.scaled(-1.0).exp(0.08) * c_from_o;
     }
 }

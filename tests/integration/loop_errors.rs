@@ -1,6 +1,6 @@
 //! Errors from the plant and the filter stop the loop with a typed error, keeping every step.
 
-use pbvs_control::{LoopError, NonlinearPbvs, ServoLoop, StopReason, StopRule};
+use pbvs_control::{Latency, LoopError, NonlinearPbvs, ServoLoop, StopReason, StopRule};
 use pbvs_core::{
     FilterError, GroundTruth, LedTarget, Observation, PinholeIntrinsics, Plant, PlantError, PoseEstimate,
     PoseFilter, Situation, Timestamp, Twist,
@@ -38,6 +38,9 @@ impl Plant for FaultyRobot {
     }
     fn ground_truth(&self) -> Option<GroundTruth> {
         self.inner.ground_truth()
+    }
+    fn now(&self) -> Option<Timestamp> {
+        self.inner.now()
     }
 }
 
@@ -89,8 +92,9 @@ fn the_stop_rule_ends_a_converged_run_early() {
     assert!(before.translation_error_m >= 1e-3 || before.rotation_error_rad >= 1e-3);
 }
 
-/// A plant that steps and observes but has no ground truth: a real robot and camera.
-struct RealRobot(SimulatedEyeInHand<ChaCha8Rng>);
+/// A plant that steps and observes but has no ground truth: a real robot and camera (with a
+/// clock, unless `clock` is false).
+struct RealRobot(SimulatedEyeInHand<ChaCha8Rng>, bool);
 
 impl Plant for RealRobot {
     fn step(&mut self, twist: &Twist, dt_secs: f64) -> Result<(), PlantError> {
@@ -101,12 +105,34 @@ impl Plant for RealRobot {
         o.ground_truth_c_from_o = None;
         Ok(o)
     }
+    fn now(&self) -> Option<Timestamp> {
+        if self.1 { self.0.now() } else { None }
+    }
+}
+
+/// Without a clock the images' age cannot be measured: the loop refuses at once, unless the
+/// latency is configured.
+#[test]
+fn a_plant_without_a_clock_needs_a_configured_latency() {
+    let posit = || pbvs_estimators::Posit::new(PinholeIntrinsics::default(), LedTarget::default());
+    let episode = ServoLoop::new(RealRobot(sim(), false), posit(), Passthrough::default(), law())
+        .run(StopRule::iterations(5));
+    assert!(matches!(episode.stop, StopReason::Aborted(LoopError::NoClock)), "{:?}", episode.stop);
+    assert!(episode.steps.is_empty());
+    let episode = ServoLoop::new(RealRobot(sim(), false), posit(), Passthrough::default(), law())
+        .latency(Latency::Assumed { latency_s: 0.0 })
+        .run(StopRule::iterations(5));
+    assert!(matches!(episode.stop, StopReason::MaxIterations));
+    assert!(
+        episode.steps.iter().all(|s| s.command_stamp == s.stamp),
+        "a current image: fused at the command instant"
+    );
 }
 
 #[test]
 fn a_plant_without_ground_truth_runs_and_records_none() {
     let episode = ServoLoop::new(
-        RealRobot(sim()),
+        RealRobot(sim(), true),
         pbvs_estimators::Posit::new(PinholeIntrinsics::default(), LedTarget::default()),
         Passthrough::default(),
         law(),

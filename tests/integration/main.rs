@@ -9,6 +9,7 @@ mod dependency_direction;
 mod estimators;
 mod forward_motion;
 mod image_sensor;
+mod latency;
 mod loop_errors;
 mod plant;
 mod realism;

@@ -69,7 +69,7 @@ fn limits_are_checked_before_any_work() {
     assert!(Options { shard: (0, n), ..huge.clone() }.check().is_ok());
     let few = Options { shard: (5, 1_000_000), iterations: 20, ..huge };
     let results = run(&few, |_, _| {}).unwrap();
-    assert_eq!(results.len(), 288);
+    assert_eq!(results.len(), pbvs_lab::experiments::robustness::CELLS);
     assert!(results.iter().all(|(j, _)| j.index % 1_000_000 == 5 && Some(*j) == Job::at(j.index, 1_000_000)));
 }
 

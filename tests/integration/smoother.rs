@@ -55,7 +55,7 @@ fn causal_ekf(frames: &[Observation], twists: &[Twist]) -> Vec<Option<Pose>> {
     for (i, f) in frames.iter().enumerate() {
         out.push(ekf.estimate(f).ok().map(|e| e.c_from_o));
         if let Some(next) = frames.get(i + 1) {
-            ekf.apply_camera_motion(&twists[i], next.stamp.as_secs() - f.stamp.as_secs());
+            ekf.apply_camera_motion(&twists[i], f.stamp, next.stamp.as_secs() - f.stamp.as_secs());
         }
     }
     out

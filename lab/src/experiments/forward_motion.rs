@@ -680,6 +680,8 @@ fn scenario(experiment: u8, mechanism: Mechanism, seed: u64, iterations: usize) 
     s.estimator.kind = estimator;
     s.filter.kind = filter;
     s.iterations = iterations;
+    // The paper's loop acted on each pose as it came: the study measures its sensor in its loop.
+    s.latency = crate::LatencyConfig::uncompensated();
     if let Some(image) = mechanism.image_setup() {
         s.sensor = SensorConfig { seed, model: SensorKind::Image, ..SensorConfig::default() };
         s.image = image;

@@ -6,7 +6,9 @@
 //! Per run: success (not aborted, final error < 1 cm and < 1°), iterations until ‖x‖ and ‖y‖
 //! are both below 1 % of their start, the final error, the path's largest distance from the
 //! straight line, and the peak commanded twist. Every run's seed is derived from the base seed and
-//! the run's index, so results do not depend on the thread count, and `--shard i/n` runs every
+//! its draw (axis, level and run number, the same for every combination: common random numbers,
+//! so combinations are compared on the same noise and model errors), so results do not depend on
+//! the thread count, and `--shard i/n` runs every
 //! n-th run from the i-th: shards' CSVs merged with `--merge` give exactly the unsharded table.
 
 use std::collections::BTreeMap;
@@ -30,13 +32,16 @@ pub enum Axis {
     LedModel,
     /// Hand-eye rotation error (°, about an oblique axis; with as many mm of offset).
     HandEye,
-    /// Latency (ms).
+    /// Latency (ms), compensated: the loop measures each image's age from its stamp.
     Latency,
+    /// Latency (ms), not compensated: the loop acts on every pose as if it were current.
+    UncompensatedLatency,
 }
 
 impl Axis {
     /// Every axis, in report order.
-    pub const ALL: [Axis; 4] = [Axis::PixelNoise, Axis::LedModel, Axis::HandEye, Axis::Latency];
+    pub const ALL: [Axis; 5] =
+        [Axis::PixelNoise, Axis::LedModel, Axis::HandEye, Axis::Latency, Axis::UncompensatedLatency];
 
     /// Its name in files and tables.
     #[must_use]
@@ -46,17 +51,18 @@ impl Axis {
             Axis::LedModel => "led_model_error_mm",
             Axis::HandEye => "hand_eye_error_deg",
             Axis::Latency => "latency_ms",
+            Axis::UncompensatedLatency => "uncompensated_latency_ms",
         }
     }
 
     /// The levels swept.
     #[must_use]
-    pub fn levels(self) -> [f64; 4] {
+    pub fn levels(self) -> &'static [f64] {
         match self {
-            Axis::PixelNoise => [0.2, 0.5, 1.0, 2.0],
-            Axis::LedModel => [0.0, 0.5, 1.0, 2.0],
-            Axis::HandEye => [0.0, 1.0, 2.0, 5.0],
-            Axis::Latency => [0.0, 40.0, 80.0, 160.0],
+            Axis::PixelNoise => &[0.2, 0.5, 1.0, 2.0],
+            Axis::LedModel => &[0.0, 0.5, 1.0, 2.0],
+            Axis::HandEye => &[0.0, 1.0, 2.0, 5.0],
+            Axis::Latency | Axis::UncompensatedLatency => &[0.0, 40.0, 80.0, 120.0, 160.0],
         }
     }
 
@@ -82,6 +88,10 @@ pub struct Job {
     pub controller: ControllerKind,
     /// Run number within its cell.
     pub run: usize,
+    /// Its random draw, what its seed goes by: the same for every combination at its axis, level
+    /// and run number, so that combinations are compared on the same pixel noise, LED errors and
+    /// delays (common random numbers) and their differences are theirs, not the draws'.
+    pub draw: usize,
 }
 
 /// One run's outcome.
@@ -129,8 +139,14 @@ const FILTERS: [FilterKind; 2] = [FilterKind::None, FilterKind::CvKalman];
 const CONTROLLERS: [ControllerKind; 3] =
     [ControllerKind::Nonlinear, ControllerKind::ThetaU, ControllerKind::Pd];
 
-/// Cells of the sweep: 4 axes × 4 levels × 3 estimators × 2 filters × 3 controllers.
-pub const CELLS: usize = 4 * 4 * 3 * 2 * 3;
+/// Combinations of estimator × filter × controller.
+const COMBINATIONS: usize = 3 * 2 * 3;
+
+/// Levels over all axes: 4 each for noise, LED model and hand-eye, 5 for each latency axis.
+const LEVELS: usize = 4 + 4 + 4 + 5 + 5;
+
+/// Cells of the sweep: every axis level × 3 estimators × 2 filters × 3 controllers.
+pub const CELLS: usize = LEVELS * COMBINATIONS;
 
 /// The most runs one process keeps (about 130 bytes each): beyond, shard the sweep.
 pub const MAX_RUNS_PER_PROCESS: usize = 10_000_000;
@@ -150,6 +166,7 @@ impl Job {
             return None;
         }
         let run = index % seeds;
+        let draw = index / (seeds * COMBINATIONS) * seeds + run;
         let mut cell = index / seeds;
         let controller = CONTROLLERS[cell % 3];
         cell /= 3;
@@ -157,9 +174,15 @@ impl Job {
         cell /= 2;
         let estimator = ESTIMATORS[cell % 3];
         cell /= 3;
-        let level_index = cell % 4;
-        let axis = Axis::ALL[cell / 4];
-        Some(Self { index, axis, level: axis.levels()[level_index], estimator, filter, controller, run })
+        // `cell` now counts axis levels, the axes one after the other.
+        for axis in Axis::ALL {
+            let levels = axis.levels();
+            if let Some(&level) = levels.get(cell) {
+                return Some(Self { index, axis, level, estimator, filter, controller, run, draw });
+            }
+            cell -= levels.len();
+        }
+        None
     }
 }
 
@@ -176,7 +199,7 @@ pub fn scenario(job: &Job, base_seed: u64, iterations: usize) -> Scenario {
     s.iterations = iterations;
     s.sensor = SensorConfig {
         noise_px: 0.2,
-        seed: mix(mix(base_seed) ^ job.index as u64),
+        seed: mix(mix(base_seed) ^ job.draw as u64),
         ..SensorConfig::default()
     };
     match job.axis {
@@ -188,6 +211,10 @@ pub fn scenario(job: &Job, base_seed: u64, iterations: usize) -> Scenario {
             s.robot.hand_eye_translation_mm = [job.level, -job.level, 0.0];
         }
         Axis::Latency => s.sensor.latency_ms = job.level,
+        Axis::UncompensatedLatency => {
+            s.sensor.latency_ms = job.level;
+            s.latency = crate::LatencyConfig::uncompensated();
+        }
     }
     s.estimator.kind = job.estimator;
     s.filter.kind = job.filter;
@@ -624,13 +651,13 @@ pub fn table(cells: &[Cell]) -> String {
         let levels = axis.levels();
         let _ = write!(out, "{:<28}", "");
         for l in levels {
-            let _ = write!(out, "{:>14}", format!("{l}"));
+            let _ = write!(out, "{:>11}", format!("{l}"));
         }
         let _ = writeln!(out);
         let combos = combinations(cells.iter().filter(|c| c.axis == axis));
         for combo in combos {
             let _ = write!(out, "{:<28}", combination_name(&combo));
-            for l in levels {
+            for &l in levels {
                 let c = cells.iter().find(|c| c.axis == axis && c.combination == combo && c.level == l);
                 let text = c.map_or("-".to_owned(), |c| {
                     format!(
@@ -639,7 +666,7 @@ pub fn table(cells: &[Cell]) -> String {
                         c.median_iterations_to_1_percent.map_or("-".to_owned(), |n| format!("{n:.0}"))
                     )
                 });
-                let _ = write!(out, "{text:>14}");
+                let _ = write!(out, "{text:>11}");
             }
             let _ = writeln!(out);
         }
