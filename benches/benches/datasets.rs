@@ -162,7 +162,7 @@ fn recording(c: &mut Criterion) {
                 let start = Instant::now();
                 bw.send(StepMessages {
                     stamp: s.stamp,
-                    observation: s.observation.clone(),
+                    observation: Some(s.observation.clone()),
                     estimate: s.estimate.clone(),
                     error: s.estimator_error.clone(),
                     twist: s.twist,

@@ -87,6 +87,105 @@ enum Command {
         #[command(subcommand)]
         command: DatasetCommand,
     },
+    /// The servo loop in wall-clock time against a camera and a robot in other processes, over
+    /// UDP with ROS 2 CDR messages (docs/serve.md): LED observations in, camera twists out.
+    Serve(ServeArgs),
+    /// The simulated camera and robot as processes of their own.
+    Sim {
+        #[command(subcommand)]
+        command: SimCommand,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum SimCommand {
+    /// The simulated camera and robot for `pbvs serve`, in wall-clock time, with an emulated
+    /// network (delay, jitter, loss) and camera clock offset.
+    Serve(SimServeArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct ServeArgs {
+    /// A TOML scenario: the estimator, filter, controller, desired pose, camera and target models
+    /// and the period (missing keys take experiment 1's values).
+    #[arg(long, value_name = "FILE.toml")]
+    config: Option<PathBuf>,
+    /// Pose estimator.
+    #[arg(long, value_parser = kind::<EstimatorKind>())]
+    estimator: Option<EstimatorKind>,
+    /// Pose filter.
+    #[arg(long, value_parser = kind::<FilterKind>())]
+    filter: Option<FilterKind>,
+    /// Controller gain K (1/s); K·T must be below 2.
+    #[arg(long)]
+    gain: Option<f64>,
+    /// Control period (ms). Default: the scenario's (80).
+    #[arg(long)]
+    period_ms: Option<f64>,
+    /// Periods to run (at most 10,000,000).
+    #[arg(long)]
+    iterations: Option<usize>,
+    /// Where the camera sends its LED observations.
+    #[arg(long, default_value = "127.0.0.1:7600")]
+    listen: std::net::SocketAddr,
+    /// Where the robot listens for twists.
+    #[arg(long, default_value = "127.0.0.1:7601")]
+    robot: std::net::SocketAddr,
+    /// Seconds to wait for the first image.
+    #[arg(long, default_value_t = 10.0)]
+    wait_s: f64,
+    /// Seconds of camera silence that end the run (the robot is held meanwhile).
+    #[arg(long, default_value_t = 30.0)]
+    camera_timeout_s: f64,
+    /// The longest wait for the next image (periods) before the robot is held.
+    #[arg(long, default_value_t = 1.5)]
+    max_image_gap_periods: f64,
+    /// Record the served run as an MCAP log (`pbvs evaluate` reads it).
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
+}
+
+#[derive(clap::Args, Debug)]
+struct SimServeArgs {
+    /// A TOML scenario: the simulated camera, sensor, robot, target, start pose and period.
+    #[arg(long, value_name = "FILE.toml")]
+    config: Option<PathBuf>,
+    /// The paper's experiment 1 or 2 (without --config).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=2), conflicts_with = "config")]
+    experiment: Option<u8>,
+    /// Camera period (ms). Default: the scenario's (80).
+    #[arg(long)]
+    period_ms: Option<f64>,
+    /// Gaussian pixel noise (px).
+    #[arg(long)]
+    noise_px: Option<f64>,
+    /// Where the servo listens for images.
+    #[arg(long, default_value = "127.0.0.1:7600")]
+    servo: std::net::SocketAddr,
+    /// Where the robot listens for twists.
+    #[arg(long, default_value = "127.0.0.1:7601")]
+    listen: std::net::SocketAddr,
+    /// Seconds to run.
+    #[arg(long, default_value_t = 20.0)]
+    duration_s: f64,
+    /// One-way network delay (ms), each way.
+    #[arg(long, default_value_t = 0.0)]
+    net_delay_ms: f64,
+    /// Extra delay, uniform in [0, ms]: datagrams overtake each other.
+    #[arg(long, default_value_t = 0.0)]
+    net_jitter_ms: f64,
+    /// Probability that a datagram is lost, each way.
+    #[arg(long, default_value_t = 0.0)]
+    net_loss: f64,
+    /// The camera's clock minus the servo's (ms).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    clock_offset_ms: f64,
+    /// The camera is off from A to B seconds after the start (`A,B`).
+    #[arg(long, value_name = "A,B", value_delimiter = ',')]
+    camera_outage_s: Option<Vec<f64>>,
+    /// The robot stops by itself without a command for this long (ms). Default: three periods.
+    #[arg(long)]
+    command_timeout_ms: Option<f64>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -585,6 +684,147 @@ fn run(args: &RunArgs) -> Result<(), Failure> {
     }
 }
 
+fn scenario_file(config: Option<&PathBuf>) -> anyhow::Result<Scenario> {
+    match config {
+        Some(path) => {
+            let text =
+                std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            Ok(Scenario::from_toml(&text).with_context(|| format!("{}", path.display()))?)
+        }
+        None => Ok(Scenario::experiment_1()),
+    }
+}
+
+fn seconds(name: &str, s: f64) -> anyhow::Result<std::time::Duration> {
+    if s.is_finite() && (0.0..=1e6).contains(&s) {
+        Ok(std::time::Duration::from_secs_f64(s))
+    } else {
+        anyhow::bail!("{name}: must be between 0 and 1e6 s, got {s}")
+    }
+}
+
+fn serve(args: &ServeArgs) -> Result<(), Failure> {
+    let mut scenario = scenario_file(args.config.as_ref()).map_err(usage)?;
+    if let Some(v) = args.estimator {
+        scenario.estimator.kind = v;
+    }
+    if let Some(v) = args.filter {
+        scenario.filter.kind = v;
+    }
+    if let Some(v) = args.gain {
+        scenario.controller.gain = v;
+    }
+    if let Some(ms) = args.period_ms {
+        scenario.dt_secs = ms * 1e-3;
+    }
+    if let Some(n) = args.iterations {
+        scenario.iterations = n;
+    }
+    scenario.validate().context("invalid scenario").map_err(usage)?;
+    let options = pbvs_lab::serve::ServeOptions {
+        listen: args.listen,
+        robot: args.robot,
+        wait: seconds("--wait-s", args.wait_s).map_err(usage)?,
+        camera_timeout: seconds("--camera-timeout-s", args.camera_timeout_s).map_err(usage)?,
+        max_image_gap_periods: if args.max_image_gap_periods.is_finite() && args.max_image_gap_periods >= 1.0
+        {
+            args.max_image_gap_periods
+        } else {
+            return Err(usage(anyhow::anyhow!(
+                "--max-image-gap-periods: at least 1, got {}",
+                args.max_image_gap_periods
+            )));
+        },
+        record: args.record.clone(),
+        record_format: pbvs_lab::logs::LogFormat::Json,
+    };
+    let signal = interrupt_flag().map_err(usage)?;
+    let cancel = || signal.load(Ordering::Relaxed) != 0;
+    eprintln!(
+        "pbvs serve: listening on {} for the camera, commanding the robot at {}",
+        args.listen, args.robot
+    );
+    let outcome = pbvs_lab::serve::serve(&scenario, &options, &cancel).map_err(|e| Failure(1, e.into()))?;
+    print!("{}", outcome.report());
+    if let Some(f) = &outcome.written {
+        eprintln!("pbvs: wrote {}", f.display());
+    } else if let Some(f) = &args.record {
+        eprintln!("pbvs: error: {} was not written", f.display());
+    }
+    match &outcome.stop {
+        StopReason::Aborted(e) => Err(Failure(1, anyhow::anyhow!("the served run aborted: {e}"))),
+        StopReason::Interrupted => {
+            let n = signal.load(Ordering::Relaxed);
+            Err(Failure(
+                (128 + n).min(255) as u8,
+                anyhow::anyhow!("interrupted by signal {n}: the robot was sent the zero twist"),
+            ))
+        }
+        _ => Ok(()),
+    }
+}
+
+fn sim_serve(args: &SimServeArgs) -> Result<(), Failure> {
+    let mut scenario = match args.experiment {
+        Some(n) => Scenario::experiment(n).context("unknown experiment").map_err(usage)?,
+        None => scenario_file(args.config.as_ref()).map_err(usage)?,
+    };
+    if let Some(ms) = args.period_ms {
+        scenario.dt_secs = ms * 1e-3;
+    }
+    if let Some(v) = args.noise_px {
+        scenario.sensor.noise_px = v;
+    }
+    scenario.validate().context("invalid scenario").map_err(usage)?;
+    if !(0.0..=1.0).contains(&args.net_loss) {
+        return Err(usage(anyhow::anyhow!("--net-loss: a probability in [0, 1], got {}", args.net_loss)));
+    }
+    let ms = |name: &str, v: f64| seconds(name, v * 1e-3).map_err(usage);
+    let options = pbvs_lab::serve::SimOptions {
+        listen: args.listen,
+        servo: args.servo,
+        duration: seconds("--duration-s", args.duration_s).map_err(usage)?,
+        network: pbvs_serve_network(
+            ms("--net-delay-ms", args.net_delay_ms)?,
+            ms("--net-jitter-ms", args.net_jitter_ms)?,
+            args.net_loss,
+        ),
+        clock_offset_s: args.clock_offset_ms * 1e-3,
+        camera_outage_s: match args.camera_outage_s.as_deref() {
+            None => None,
+            Some(&[a, b]) if a.is_finite() && b.is_finite() && a <= b => Some((a, b)),
+            Some(v) => {
+                return Err(usage(anyhow::anyhow!("--camera-outage-s: two times A,B with A ≤ B, got {v:?}")));
+            }
+        },
+        command_timeout: args.command_timeout_ms.map(|v| ms("--command-timeout-ms", v)).transpose()?,
+    };
+    if !(options.clock_offset_s.is_finite() && options.clock_offset_s.abs() < 1e6) {
+        return Err(usage(anyhow::anyhow!("--clock-offset-ms: must be finite, within ±1e9 ms")));
+    }
+    let signal = interrupt_flag().map_err(usage)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let (flag, watch) = (Arc::clone(&stop), Arc::clone(&signal));
+    std::thread::spawn(move || {
+        while watch.load(Ordering::Relaxed) == 0 {
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        flag.store(true, Ordering::Relaxed);
+    });
+    eprintln!("pbvs sim serve: camera → {}, robot listening on {}", args.servo, args.listen);
+    let outcome = pbvs_lab::serve::sim_serve(&scenario, &options, &stop).map_err(|e| Failure(1, e.into()))?;
+    print!("{}", outcome.text());
+    Ok(())
+}
+
+fn pbvs_serve_network(
+    delay: std::time::Duration,
+    jitter: std::time::Duration,
+    loss: f64,
+) -> pbvs_lab::serve::NetworkModel {
+    pbvs_lab::serve::NetworkModel { delay_s: delay.as_secs_f64(), jitter_s: jitter.as_secs_f64(), loss }
+}
+
 fn inspect(args: &InspectArgs) -> Result<(), Failure> {
     let input = args.log.input().map_err(usage)?;
     for path in &args.logs {
@@ -844,6 +1084,8 @@ fn main() -> ExitCode {
         Command::Detect(args) => detect(args),
         Command::Experiment { command: ExperimentCommand::ForwardMotion(args) } => forward_motion(args),
         Command::Experiment { command: ExperimentCommand::Robustness(args) } => robustness(args),
+        Command::Serve(args) => serve(args),
+        Command::Sim { command: SimCommand::Serve(args) } => sim_serve(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

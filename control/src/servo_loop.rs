@@ -8,8 +8,8 @@
 //! measured_k    = filter.update(estimator.estimate(observation_k))     (a pose at s_k)
 //! estimate_k    = history.propagate(measured_k, t_k)                  (moved to t_k)
 //! U_k           = controller.command(estimate_k, T)
-//! history, estimator, filter ← (t_k, U_k)          (the control input of tracking models)
-//! plant.step(U_k, T)                               (held for T, exact SE(3) integration)
+//! U_k'          = plant.step(U_k, T)               (held for T; U_k' what the robot was given)
+//! history, estimator, filter ← (t_k, U_k')         (the control input of tracking models)
 //! ```
 //!
 //! **Latency.** An image is old when the command leaves: exposure, transfer and processing take
@@ -124,6 +124,9 @@ pub struct StepRecord {
     pub stamp: Timestamp,
     /// The command instant: when the twist took effect, and the time of [`StepRecord::estimate`].
     pub command_stamp: Timestamp,
+    /// Whether the plant gave the previous step's image again (same stamp): its estimate was
+    /// moved to this command instant, not estimated again (a recorder writes the image once).
+    pub repeated_image: bool,
     /// True state `X` before the command, when the plant knows it.
     pub true_state: Option<PbvsState>,
     /// Number of LEDs in the image.
@@ -141,7 +144,7 @@ pub struct StepRecord {
     pub estimator_error: Option<EstimateError>,
     /// The controller's output (None when the robot was stopped for lack of a pose).
     pub control: Option<ControlOutput>,
-    /// The twist sent to the plant.
+    /// The twist the robot was given (the command, unless the plant's safety layer changed it).
     pub twist: Twist,
 }
 
@@ -194,6 +197,7 @@ pub struct ServoLoop<P, E, F, C> {
     max_consecutive_failures: usize,
     latency: Latency,
     history: TwistHistory,
+    last_fused: Option<(Timestamp, PoseEstimate)>,
 }
 
 impl<P: Plant, E: PoseEstimator, F: PoseFilter, C: Controller> ServoLoop<P, E, F, C> {
@@ -209,6 +213,7 @@ impl<P: Plant, E: PoseEstimator, F: PoseFilter, C: Controller> ServoLoop<P, E, F
             max_consecutive_failures: 10,
             latency: Latency::default(),
             history: TwistHistory::default(),
+            last_fused: None,
         }
     }
 
@@ -258,13 +263,25 @@ impl<P: Plant, E: PoseEstimator, F: PoseFilter, C: Controller> ServoLoop<P, E, F
                 }
             }
         };
-        let (measured, predicted, estimator_error) = match self.estimator.estimate(&fused) {
-            Ok(raw) => (Some(self.filter.update(&raw)?), false, None),
-            Err(error) => {
-                let prediction = self.filter.predict(fused.stamp);
-                let predicted = prediction.is_some();
-                (prediction, predicted, Some(error))
-            }
+        // The same image again (a camera slower than the loop, or out of phase with it): the
+        // estimate it gave is moved on, not estimated and fused a second time.
+        let repeated =
+            self.last_fused.as_ref().filter(|(stamp, _)| *stamp == observation.stamp).map(|(_, e)| e.clone());
+        let repeated_image = repeated.is_some();
+        let (measured, predicted, estimator_error) = match repeated {
+            Some(e) => (Some(e), false, None),
+            None => match self.estimator.estimate(&fused) {
+                Ok(raw) => {
+                    let filtered = self.filter.update(&raw)?;
+                    self.last_fused = Some((observation.stamp, filtered.clone()));
+                    (Some(filtered), false, None)
+                }
+                Err(error) => {
+                    let prediction = self.filter.predict(fused.stamp);
+                    let predicted = prediction.is_some();
+                    (prediction, predicted, Some(error))
+                }
+            },
         };
         let estimate = measured.map(|m| self.history.propagate(&m, now));
         let cd_from_o = *self.controller.cd_from_o();
@@ -275,14 +292,17 @@ impl<P: Plant, E: PoseEstimator, F: PoseFilter, C: Controller> ServoLoop<P, E, F
             }
             None => (None, Twist::zero()),
         };
+        // What the robot was given (a plant's safety layer may hold or limit the command) is what
+        // the motion models integrate.
+        let twist = self.plant.step(&twist, self.dt_secs)?;
         self.history.push(now, twist);
         self.estimator.apply_camera_motion(&twist, now, self.dt_secs);
         self.filter.apply_camera_motion(&twist, now, self.dt_secs);
-        self.plant.step(&twist, self.dt_secs)?;
         Ok(StepRecord {
             k,
             stamp: observation.stamp,
             command_stamp: now,
+            repeated_image,
             true_state,
             visible_points: observation.points.len(),
             observation,

@@ -152,11 +152,13 @@ impl GroundTruth {
 /// [`Plant::ground_truth`]; a real one keeps the default, `None`, and the servo loop then records
 /// no truth.
 pub trait Plant {
-    /// Holds the camera twist (current camera frame) for `dt_secs`.
+    /// Holds the camera twist (current camera frame) for `dt_secs`, and returns the twist the
+    /// robot was given: the command itself, or what the plant's own safety layer made of it (a
+    /// hold, a limit). The servo loop records that one, and the motion models use it.
     ///
     /// # Errors
     /// [`PlantError`] for a non-finite twist or period; the state is then left unchanged.
-    fn step(&mut self, camera_twist: &Twist, dt_secs: f64) -> Result<(), PlantError>;
+    fn step(&mut self, camera_twist: &Twist, dt_secs: f64) -> Result<Twist, PlantError>;
     /// The latest image of the target. Its stamp is the instant it was exposed, on the plant's
     /// clock; with latency that is before [`Plant::now`].
     ///
@@ -202,7 +204,7 @@ forward_box!(Controller {
     fn name(&self) -> &str { (**self).name() }
 });
 forward_box!(Plant {
-    fn step(&mut self, t: &Twist, dt: f64) -> Result<(), PlantError> { (**self).step(t, dt) }
+    fn step(&mut self, t: &Twist, dt: f64) -> Result<Twist, PlantError> { (**self).step(t, dt) }
     fn observe(&mut self) -> Result<Observation, PlantError> { (**self).observe() }
     fn ground_truth(&self) -> Option<GroundTruth> { (**self).ground_truth() }
     fn now(&self) -> Option<Timestamp> { (**self).now() }

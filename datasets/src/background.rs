@@ -19,8 +19,9 @@ pub struct StepMessages {
     /// The command instant: the time of the estimate, the twist and the states (the observation
     /// and the image carry their own exposure stamps).
     pub stamp: Timestamp,
-    /// The image's LED points (with ground truth, when known).
-    pub observation: Observation,
+    /// The image's LED points (with ground truth, when known); `None` for a step that acted on
+    /// the previous step's image again (it is in the log once).
+    pub observation: Option<Observation>,
     /// The (filtered) estimate the controller acted on.
     pub estimate: Option<PoseEstimate>,
     /// The estimator's error, if it failed.
@@ -62,7 +63,9 @@ impl BackgroundWriter {
                 if let Some((stamp, image)) = &s.image {
                     writer.write_image(*stamp, image)?;
                 }
-                writer.write_observation(&s.observation)?;
+                if let Some(o) = &s.observation {
+                    writer.write_observation(o)?;
+                }
                 writer.write_estimate(s.stamp, &estimator, s.estimate.as_ref(), s.error.as_ref())?;
                 writer.write_twist(s.stamp, &s.twist)?;
                 if let Some(t) = &s.true_state {

@@ -253,7 +253,7 @@ mod background {
             (0..4).map(|i| LedPoint { id: Some(i), uv: Point2::new(100.0 + k as f64, 50.0 * f64::from(i)) });
         StepMessages {
             stamp,
-            observation: Observation { stamp, points: points.collect(), ground_truth_c_from_o: None },
+            observation: Some(Observation { stamp, points: points.collect(), ground_truth_c_from_o: None }),
             estimate: Some(PoseEstimate::from_pose(stamp, pbvs_core::Pose::identity())),
             error: None,
             twist: Twist::zero(),
@@ -268,7 +268,7 @@ mod background {
         let mut w = EpisodeWriter::options().create(&mut bytes).unwrap();
         for k in 0..n {
             let s = step(k);
-            w.write_observation(&s.observation).unwrap();
+            w.write_observation(s.observation.as_ref().unwrap()).unwrap();
             w.write_estimate(s.stamp, "posit", s.estimate.as_ref(), None).unwrap();
             w.write_twist(s.stamp, &s.twist).unwrap();
             w.write_state(s.stamp, s.true_state.as_ref().unwrap(), false).unwrap();

@@ -30,7 +30,7 @@ impl<P: Plant> Occluding<P> {
 }
 
 impl<P: Plant> Plant for Occluding<P> {
-    fn step(&mut self, twist: &Twist, dt_secs: f64) -> Result<(), PlantError> {
+    fn step(&mut self, twist: &Twist, dt_secs: f64) -> Result<Twist, PlantError> {
         self.inner.step(twist, dt_secs)
     }
 

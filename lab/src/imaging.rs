@@ -135,7 +135,7 @@ impl ImagingPlant {
 }
 
 impl Plant for ImagingPlant {
-    fn step(&mut self, camera_twist: &Twist, dt_secs: f64) -> Result<(), PlantError> {
+    fn step(&mut self, camera_twist: &Twist, dt_secs: f64) -> Result<Twist, PlantError> {
         self.inner.step(camera_twist, dt_secs)
     }
 

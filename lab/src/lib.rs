@@ -47,6 +47,7 @@ pub mod record;
 pub mod report;
 pub mod run;
 mod scenario;
+pub mod serve;
 
 pub use kinds::{ControllerKind, EstimatorKind, FilterKind, Kind, UnknownKind};
 pub use scenario::{

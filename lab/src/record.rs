@@ -58,7 +58,7 @@ impl Recorder {
         }
         let step = StepMessages {
             stamp: s.command_stamp,
-            observation: s.observation.clone(),
+            observation: (!s.repeated_image).then(|| s.observation.clone()),
             estimate: s.estimate.clone(),
             error: s.estimator_error.clone(),
             twist: s.twist,

@@ -315,7 +315,7 @@ impl<R: Rng> Plant for SimulatedEyeInHand<R> {
     /// # Errors
     /// `NonFiniteCommand`, `InvalidPeriod`, or `ClockOverflow` (the nanosecond clock would pass
     /// `u64::MAX`, 584 years); the robot does not move then.
-    fn step(&mut self, camera_twist: &Twist, dt_secs: f64) -> Result<(), PlantError> {
+    fn step(&mut self, camera_twist: &Twist, dt_secs: f64) -> Result<Twist, PlantError> {
         if !(dt_secs.is_finite() && dt_secs > 0.0) {
             return Err(PlantError::InvalidPeriod { dt_secs });
         }
@@ -359,7 +359,7 @@ impl<R: Rng> Plant for SimulatedEyeInHand<R> {
             self.history.pop_front();
         }
         self.time_ns = next_ns;
-        Ok(())
+        Ok(*camera_twist)
     }
 
     fn observe(&mut self) -> Result<Observation, PlantError> {

@@ -23,6 +23,8 @@ fn siblings_depend_on_core_only() {
     // The batch smoother sits one layer up: it starts from the estimators' per-frame poses.
     assert_eq!(internal_dependencies("smoother"), ["pbvs_core", "pbvs_estimators"]);
     assert!(internal_dependencies("core").is_empty(), "core depends on no pbvs crate");
+    // The wall-clock node: the loop's traits and limits, and the logs' CDR codec.
+    assert_eq!(internal_dependencies("serve"), ["pbvs_core", "pbvs_control", "pbvs_datasets"]);
     // The application library uses the layers below and never the binary's crate; the binary,
     // the tests, the benches and the examples sit on top, and nothing depends on the binary.
     let lab = internal_dependencies("lab");

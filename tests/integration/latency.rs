@@ -118,3 +118,89 @@ fn the_ekf_degrades_like_the_per_frame_estimators_under_a_wrong_led_model() {
     );
     assert!(worst < 0.01, "no run ends far from POSIT's: worst {worst} m");
 }
+
+/// A plant that gives each image twice (a camera at half the loop's rate).
+struct SlowCamera(
+    pbvs_plants::SimulatedEyeInHand<rand_chacha::ChaCha8Rng>,
+    Option<pbvs_core::Observation>,
+    usize,
+);
+
+impl pbvs_core::Plant for SlowCamera {
+    fn step(&mut self, t: &pbvs_core::Twist, dt: f64) -> Result<pbvs_core::Twist, pbvs_core::PlantError> {
+        self.0.step(t, dt)
+    }
+    fn observe(&mut self) -> Result<pbvs_core::Observation, pbvs_core::PlantError> {
+        self.2 += 1;
+        if self.2.is_multiple_of(2)
+            && let Some(o) = &self.1
+        {
+            return Ok(o.clone());
+        }
+        let o = self.0.observe()?;
+        self.1 = Some(o.clone());
+        Ok(o)
+    }
+    fn now(&self) -> Option<pbvs_core::Timestamp> {
+        self.0.now()
+    }
+    fn ground_truth(&self) -> Option<pbvs_core::GroundTruth> {
+        self.0.ground_truth()
+    }
+}
+
+/// An estimator that counts its frames.
+struct Counting(pbvs_estimators::FeatureEkf, std::rc::Rc<std::cell::Cell<usize>>);
+
+impl pbvs_core::PoseEstimator for Counting {
+    fn estimate(
+        &mut self,
+        o: &pbvs_core::Observation,
+    ) -> Result<pbvs_core::PoseEstimate, pbvs_core::EstimateError> {
+        self.1.set(self.1.get() + 1);
+        self.0.estimate(o)
+    }
+    fn min_points(&self) -> usize {
+        4
+    }
+    fn apply_camera_motion(&mut self, t: &pbvs_core::Twist, s: pbvs_core::Timestamp, dt: f64) {
+        self.0.apply_camera_motion(t, s, dt);
+    }
+    fn name(&self) -> &str {
+        "counting"
+    }
+}
+
+/// The same image given twice is fused once: the second period moves the first period's
+/// estimate on to its command instant, and the noise-free loop still follows the latency-free
+/// path of a camera at the loop's rate to within what a held image costs.
+#[test]
+fn an_image_given_twice_is_fused_once() {
+    use rand::SeedableRng as _;
+    let s = Scenario::experiment_1();
+    let plant = SlowCamera(
+        pbvs_plants::SimulatedEyeInHand::new(
+            s.intrinsics(),
+            s.target_model(),
+            s.initial.to_pose(),
+            rand_chacha::ChaCha8Rng::seed_from_u64(0),
+        ),
+        None,
+        0,
+    );
+    let calls = std::rc::Rc::new(std::cell::Cell::new(0));
+    let estimator =
+        Counting(pbvs_estimators::FeatureEkf::new(s.intrinsics(), s.target_model()), calls.clone());
+    let mut lp = pbvs_control::ServoLoop::new(
+        plant,
+        estimator,
+        pbvs_estimators::Passthrough::default(),
+        pbvs_control::NonlinearPbvs::new(s.desired.to_pose()),
+    );
+    let episode = lp.run(pbvs_control::StopRule::iterations(200));
+    assert_eq!(calls.get(), 100, "each image estimated once");
+    assert_eq!(episode.steps.iter().filter(|s| s.repeated_image).count(), 100);
+    assert!(episode.steps.iter().all(|s| s.estimator_error.is_none()));
+    let last = episode.final_true_state.unwrap();
+    assert!(last.x.norm() < 1e-3, "converges on half the images: {}", last.x.norm());
+}

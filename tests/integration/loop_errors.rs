@@ -26,7 +26,7 @@ struct FaultyRobot {
 }
 
 impl Plant for FaultyRobot {
-    fn step(&mut self, twist: &Twist, dt_secs: f64) -> Result<(), PlantError> {
+    fn step(&mut self, twist: &Twist, dt_secs: f64) -> Result<Twist, PlantError> {
         if self.ok_steps == 0 {
             return Err(PlantError::NonFiniteCommand);
         }
@@ -97,7 +97,7 @@ fn the_stop_rule_ends_a_converged_run_early() {
 struct RealRobot(SimulatedEyeInHand<ChaCha8Rng>, bool);
 
 impl Plant for RealRobot {
-    fn step(&mut self, twist: &Twist, dt_secs: f64) -> Result<(), PlantError> {
+    fn step(&mut self, twist: &Twist, dt_secs: f64) -> Result<Twist, PlantError> {
         self.0.step(twist, dt_secs)
     }
     fn observe(&mut self) -> Result<Observation, PlantError> {

@@ -15,6 +15,7 @@ mod plant;
 mod realism;
 mod reference;
 mod robustness;
+mod serve;
 mod smoother;
 mod support;
 mod untidy;

@@ -115,7 +115,7 @@ fn the_clock_refuses_to_overflow() {
     let mut last = 0;
     let error = loop {
         match p.step(&Twist::zero(), 1e9) {
-            Ok(()) => last = p.truth().stamp.0,
+            Ok(_) => last = p.truth().stamp.0,
             Err(e) => break e,
         }
     };

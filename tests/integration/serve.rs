@@ -1,0 +1,204 @@
+//! `pbvs serve` against `pbvs sim serve` on the loopback, in wall-clock time: the served loop
+//! converges through a delaying, jittering, lossy network and a camera clock 0.3 s off; the
+//! servo holds the robot within two periods of the camera going silent and picks up when it
+//! returns; the robot stops by itself without commands; every command is limited.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::AtomicBool;
+use std::thread;
+use std::time::Duration;
+
+use pbvs_control::{NonlinearPbvs, ServoLoop, StopReason, StopRule};
+use pbvs_core::{LedTarget, PinholeIntrinsics, Pose, Situation, Timestamp, Twist, nalgebra::Vector3};
+use pbvs_estimators::{Passthrough, Posit};
+use pbvs_plants::{SensorModel, SimulatedEyeInHand};
+use pbvs_serve::{
+    Datagram, Message, NetworkModel, ServeConfig, ServePlant, SimConfig, SimReport, Transport, UdpTransport,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+const PERIOD: Duration = Duration::from_millis(20);
+
+fn loopback() -> SocketAddr {
+    "127.0.0.1:0".parse().unwrap()
+}
+
+fn desired() -> Pose {
+    Situation::new(0.0, 0.0, 1.2, 15.0, -15.0, -30.0).to_pose()
+}
+
+fn world() -> SimulatedEyeInHand<ChaCha8Rng> {
+    SimulatedEyeInHand::new(
+        PinholeIntrinsics::default(),
+        LedTarget::default(),
+        Situation::new(0.0, 0.0, 0.5, 0.0, 0.0, 0.0).to_pose(),
+        ChaCha8Rng::seed_from_u64(5),
+    )
+    .sensor(SensorModel { noise_std_px: 0.2, ..SensorModel::default() })
+    .unwrap()
+}
+
+/// The simulation on its own thread, sending to `servo`; returns its robot address and handle.
+fn spawn_sim(
+    servo: SocketAddr,
+    config: impl FnOnce(SimConfig) -> SimConfig,
+) -> (SocketAddr, thread::JoinHandle<SimReport>) {
+    let mut transport = UdpTransport::bind(loopback()).unwrap();
+    let robot = transport.local_addr().unwrap();
+    let config = config(SimConfig {
+        camera_period: PERIOD,
+        command_timeout: PERIOD * 2,
+        ..SimConfig::new(servo, Duration::from_secs(5))
+    });
+    let handle = thread::spawn(move || {
+        let stop = AtomicBool::new(false);
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        pbvs_serve::sim::run(&mut world(), &mut transport, &config, &mut rng, &stop).unwrap()
+    });
+    (robot, handle)
+}
+
+fn final_error_m(report: &SimReport) -> f64 {
+    let (_, c_from_o, _) = report.trajectory.last().unwrap();
+    // The camera's distance from its goal: the translation of cd_from_c = cd_from_o · c_from_o⁻¹.
+    (desired() * c_from_o.inverse()).translation.vector.norm()
+}
+
+/// K·T = 2.5 × 20 ms = 0.05 per period, close to the paper's 0.04: 1 % in about 90 periods.
+fn servo(
+    plant: ServePlant<UdpTransport>,
+) -> ServoLoop<ServePlant<UdpTransport>, Posit, Passthrough, NonlinearPbvs> {
+    let k = PinholeIntrinsics::default();
+    ServoLoop::new(
+        plant,
+        Posit::new(k, LedTarget::default()),
+        Passthrough::default(),
+        NonlinearPbvs::new(desired()).gain(2.5),
+    )
+    .dt_secs(PERIOD.as_secs_f64())
+}
+
+#[test]
+fn the_served_loop_converges_through_a_real_network() {
+    let camera_side = UdpTransport::bind(loopback()).unwrap();
+    let servo_addr = camera_side.local_addr().unwrap();
+    let (robot, sim) = spawn_sim(servo_addr, |c| SimConfig {
+        network: NetworkModel { delay_s: 0.004, jitter_s: 0.006, loss: 0.02 },
+        clock_offset_s: 0.3,
+        duration: Duration::from_millis(4500),
+        ..c
+    });
+    let mut plant = ServePlant::new(camera_side, ServeConfig::new(robot, PERIOD));
+    plant.wait_for_camera(Duration::from_secs(2)).unwrap();
+    let mut lp = servo(plant);
+    let episode = lp.run(StopRule::iterations(180));
+    assert!(matches!(episode.stop, StopReason::MaxIterations), "{:?}", episode.stop);
+    let timing = lp.plant.timing();
+    let counts = lp.plant.counts().clone();
+    drop(lp);
+    let report = sim.join().unwrap();
+    let error = final_error_m(&report);
+    eprintln!(
+        "final error {error} m; {}; held {} dropped {} images {}",
+        timing.summary(),
+        counts.held_periods,
+        counts.dropped_images,
+        counts.images
+    );
+    assert!(error < 0.01, "final error {error} m; {counts:?}");
+    assert_eq!(timing.misses, 0, "{}", timing.summary());
+    // The 0.3 s clock offset is estimated away: an image's age at the command instant is the
+    // network's 4–10 ms plus its wait for the servo's period (0–20 ms).
+    let mut ages = counts.latency_ms.clone();
+    ages.sort_by(f64::total_cmp);
+    let median = ages[ages.len() / 2];
+    assert!(
+        (4.0..30.0).contains(&median) && ages[0] > 3.0 && ages[ages.len() - 1] < 40.0,
+        "image ages {ages:?} ms"
+    );
+    assert!(counts.images > 150 && report.images_sent > 150, "{counts:?}");
+}
+
+#[test]
+fn a_silent_camera_holds_the_robot_within_two_periods_and_is_picked_up_again() {
+    let camera_side = UdpTransport::bind(loopback()).unwrap();
+    let servo_addr = camera_side.local_addr().unwrap();
+    let (robot, sim) = spawn_sim(servo_addr, |c| SimConfig {
+        camera_outage_s: Some((0.6, 1.2)),
+        duration: Duration::from_millis(4000),
+        ..c
+    });
+    let mut plant = ServePlant::new(camera_side, ServeConfig::new(robot, PERIOD));
+    plant.wait_for_camera(Duration::from_secs(2)).unwrap();
+    let mut lp = servo(plant);
+    let episode = lp.run(StopRule::iterations(160));
+    assert!(matches!(episode.stop, StopReason::MaxIterations), "{:?}", episode.stop);
+    let counts = lp.plant.counts().clone();
+    drop(lp);
+    let report = sim.join().unwrap();
+    // The robot was moving before the outage, holds (zero twist) within two periods of the last
+    // image (plus a 2 ms tick and the network), and moves again after.
+    let moving =
+        |t0: f64, t1: f64| report.trajectory.iter().any(|(t, _, v)| *t >= t0 && *t < t1 && *v > 1e-4);
+    assert!(moving(0.3, 0.6), "moving before the outage");
+    let held_from = 0.6 + 2.0 * PERIOD.as_secs_f64() + 0.007;
+    assert!(!moving(held_from, 1.2), "the robot still moved {held_from} s after the camera stopped");
+    assert!(moving(1.2, 1.6), "the servo picked up the camera again");
+    assert!(counts.held_periods > 10, "{counts:?}");
+    assert!(final_error_m(&report) < 0.02, "{}", final_error_m(&report));
+}
+
+#[test]
+fn the_robot_stops_by_itself_without_commands() {
+    let servo_side = UdpSocket::bind(loopback()).unwrap();
+    let (robot, sim) = spawn_sim(servo_side.local_addr().unwrap(), |c| SimConfig {
+        duration: Duration::from_millis(600),
+        ..c
+    });
+    let mut commander = UdpTransport::bind(loopback()).unwrap();
+    let twist = Twist::new(Vector3::new(0.0, 0.0, 0.05), Vector3::zeros());
+    for k in 0..5u64 {
+        let d = Datagram {
+            seq: k as u32,
+            sent: Timestamp(k),
+            message: Message::Twist { stamp: Timestamp(k + 1), twist },
+        };
+        commander.send(&d, robot).unwrap();
+        thread::sleep(PERIOD);
+    }
+    let report = sim.join().unwrap();
+    assert_eq!(report.watchdog_stops.len(), 1, "{report:?}");
+    let last = report.last_motion_s.unwrap();
+    let stop = report.watchdog_stops[0];
+    // Commands stopped at ≈ 0.1 s; the watchdog is two periods.
+    assert!(stop < 0.1 + 2.0 * PERIOD.as_secs_f64() + 0.03, "stopped at {stop} s");
+    assert!(last <= stop, "moved at {last} s, after the watchdog's stop at {stop} s");
+}
+
+/// Every way out sends the robot the zero twist: `stop`, and dropping the node (a panic, an
+/// error path, SIGINT in `pbvs serve`).
+#[test]
+fn leaving_sends_the_zero_twist() {
+    let mut robot = UdpTransport::bind(loopback()).unwrap();
+    let camera_side = UdpTransport::bind(loopback()).unwrap();
+    let mut plant = ServePlant::new(camera_side, ServeConfig::new(robot.local_addr().unwrap(), PERIOD));
+    use pbvs_core::Plant as _;
+    let sent = plant.step(&Twist::new(Vector3::new(0.0, 0.0, 5.0), Vector3::zeros()), 0.02).unwrap();
+    // The command is limited: 1 m/s at most, and no more than 2 m/s² × 20 ms from rest.
+    assert!((sent.linear.norm() - 0.04).abs() < 1e-12, "{sent:?}");
+    drop(plant);
+    let mut twists = Vec::new();
+    while let Some(r) = robot.recv(Duration::from_millis(200)).unwrap() {
+        if let pbvs_serve::Received::Datagram {
+            datagram: Datagram { message: Message::Twist { twist, .. }, .. },
+            ..
+        } = r
+        {
+            twists.push(twist);
+        }
+    }
+    assert_eq!(twists.len(), 4, "{twists:?}");
+    assert!((twists[0].linear.z - 0.04).abs() < 1e-12);
+    assert!(twists[1..].iter().all(|t| *t == Twist::zero()), "{twists:?}");
+}
