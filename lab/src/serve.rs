@@ -9,6 +9,8 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use pbvs_control::{StopReason, SummaryBuilder};
+use pbvs_core::PbvsState;
+use pbvs_core::nalgebra::Vector3;
 pub use pbvs_serve::NetworkModel;
 use pbvs_serve::{ServeConfig, ServePlant, SimConfig, SimReport, TimingStats, Transport, UdpTransport};
 use rand_chacha::{ChaCha8Rng, rand_core::SeedableRng};
@@ -53,6 +55,8 @@ pub struct ServeOutcome {
     pub estimator_failures: usize,
     /// The log, when one was asked for and written.
     pub written: Option<PathBuf>,
+    /// The paper's table from the servo's side (measured states; the truth is the simulation's).
+    pub table: String,
 }
 
 impl ServeOutcome {
@@ -67,10 +71,11 @@ impl ServeOutcome {
         let error =
             self.last_error.map_or("none".to_owned(), |(t, r)| format!("{t:.3e} m, {:.3e}°", r.to_degrees()));
         format!(
-            "periods            {}\nstopped by         {}\nlast estimated error {error}\ntiming             {}\n\
+            "{}\nperiods            {}\nstopped by         {}\nlast estimated error {error}\ntiming             {}\n\
              images             {} fused, {} used again, {} dropped (late or superseded), {} refused datagrams, {} camera restarts\n\
              image age          {:.1}/{:.1}/{:.1} ms at the command instant (median/p99/max)\n\
              held periods       {} (no fresh image)\nlimited commands   {}\nestimator failures {}\n",
+            self.table,
             self.steps,
             stop_text(&self.stop),
             self.timing.summary(),
@@ -182,7 +187,9 @@ pub fn serve(
         (Some(r), Some(path)) => r.finish().ok().map(|()| path.clone()),
         _ => None,
     };
+    let table = crate::report::table(scenario, &summary.finish(None), &end.stop);
     Ok(ServeOutcome {
+        table,
         steps: end.steps,
         stop: end.stop,
         last_error,
@@ -227,6 +234,44 @@ pub struct SimOptions {
     pub command_timeout: Option<Duration>,
 }
 
+/// The paper's figures of merit from the simulation's truth, one sample per camera period from
+/// the period before the robot first moved.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TruthRows {
+    /// `x(0)` and `y(0)` of the true state.
+    pub x0: Vector3<f64>,
+    /// `y(0)`.
+    pub y0: Vector3<f64>,
+    /// Camera periods until ‖x‖ and ‖y‖ are both below 10 % of their start.
+    pub to_10_percent: Option<usize>,
+    /// … below 1 %.
+    pub to_1_percent: Option<usize>,
+    /// … until ‖x‖ < 1 mm.
+    pub to_1_mm: Option<usize>,
+    /// The largest distance of the camera from the straight chord to the goal (m).
+    pub max_deviation_m: f64,
+}
+
+fn truth_rows(trajectory: &[(f64, pbvs_core::Pose, f64)], cd_from_o: &pbvs_core::Pose) -> Option<TruthRows> {
+    let first_motion = trajectory.iter().position(|(_, _, v)| *v > 0.0)?;
+    let states: Vec<PbvsState> = trajectory[first_motion.saturating_sub(1)..]
+        .iter()
+        .map(|(_, c, _)| PbvsState::from_poses(cd_from_o, c))
+        .collect();
+    let (x0, y0) = (states[0].x, states[0].y);
+    let below = |f: f64| states.iter().position(|s| s.x.norm() < f * x0.norm() && s.y.norm() < f * y0.norm());
+    let d = x0.normalize();
+    let max_deviation_m = states.iter().map(|s| (s.x - d * s.x.dot(&d)).norm()).fold(0.0, f64::max);
+    Some(TruthRows {
+        x0,
+        y0,
+        to_10_percent: below(0.1),
+        to_1_percent: below(0.01),
+        to_1_mm: states.iter().position(|s| s.x.norm() < 1e-3),
+        max_deviation_m,
+    })
+}
+
 /// What the simulation did, with the truth at its end.
 #[derive(Debug)]
 pub struct SimOutcome {
@@ -234,6 +279,12 @@ pub struct SimOutcome {
     pub report: SimReport,
     /// The camera's distance from its goal at the end (m) and the rotation left (°).
     pub final_error: Option<(f64, f64)>,
+    /// The paper's figures of merit from the truth.
+    pub truth: Option<TruthRows>,
+    /// The paper's row, when the scenario is one of its experiments.
+    pub paper: Option<crate::PaperRow>,
+    /// The camera period (s).
+    pub period_s: f64,
 }
 
 impl SimOutcome {
@@ -242,7 +293,7 @@ impl SimOutcome {
     pub fn text(&self) -> String {
         let r = &self.report;
         let error = self.final_error.map_or("none".to_owned(), |(t, d)| format!("{t:.3e} m, {d:.3e}°"));
-        format!(
+        let mut out = format!(
             "images sent        {} (the last at {})\ncommands received  {} ({} older than the one held, dropped; {} zero twists)\n\
              watchdog stops     {}\nlast motion        {}\nfinal true error   {error}\n",
             r.images_sent,
@@ -252,7 +303,44 @@ impl SimOutcome {
             r.zero_commands,
             r.watchdog_stops.iter().map(|t| format!("{t:.3} s")).collect::<Vec<_>>().join(", "),
             r.last_motion_s.map_or("never".to_owned(), |t| format!("{t:.3} s")),
-        )
+        );
+        if let Some(t) = &self.truth {
+            let v = |x: &Vector3<f64>| format!("({:.3}, {:.3}, {:.3})", x.x, x.y, x.z);
+            let n = |k: Option<usize>| {
+                k.map_or("not reached".to_owned(), |k| format!("{k} ({:.2} s)", k as f64 * self.period_s))
+            };
+            let paper = self.paper;
+            let row = |label: &str, value: String, reference: String| {
+                format!("{}\n", format!("{label:<34}{value:<34}{reference}").trim_end())
+            };
+            out.push_str(&row(
+                "",
+                "true, this run".into(),
+                if paper.is_some() { "paper".into() } else { String::new() },
+            ));
+            out.push_str(&row(
+                "x(0) true [m]",
+                v(&t.x0),
+                paper.map(|p| v(&Vector3::from(p.x0))).unwrap_or_default(),
+            ));
+            out.push_str(&row(
+                "y(0) true",
+                v(&t.y0),
+                paper.map(|p| v(&Vector3::from(p.y0))).unwrap_or_default(),
+            ));
+            out.push_str(&row("periods to 10 %", n(t.to_10_percent), String::new()));
+            let around = if paper.is_some() { "convergence at around 100".into() } else { String::new() };
+            out.push_str(&row("periods to 1 %", n(t.to_1_percent), around));
+            out.push_str(&row("periods to 1 mm", n(t.to_1_mm), String::new()));
+            let straight =
+                if paper.is_some() { "approximates a straight line".into() } else { String::new() };
+            out.push_str(&row(
+                "max deviation from straight line",
+                format!("{:.2} mm", t.max_deviation_m * 1e3),
+                straight,
+            ));
+        }
+        out
     }
 }
 
@@ -288,5 +376,6 @@ pub fn sim_serve(
         let cd_from_c = cd_from_o * c_from_o.inverse();
         (cd_from_c.translation.vector.norm(), cd_from_c.rotation.angle().to_degrees())
     });
-    Ok(SimOutcome { report, final_error })
+    let truth = truth_rows(&report.trajectory, &cd_from_o);
+    Ok(SimOutcome { report, final_error, truth, paper: scenario.paper_row(), period_s: scenario.dt_secs })
 }

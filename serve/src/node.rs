@@ -51,9 +51,10 @@ pub struct ServeConfig {
     pub max_image_gap_periods: f64,
     /// Velocity limits applied to every command.
     pub limits: VelocityLimits,
-    /// Largest change of the linear velocity (m/s²). Default: 2.
+    /// Largest change of the linear velocity (m/s²). Default: 5 (the paper's first command,
+    /// 0.38 m/s from rest, passes in one 80 ms period).
     pub max_linear_accel_m_s2: f64,
-    /// Largest change of the angular velocity (rad/s²). Default: 4.
+    /// Largest change of the angular velocity (rad/s²). Default: 10.
     pub max_angular_accel_rad_s2: f64,
     /// The node gives up (a typed error ends the run) when the camera stays silent this long.
     /// Default: 30 s.
@@ -69,8 +70,8 @@ impl ServeConfig {
             period,
             max_image_gap_periods: 1.5,
             limits: VelocityLimits::default(),
-            max_linear_accel_m_s2: 2.0,
-            max_angular_accel_rad_s2: 4.0,
+            max_linear_accel_m_s2: 5.0,
+            max_angular_accel_rad_s2: 10.0,
             camera_timeout: Duration::from_secs(30),
         }
     }

@@ -185,8 +185,8 @@ fn leaving_sends_the_zero_twist() {
     let mut plant = ServePlant::new(camera_side, ServeConfig::new(robot.local_addr().unwrap(), PERIOD));
     use pbvs_core::Plant as _;
     let sent = plant.step(&Twist::new(Vector3::new(0.0, 0.0, 5.0), Vector3::zeros()), 0.02).unwrap();
-    // The command is limited: 1 m/s at most, and no more than 2 m/s² × 20 ms from rest.
-    assert!((sent.linear.norm() - 0.04).abs() < 1e-12, "{sent:?}");
+    // The command is limited: 1 m/s at most, and no more than 5 m/s² × 20 ms from rest.
+    assert!((sent.linear.norm() - 0.1).abs() < 1e-12, "{sent:?}");
     drop(plant);
     let mut twists = Vec::new();
     while let Some(r) = robot.recv(Duration::from_millis(200)).unwrap() {
@@ -199,6 +199,6 @@ fn leaving_sends_the_zero_twist() {
         }
     }
     assert_eq!(twists.len(), 4, "{twists:?}");
-    assert!((twists[0].linear.z - 0.04).abs() < 1e-12);
+    assert!((twists[0].linear.z - 0.1).abs() < 1e-12);
     assert!(twists[1..].iter().all(|t| *t == Twist::zero()), "{twists:?}");
 }
