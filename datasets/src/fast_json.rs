@@ -10,6 +10,8 @@
 use pbvs_core::{LedPoint, nalgebra::Point2};
 
 struct Cursor<'a> {
+    /// The message, checked as UTF-8 once: numbers are sliced from it without checking again.
+    s: &'a str,
     b: &'a [u8],
     i: usize,
 }
@@ -42,7 +44,9 @@ impl<'a> Cursor<'a> {
         if matches!(self.peek(), Some(b'.' | b'e' | b'E')) {
             return None;
         }
-        std::str::from_utf8(&self.b[start..self.i]).ok()?.parse().ok()
+        // At most 10 ASCII digits: exact in a u64, then checked against u32.
+        let value = self.b[start..self.i].iter().fold(0u64, |acc, d| acc * 10 + u64::from(d - b'0'));
+        u32::try_from(value).ok()
     }
 
     /// A JSON number: `-?(0|[1-9][0-9]*)(\.[0-9]+)?([eE][+-]?[0-9]+)?`, correctly rounded.
@@ -71,7 +75,7 @@ impl<'a> Cursor<'a> {
                 return None;
             }
         }
-        let x: f64 = std::str::from_utf8(&self.b[start..self.i]).ok()?.parse().ok()?;
+        let x: f64 = self.s.get(start..self.i)?.parse().ok()?;
         // serde_json refuses numbers that overflow to infinity.
         x.is_finite().then_some(x)
     }
@@ -95,7 +99,8 @@ impl<'a> Cursor<'a> {
 /// The timestamp and points of a `pbvs.LedObservation` in pbvs's own canonical form, or `None`
 /// to defer to serde_json.
 pub(crate) fn led_observation(bytes: &[u8]) -> Option<(crate::schema::Time, Vec<LedPoint>)> {
-    let mut c = Cursor { b: bytes, i: 0 };
+    let text = std::str::from_utf8(bytes).ok()?;
+    let mut c = Cursor { s: text, b: bytes, i: 0 };
     c.lit(b"{\"timestamp\":{\"sec\":")?;
     let sec = c.u32()?;
     c.lit(b",\"nsec\":")?;
