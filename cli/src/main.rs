@@ -587,26 +587,32 @@ fn usage(e: impl Into<anyhow::Error>) -> Failure {
     Failure(2, e.into())
 }
 
-fn scenario_of(args: &RunArgs) -> anyhow::Result<Scenario> {
-    let mut scenario = match &args.config {
-        Some(path) => {
-            let text =
-                std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-            Scenario::from_toml(&text).with_context(|| format!("{}", path.display()))?
-        }
-        None => Scenario::experiment(args.experiment.unwrap_or(1)).context("unknown experiment")?,
-    };
-    if let Some(v) = args.estimator {
+/// The estimator, filter and gain flags `run` and `serve` share, applied to a scenario.
+fn set_parts(
+    scenario: &mut Scenario,
+    estimator: Option<EstimatorKind>,
+    filter: Option<FilterKind>,
+    gain: Option<f64>,
+) {
+    if let Some(v) = estimator {
         scenario.estimator.kind = v;
     }
-    if let Some(v) = args.filter {
+    if let Some(v) = filter {
         scenario.filter.kind = v;
     }
+    if let Some(v) = gain {
+        scenario.controller.gain = v;
+    }
+}
+
+fn scenario_of(args: &RunArgs) -> anyhow::Result<Scenario> {
+    let mut scenario = match &args.config {
+        Some(path) => scenario_file(Some(path))?,
+        None => Scenario::experiment(args.experiment.unwrap_or(1)).context("unknown experiment")?,
+    };
+    set_parts(&mut scenario, args.estimator, args.filter, args.gain);
     if let Some(v) = args.controller {
         scenario.controller.kind = v;
-    }
-    if let Some(v) = args.gain {
-        scenario.controller.gain = v;
     }
     if let Some(v) = args.noise_px {
         scenario.sensor.noise_px = v;
@@ -705,15 +711,7 @@ fn seconds(name: &str, s: f64) -> anyhow::Result<std::time::Duration> {
 
 fn serve(args: &ServeArgs) -> Result<(), Failure> {
     let mut scenario = scenario_file(args.config.as_ref()).map_err(usage)?;
-    if let Some(v) = args.estimator {
-        scenario.estimator.kind = v;
-    }
-    if let Some(v) = args.filter {
-        scenario.filter.kind = v;
-    }
-    if let Some(v) = args.gain {
-        scenario.controller.gain = v;
-    }
+    set_parts(&mut scenario, args.estimator, args.filter, args.gain);
     if let Some(ms) = args.period_ms {
         scenario.dt_secs = ms * 1e-3;
     }
