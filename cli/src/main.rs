@@ -677,14 +677,16 @@ fn run(args: &RunArgs) -> Result<(), Failure> {
         }
         return Err(usage(anyhow::anyhow!("{} output(s) could not be written", outcome.output_errors.len())));
     }
-    match &outcome.stop {
-        StopReason::Aborted(e) => Err(Failure(1, anyhow::anyhow!("the run aborted: {e}"))),
+    ended(&outcome.stop, &signal, "the run", "outputs written")
+}
+
+/// The exit of a loop that ended by `stop`: 1 for an abort, 128 + n for signal n.
+fn ended(stop: &StopReason, signal: &AtomicUsize, what: &str, on_signal: &str) -> Result<(), Failure> {
+    match stop {
+        StopReason::Aborted(e) => Err(Failure(1, anyhow::anyhow!("{what} aborted: {e}"))),
         StopReason::Interrupted => {
             let n = signal.load(Ordering::Relaxed);
-            Err(Failure(
-                (128 + n).min(255) as u8,
-                anyhow::anyhow!("interrupted by signal {n}: outputs written"),
-            ))
+            Err(Failure((128 + n).min(255) as u8, anyhow::anyhow!("interrupted by signal {n}: {on_signal}")))
         }
         _ => Ok(()),
     }
@@ -746,20 +748,12 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
     print!("{}", outcome.report());
     if let Some(f) = &outcome.written {
         eprintln!("pbvs: wrote {}", f.display());
-    } else if let Some(f) = &args.record {
-        eprintln!("pbvs: error: {} was not written", f.display());
     }
-    match &outcome.stop {
-        StopReason::Aborted(e) => Err(Failure(1, anyhow::anyhow!("the served run aborted: {e}"))),
-        StopReason::Interrupted => {
-            let n = signal.load(Ordering::Relaxed);
-            Err(Failure(
-                (128 + n).min(255) as u8,
-                anyhow::anyhow!("interrupted by signal {n}: the robot was sent the zero twist"),
-            ))
-        }
-        _ => Ok(()),
+    if let Some(e) = &outcome.output_error {
+        eprintln!("pbvs: error: {e}");
+        return Err(usage(anyhow::anyhow!("the log could not be written")));
     }
+    ended(&outcome.stop, &signal, "the served run", "the robot was sent the zero twist")
 }
 
 fn sim_serve(args: &SimServeArgs) -> Result<(), Failure> {

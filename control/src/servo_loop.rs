@@ -38,9 +38,8 @@
 //! step to the caller and keeps none, so a run of any length needs constant memory, and the
 //! caller can end it early (an interrupt) with [`ControlFlow::Break`].
 
-use std::ops::ControlFlow;
-
 use std::borrow::Cow;
+use std::ops::ControlFlow;
 
 use pbvs_core::{
     ControlOutput, Controller, EstimateError, Observation, PbvsState, Plant, PoseEstimate, PoseEstimator,

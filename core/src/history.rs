@@ -67,9 +67,8 @@ impl TwistHistory {
             return Twist::zero();
         }
         // One stretch: its own twist, exactly (no round trip through exp and log).
-        let held = self.twist_at(from);
-        if self.entries.iter().all(|(start, _)| *start <= from || *start >= to) {
-            return held;
+        if self.entries.get(self.first_after(from)).is_none_or(|(start, _)| *start >= to) {
+            return self.twist_at(from);
         }
         let dt = (to.0 - from.0) as f64 * 1e-9;
         Twist::log(&self.camera_motion(from, to).inverse()).scaled(1.0 / dt)
@@ -97,22 +96,19 @@ impl TwistHistory {
         self.entries.clear();
     }
 
-    /// Whether no command is recorded.
-    #[must_use]
-    pub fn is_empty(&self) -> bool {
-        self.entries.is_empty()
-    }
-
-    /// The last command's instant.
-    #[must_use]
-    pub fn last_start(&self) -> Option<Timestamp> {
-        self.entries.back().map(|(t, _)| *t)
+    /// The index of the first command that starts after `t` (the commands are in time order: a
+    /// binary search, so a whole log's history is searched in O(log n)).
+    fn first_after(&self, t: Timestamp) -> usize {
+        self.entries.partition_point(|(start, _)| *start <= t)
     }
 
     /// The twist held at `t` (zero before the first command).
     #[must_use]
     pub fn twist_at(&self, t: Timestamp) -> Twist {
-        self.entries.iter().rev().find(|(start, _)| *start <= t).map_or_else(Twist::zero, |(_, u)| *u)
+        match self.first_after(t) {
+            0 => Twist::zero(),
+            i => self.entries[i - 1].1,
+        }
     }
 
     /// Calls `piece(twist, seconds)` for each stretch of constant twist between `from` and `to`
@@ -124,7 +120,8 @@ impl TwistHistory {
         }
         let mut t = from;
         let mut held = self.twist_at(from);
-        for (start, twist) in self.entries.iter().filter(|(start, _)| *start > from && *start < to) {
+        let later = self.entries.range(self.first_after(from)..);
+        for (start, twist) in later.take_while(|(start, _)| *start < to) {
             piece(&held, (start.0 - t.0) as f64 * 1e-9);
             t = *start;
             held = *twist;

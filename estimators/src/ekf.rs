@@ -50,7 +50,7 @@
 use pbvs_core::{
     Correspondences, EstimateError, LedTarget, Observation, PinholeIntrinsics, PoseEstimate, PoseEstimator,
     ProcessNoise, Timestamp, Twist, TwistHistory, collect_correspondences,
-    nalgebra::{Matrix2, Matrix6, SMatrix, Vector2, Vector6},
+    nalgebra::{Matrix2, Matrix2x6, Matrix6, SMatrix, Vector2, Vector6},
 };
 
 use crate::{
@@ -97,6 +97,7 @@ pub struct FeatureEkf {
     noise_window: Option<f64>,
     model_var: f64,
     residuals: Vec<f64>,
+    predictions: Vec<(Vector2<f64>, Matrix2x6<f64>)>,
     history: TwistHistory,
     correspondences: Correspondences,
     last: EkfUpdate,
@@ -122,6 +123,7 @@ impl FeatureEkf {
             noise_window: Some(5.0),
             model_var: 0.0,
             residuals: Vec::with_capacity(leds),
+            predictions: Vec::with_capacity(leds),
             history: TwistHistory::default(),
             correspondences: Correspondences::new(),
             last: EkfUpdate::default(),
@@ -222,9 +224,7 @@ impl FeatureEkf {
         let Some(window) = self.noise_window else { return };
         self.residuals.clear();
         let p_pp = state.p.fixed_view::<6, 6>(0, 0);
-        for c in &self.correspondences {
-            let p = state.c_from_o * c.point_in_object;
-            let Some((uv, j)) = project_with_jacobian(&self.intrinsics, &p) else { return };
+        for (c, (uv, j)) in self.correspondences.iter().zip(&self.predictions) {
             let innovation = Vector2::new(c.uv.x - uv.x, c.uv.y - uv.y);
             let e = 0.5 * (innovation.norm_squared() - (j * p_pp * j.transpose()).trace());
             self.residuals.push(e);
@@ -285,7 +285,23 @@ impl PoseEstimator for FeatureEkf {
             return self.initialise(observation);
         };
         state.predict(observation.stamp, &self.history, &self.process);
-        self.adapt_noise(&state);
+        // Every visible LED's prediction and Jacobian at T⁻, once: the noise estimate and the
+        // update both use them. A LED behind the predicted camera ends the frame (below).
+        self.predictions.clear();
+        let mut behind = None;
+        for c in &self.correspondences {
+            let p = state.c_from_o * c.point_in_object;
+            match project_with_jacobian(&self.intrinsics, &p) {
+                Some(prediction) => self.predictions.push(prediction),
+                None => {
+                    behind = Some(EstimateError::PointBehindCamera { id: c.id, depth_m: p.z });
+                    break;
+                }
+            }
+        }
+        if behind.is_none() {
+            self.adapt_noise(&state);
+        }
         // Innovations this far beyond the pixel noise are not a model error the filter can carry:
         // it has lost the target (its velocity states took the model error for motion). It
         // restarts from this frame's LM PnP pose when the frame has four LEDs.
@@ -296,16 +312,15 @@ impl PoseEstimator for FeatureEkf {
             return self.initialise(observation);
         }
 
+        if let Some(error) = behind {
+            self.state = Some(state);
+            return Err(error);
+        }
         let r = Matrix2::identity() * (self.pixel_std_px * self.pixel_std_px + self.model_var);
         let mut delta = Vector12::zeros();
         let mut update = EkfUpdate::default();
         let mut sum_sq = 0.0;
-        for c in &self.correspondences {
-            let p = state.c_from_o * c.point_in_object;
-            let Some((uv, j)) = project_with_jacobian(&self.intrinsics, &p) else {
-                self.state = Some(state);
-                return Err(EstimateError::PointBehindCamera { id: c.id, depth_m: p.z });
-            };
+        for (c, (uv, j)) in self.correspondences.iter().zip(&self.predictions) {
             let d_pose: Vector6<f64> = delta.fixed_rows::<6>(0).into_owned();
             let nu = Vector2::new(c.uv.x - uv.x, c.uv.y - uv.y) - j * d_pose;
             let p_pp = state.p.fixed_view::<6, 6>(0, 0);

@@ -554,7 +554,8 @@ pub fn evaluate(
     let (mut estimated_poses, mut stamps) = (Vec::new(), Vec::new());
     for obs in &log.observations {
         while let Some((stamp, u)) = commands.next_if(|(stamp, _)| *stamp <= obs.stamp) {
-            let next = log.twists.iter().find(|(t, _)| t > stamp).map_or(*stamp, |(t, _)| *t);
+            // Held until the next command (the log's twists are in time order).
+            let next = commands.peek().map_or(*stamp, |(t, _)| *t);
             let dt = (next.0.saturating_sub(stamp.0)) as f64 * 1e-9;
             est.apply_camera_motion(u, *stamp, dt);
             filter.apply_camera_motion(u, *stamp, dt);

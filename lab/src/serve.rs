@@ -12,7 +12,7 @@ use pbvs_control::{StopReason, SummaryBuilder};
 use pbvs_core::PbvsState;
 use pbvs_core::nalgebra::Vector3;
 pub use pbvs_serve::NetworkModel;
-use pbvs_serve::{ServeConfig, ServePlant, SimConfig, SimReport, TimingStats, Transport, UdpTransport};
+use pbvs_serve::{ServeConfig, ServePlant, SimConfig, SimReport, TimingStats, UdpTransport};
 use rand_chacha::{ChaCha8Rng, rand_core::SeedableRng};
 
 use crate::Scenario;
@@ -55,6 +55,8 @@ pub struct ServeOutcome {
     pub estimator_failures: usize,
     /// The log, when one was asked for and written.
     pub written: Option<PathBuf>,
+    /// Why the log asked for could not be written (its path keeps its old contents).
+    pub output_error: Option<String>,
     /// The paper's table from the servo's side (measured states; the truth is the simulation's).
     pub table: String,
 }
@@ -183,9 +185,12 @@ pub fn serve(
     drop(servo);
     let mut plant = shared.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let _ = plant.stop();
-    let written = match (recorder, &options.record) {
-        (Some(r), Some(path)) => r.finish().ok().map(|()| path.clone()),
-        _ => None,
+    let (written, output_error) = match (recorder, &options.record) {
+        (Some(r), Some(path)) => match r.finish() {
+            Ok(()) => (Some(path.clone()), None),
+            Err(e) => (None, Some(format!("writing {}: {e}", path.display()))),
+        },
+        _ => (None, None),
     };
     let table = crate::report::table(scenario, &summary.finish(None), &end.stop);
     Ok(ServeOutcome {
@@ -197,6 +202,7 @@ pub fn serve(
         counts: plant.counts().clone(),
         estimator_failures: failures,
         written,
+        output_error,
     })
 }
 
@@ -367,7 +373,6 @@ pub fn sim_serve(
         camera_outage_s: options.camera_outage_s,
         ..SimConfig::new(options.servo, options.duration)
     };
-    debug_assert!(transport.local_addr().is_ok());
     let mut rng = ChaCha8Rng::seed_from_u64(scenario.sensor.seed ^ 0x5e7e);
     let report = pbvs_serve::sim::run(&mut plant, &mut transport, &config, &mut rng, stop)
         .map_err(|e| ServeError::Camera(e.to_string()))?;

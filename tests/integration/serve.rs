@@ -99,13 +99,6 @@ fn the_served_loop_converges_through_a_real_network() {
     drop(lp);
     let report = sim.join().unwrap();
     let error = final_error_m(&report);
-    eprintln!(
-        "final error {error} m; {}; held {} dropped {} images {}",
-        timing.summary(),
-        counts.held_periods,
-        counts.dropped_images,
-        counts.images
-    );
     assert!(error < 0.01, "final error {error} m; {counts:?}");
     assert_eq!(timing.misses, 0, "{}", timing.summary());
     // The 0.3 s clock offset is estimated away: an image's age at the command instant is the
@@ -117,7 +110,9 @@ fn the_served_loop_converges_through_a_real_network() {
         (4.0..30.0).contains(&median) && ages[0] > 3.0 && ages[ages.len() - 1] < 40.0,
         "image ages {ages:?} ms"
     );
-    assert!(counts.images > 150 && report.images_sent > 150, "{counts:?}");
+    // The images reached the node: fused, or superseded by a newer one in the same period (the two
+    // free-running 20 ms clocks beat, so some periods see two images and the next none).
+    assert!(counts.images + counts.dropped_images > 150 && report.images_sent > 150, "{counts:?}");
 }
 
 #[test]
