@@ -260,8 +260,10 @@ fn so3_left_jacobian(phi: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::identity() + k * a + k * k * b
 }
 
-/// `J(φ)⁻¹ = I − ½[φ]× + (1/θ² − (1 + cos θ)/(2θ sin θ)) [φ]×²`.
-fn so3_left_jacobian_inverse(phi: &Vector3<f64>) -> Matrix3<f64> {
+/// The inverse of SO(3)'s left Jacobian, `J(φ)⁻¹ = I − ½[φ]× + (1/θ² − (1 + cos θ)/(2θ sin θ)) [φ]×²`:
+/// `θu(exp(δ)·R) ≈ θu(R) + J(θu(R))⁻¹ δ` for a small left perturbation `δ` (θ below π).
+#[must_use]
+pub fn so3_left_jacobian_inverse(phi: &Vector3<f64>) -> Matrix3<f64> {
     let theta2 = phi.norm_squared();
     let theta = theta2.sqrt();
     let c = if theta < 1e-4 {

@@ -39,13 +39,17 @@ impl Recorder {
         // Rendered images are distorted by the lens: their calibration says how.
         let distortion = &scenario.image.render.optics.distortion;
         if scenario.sensor.model == crate::SensorKind::Image && !distortion.is_zero() {
-            let c = pbvs_datasets::CameraCalibration::distorted(&scenario.intrinsics(), distortion, "camera");
+            let c = pbvs_datasets::CameraCalibration::distorted(
+                &scenario.loop_intrinsics(),
+                distortion,
+                "camera",
+            );
             // The loop's points, logged on the LED topic, are already undistorted.
             writer.write_image_calibration(&c, Timestamp(0))?;
         } else {
-            writer.write_calibration(&scenario.intrinsics(), Timestamp(0))?;
+            writer.write_calibration(&scenario.loop_intrinsics(), Timestamp(0))?;
         }
-        writer.write_target(&scenario.target_model(), Timestamp(0))?;
+        writer.write_target(&scenario.loop_target(), Timestamp(0))?;
         let estimator = scenario.estimator.kind.name().to_owned();
         Ok(Self { writer: BackgroundWriter::spawn(writer, estimator, 32)?, file, error: None })
     }

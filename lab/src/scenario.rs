@@ -7,7 +7,7 @@
 use pbvs_control::{ServoLoop, StopRule};
 use pbvs_core::{
     Controller, LedTarget, PinholeIntrinsics, Plant, Pose, PoseEstimator, PoseFilter, Situation,
-    nalgebra::Translation3,
+    nalgebra::{Point3, Translation3, Vector3},
 };
 use pbvs_plants::{ModelError, RobotField, RobotModel, SensorField, SensorModel, TwistHold};
 use serde::{Deserialize, Deserializer, Serialize, de::DeserializeOwned};
@@ -158,6 +158,9 @@ pub struct SensorConfig {
     /// True principal point = model + this (px). Default: [0, 0].
     #[serde(deserialize_with = "exactly::<_, 2>")]
     pub principal_point_error_px: [f64; 2],
+    /// The camera stamps each image this long after its exposure, unknown to the loop (ms).
+    /// Default: 0.
+    pub stamp_delay_ms: f64,
 }
 
 impl Default for SensorConfig {
@@ -178,6 +181,7 @@ impl Default for SensorConfig {
             led_model_error_mm: 0.0,
             focal_error: 0.0,
             principal_point_error_px: [0.0, 0.0],
+            stamp_delay_ms: 0.0,
         }
     }
 }
@@ -199,6 +203,7 @@ impl SensorConfig {
             led_model_error_m: self.led_model_error_mm * 1e-3,
             focal_scale_error: self.focal_error,
             principal_point_error_px: (self.principal_point_error_px[0], self.principal_point_error_px[1]),
+            stamp_delay_s: self.stamp_delay_ms * 1e-3,
         }
     }
 
@@ -217,6 +222,7 @@ impl SensorConfig {
             SensorField::LedModelErrorM => "sensor.led_model_error_mm",
             SensorField::FocalScaleError => "sensor.focal_error",
             SensorField::PrincipalPointErrorPx => "sensor.principal_point_error_px",
+            SensorField::StampDelayS => "sensor.stamp_delay_ms",
         }
     }
 }
@@ -444,6 +450,91 @@ pub struct Scenario {
     pub stop: StopConfig,
     /// How the loop knows the images' age.
     pub latency: LatencyConfig,
+    /// The loop's calibrated models.
+    pub calibration: CalibrationConfig,
+}
+
+/// `[calibration]`: what the loop believes where it differs from the nominal models (written by
+/// `pbvs calibrate`). The world — the simulated target, camera and robot of `[target]`,
+/// `[camera]`, `[sensor]` and `[robot]` — is unchanged by it; the estimators use these LEDs and
+/// intrinsics, the robot is sent `Ad(E⁻¹)·U` for the camera twist `U` (`E = c_from_c′`, the
+/// hand-eye error as `[robot]` writes it), and every image's stamp is taken back by the offset.
+#[derive(Clone, Debug, PartialEq, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibrationConfig {
+    /// The LED positions in the object frame (m), in id order. Default: the target's.
+    pub leds_m: Option<Vec<[f64; 3]>>,
+    /// Focal length in u (px). Default: the camera's.
+    pub fx_px: Option<f64>,
+    /// Focal length in v (px). Default: the camera's.
+    pub fy_px: Option<f64>,
+    /// Principal point u (px). Default: the camera's.
+    pub cx_px: Option<f64>,
+    /// Principal point v (px). Default: the camera's.
+    pub cy_px: Option<f64>,
+    /// The hand-eye error's translation, `c_from_c′` (mm). Default: 0.
+    #[serde(deserialize_with = "exactly::<_, 3>")]
+    pub hand_eye_translation_mm: [f64; 3],
+    /// Its rotation as roll, pitch, yaw (°). Default: 0.
+    #[serde(deserialize_with = "exactly::<_, 3>")]
+    pub hand_eye_rotation_deg: [f64; 3],
+    /// Every image was exposed this long before its stamp (ms). Default: 0.
+    pub stamp_offset_ms: f64,
+}
+
+impl CalibrationConfig {
+    /// `E = c_from_c′`.
+    #[must_use]
+    pub fn hand_eye(&self) -> Pose {
+        let [x, y, z] = self.hand_eye_translation_mm.map(|v| v * 1e-3);
+        let [r, p, w] = self.hand_eye_rotation_deg.map(f64::to_radians);
+        Pose::from_parts(Vector3::new(x, y, z).into(), pbvs_core::rotation_from_rpy(r, p, w))
+    }
+
+    /// Whether the loop's plant must be wrapped ([`pbvs_plants::Calibrated`]).
+    #[must_use]
+    pub fn moves_commands_or_stamps(&self) -> bool {
+        self.hand_eye_translation_mm != [0.0; 3]
+            || self.hand_eye_rotation_deg != [0.0; 3]
+            || self.stamp_offset_ms != 0.0
+    }
+
+    fn validate(&self) -> Result<(), ScenarioError> {
+        for (key, v) in [("calibration.fx_px", self.fx_px), ("calibration.fy_px", self.fy_px)] {
+            if v.is_some_and(|v| !(v.is_finite() && v > 0.0)) {
+                return Err(bad(key, "must be a positive number"));
+            }
+        }
+        for (key, v) in [("calibration.cx_px", self.cx_px), ("calibration.cy_px", self.cy_px)] {
+            if v.is_some_and(|v| !v.is_finite()) {
+                return Err(bad(key, "must be finite"));
+            }
+        }
+        for (key, v) in [
+            ("calibration.hand_eye_translation_mm", self.hand_eye_translation_mm),
+            ("calibration.hand_eye_rotation_deg", self.hand_eye_rotation_deg),
+        ] {
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(bad(key, "must be finite"));
+            }
+        }
+        let o = self.stamp_offset_ms;
+        if !(o.is_finite() && o.abs() <= 1000.0) {
+            return Err(bad(
+                "calibration.stamp_offset_ms",
+                format!("must be in [−1000, 1000] ms, got {}", num(o)),
+            ));
+        }
+        if let Some(leds) = &self.leds_m {
+            if leds.iter().flatten().any(|v| !v.is_finite()) {
+                return Err(bad("calibration.leds_m", "must be finite"));
+            }
+            LedTarget::from_points(leds.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect())
+                .validate()
+                .map_err(|e| bad("calibration.leds_m", e.to_string()))?;
+        }
+        Ok(())
+    }
 }
 
 /// How the loop learns each image's age at the command instant.
@@ -523,6 +614,7 @@ impl Scenario {
             controller: ControllerConfig::default(),
             stop: StopConfig::default(),
             latency: LatencyConfig::default(),
+            calibration: CalibrationConfig::default(),
         }
     }
 
@@ -672,6 +764,7 @@ impl Scenario {
         if !(assumed.is_finite() && (0.0..=1000.0).contains(&assumed)) {
             return Err(bad("latency.assumed_ms", format!("must be in [0, 1000] ms, got {}", num(assumed))));
         }
+        self.calibration.validate()?;
         if self.latency.compensation == LatencyCompensation::Stamps && assumed != 0.0 {
             return Err(bad(
                 "latency.assumed_ms",
@@ -782,6 +875,30 @@ impl Scenario {
         LedTarget::tetrahedron(self.target.edge_m)
     }
 
+    /// The camera model the loop's estimators use: [`Scenario::intrinsics`] with `[calibration]`'s
+    /// values where it has them.
+    #[must_use]
+    pub fn loop_intrinsics(&self) -> PinholeIntrinsics {
+        let mut k = self.intrinsics();
+        let c = &self.calibration;
+        k.fx = c.fx_px.unwrap_or(k.fx);
+        k.fy = c.fy_px.unwrap_or(k.fy);
+        k.cx = c.cx_px.unwrap_or(k.cx);
+        k.cy = c.cy_px.unwrap_or(k.cy);
+        k
+    }
+
+    /// The LED model the loop's estimators use: `[calibration]`'s LEDs, else the target's.
+    #[must_use]
+    pub fn loop_target(&self) -> LedTarget {
+        match &self.calibration.leds_m {
+            Some(leds) => {
+                LedTarget::from_points(leds.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect())
+            }
+            None => self.target_model(),
+        }
+    }
+
     /// The pixel noise the estimators and filters assume (px): the sensor's, or 0.5 px for an
     /// ideal sensor (a zero variance would make the filters trust every pixel infinitely).
     #[must_use]
@@ -856,11 +973,17 @@ impl Scenario {
     /// real robot). The scenario should be valid ([`Scenario::validate`]).
     #[must_use]
     pub fn build_with_plant(&self, plant: Box<dyn Plant>) -> ServoLoopDyn {
+        let c = &self.calibration;
+        let plant: Box<dyn Plant> = if c.moves_commands_or_stamps() {
+            Box::new(pbvs_plants::Calibrated::new(plant, &c.hand_eye(), c.stamp_offset_ms * 1e-3))
+        } else {
+            plant
+        };
         let estimator = parts::estimator(
             &self.estimator,
             &parts::Sensing {
-                intrinsics: self.intrinsics(),
-                target: self.target_model(),
+                intrinsics: self.loop_intrinsics(),
+                target: self.loop_target(),
                 pixel_noise_px: self.assumed_pixel_noise_px(),
                 labels: if self.points_are_unlabeled() {
                     parts::Labels::Unlabeled { prior: Some(self.initial.to_pose()) }

@@ -384,6 +384,10 @@ impl<R: Rng> Plant for SimulatedEyeInHand<R> {
         } else {
             self.observe_realistic()
         };
+        if self.sensor.stamp_delay_s > 0.0 {
+            obs.stamp =
+                Timestamp(obs.stamp.0.saturating_add(Timestamp::from_secs(self.sensor.stamp_delay_s).0));
+        }
         if self.unlabeled {
             // Fisher–Yates with the plant's own RNG, then drop the ids.
             let points = &mut obs.points;

@@ -34,4 +34,6 @@ mod eye_in_hand;
 mod realism;
 
 pub use eye_in_hand::{SimulatedEyeInHand, TwistHold};
-pub use realism::{MAX_SENSOR_TIME_S, ModelError, RobotField, RobotModel, SensorField, SensorModel};
+pub use realism::{
+    Calibrated, MAX_SENSOR_TIME_S, ModelError, RobotField, RobotModel, SensorField, SensorModel,
+};

@@ -21,6 +21,7 @@ pub enum SensorField {
     LedModelErrorM,
     FocalScaleError,
     PrincipalPointErrorPx,
+    StampDelayS,
 }
 
 impl SensorField {
@@ -39,6 +40,7 @@ impl SensorField {
             Self::LedModelErrorM => "led_model_error_m",
             Self::FocalScaleError => "focal_scale_error",
             Self::PrincipalPointErrorPx => "principal_point_error_px",
+            Self::StampDelayS => "stamp_delay_s",
         }
     }
 }
@@ -129,6 +131,10 @@ pub struct SensorModel {
     pub focal_scale_error: f64,
     /// The true principal point is the model's plus this (px).
     pub principal_point_error_px: (f64, f64),
+    /// The camera stamps each image this long after its exposure (a stamp taken on arrival, a
+    /// camera clock behind the robot's): a time offset between the images and the commands that
+    /// the loop does not know (s); 0: exact stamps.
+    pub stamp_delay_s: f64,
 }
 
 impl Default for SensorModel {
@@ -146,6 +152,7 @@ impl Default for SensorModel {
             led_model_error_m: 0.0,
             focal_scale_error: 0.0,
             principal_point_error_px: (0.0, 0.0),
+            stamp_delay_s: 0.0,
         }
     }
 }
@@ -169,6 +176,7 @@ impl SensorModel {
             (self.field_offset_s, SensorField::FieldOffsetS),
             (self.threshold_clip, SensorField::ThresholdClip),
             (self.led_model_error_m, SensorField::LedModelErrorM),
+            (self.stamp_delay_s, SensorField::StampDelayS),
         ];
         if let Some(&(v, field)) = nonneg.iter().find(|(v, _)| !(v.is_finite() && *v >= 0.0)) {
             return bad(field, v, "finite and ≥ 0");
@@ -181,6 +189,7 @@ impl SensorModel {
             (self.jitter_s, SensorField::JitterS),
             (self.exposure_s, SensorField::ExposureS),
             (self.field_offset_s, SensorField::FieldOffsetS),
+            (self.stamp_delay_s, SensorField::StampDelayS),
         ];
         if let Some(&(v, field)) = times.iter().find(|(v, _)| *v > MAX_SENSOR_TIME_S) {
             return bad(field, v, "at most 3600 s (the plant keeps the motion history it spans)");
@@ -274,5 +283,58 @@ impl RobotModel {
         } else {
             twist_from_vector(&(adjoint(&self.hand_eye_error) * u.to_vector()))
         }
+    }
+}
+
+/// A plant seen through calibrated models: the hand-eye error `E = c_from_c′` compensated (the
+/// robot is sent `Ad(E⁻¹)·U`, so the camera moves with `U`) and the images' time offset `τ`
+/// taken off their stamps (each was exposed `τ` before its stamp). What the robot was given is
+/// reported as the camera's twist, `Ad(E)·` the robot's.
+#[derive(Debug)]
+pub struct Calibrated<P> {
+    inner: P,
+    ad_e: pbvs_core::nalgebra::Matrix6<f64>,
+    ad_e_inv: pbvs_core::nalgebra::Matrix6<f64>,
+    stamp_offset_ns: i128,
+}
+
+impl<P> Calibrated<P> {
+    /// `inner` with the hand-eye error `e` and the stamp offset `stamp_offset_s` compensated.
+    #[must_use]
+    pub fn new(inner: P, e: &Pose, stamp_offset_s: f64) -> Self {
+        Self {
+            inner,
+            ad_e: adjoint(e),
+            ad_e_inv: adjoint(&e.inverse()),
+            stamp_offset_ns: (stamp_offset_s * 1e9).round() as i128,
+        }
+    }
+
+    /// The wrapped plant.
+    pub fn inner(&self) -> &P {
+        &self.inner
+    }
+}
+
+impl<P: pbvs_core::Plant> pbvs_core::Plant for Calibrated<P> {
+    fn step(&mut self, camera_twist: &Twist, dt_secs: f64) -> Result<Twist, pbvs_core::PlantError> {
+        let robot = twist_from_vector(&(self.ad_e_inv * camera_twist.to_vector()));
+        let given = self.inner.step(&robot, dt_secs)?;
+        Ok(twist_from_vector(&(self.ad_e * given.to_vector())))
+    }
+
+    fn observe(&mut self) -> Result<pbvs_core::Observation, pbvs_core::PlantError> {
+        let mut obs = self.inner.observe()?;
+        let stamp = (i128::from(obs.stamp.0) - self.stamp_offset_ns).clamp(0, i128::from(u64::MAX));
+        obs.stamp = pbvs_core::Timestamp(stamp as u64);
+        Ok(obs)
+    }
+
+    fn now(&self) -> Option<pbvs_core::Timestamp> {
+        self.inner.now()
+    }
+
+    fn ground_truth(&self) -> Option<pbvs_core::GroundTruth> {
+        self.inner.ground_truth()
     }
 }

@@ -1,0 +1,818 @@
+//! # pbvs_calibrate — the models a servo run needs, from the servo's own log
+//!
+//! A servo log holds the LED pixels of every frame and the camera twists commanded in between.
+//! For a static target those determine every frame's pose from the first one, given the models
+//! the servo relies on; so the models can be estimated from the log by maximum likelihood
+//! (`docs/calibration.md`):
+//!
+//! ```text
+//! unknowns   T₀ = ᶜTₒ at the first image's exposure          (6, a nuisance)
+//!            E  = c_from_c′, the hand-eye error              (6: the robot moves c′ with U)
+//!            τ  = the images' time offset: exposure = stamp − τ   (1)
+//!            Pⱼ = the LED positions, object frame           (3n − 6: the gauge fixed)
+//!            K  = fx, fy, cx, cy                             (4, optional)
+//! motion     Mₖ = E·M′(t₀ − τ → tₖ − τ)·E⁻¹,   M′ = Π exp(−U Δ) over the commanded twists U
+//! pixels     rₖⱼ = (π_K(Mₖ T₀ Pⱼ) − uₖⱼ)/σ
+//! priors     weak, centred on the nominal models (E = I, τ = 0, the given LEDs and K)
+//! cost       ½ Σ ‖rₖⱼ‖² + ½ Σ (θ − θ_nominal)²/σ²_prior
+//! ```
+//!
+//! Gauss–Newton with Levenberg damping on SE(3) × SE(3) × ℝ^(3n − 2 + 4), analytic Jacobians
+//! (left perturbations, `[ρ; φ]` as everywhere in pbvs):
+//!
+//! ```text
+//! ∂(Mₖ T₀)/∂δT₀ = Ad(Mₖ)            ∂(Mₖ T₀)/∂ε = I − Ad(Mₖ)            (E ← exp(ε)·E)
+//! ∂(Mₖ T₀)/∂τ  = u(tₖ − τ) − Ad(Mₖ)·u(t₀ − τ),    u = Ad(E)·U, the camera twist held then
+//! ```
+//!
+//! The covariance is the inverse of the Gauss–Newton information at the solution (data and
+//! priors); a calibrated parameter whose posterior σ is more than half its prior σ was not
+//! excited by the recorded motion, and is reported by name ([`Calibration::unexcited`]).
+//!
+//! The gauge: any rigid motion of all LEDs, undone by `T₀`, leaves the images unchanged; the LED
+//! corrections are kept orthogonal to those six directions (no net translation, no net rotation
+//! of the LED set), so the calibrated target has the nominal one's centroid and orientation. The
+//! scale is not a gauge freedom: the commanded translations fix it in metres.
+
+mod path;
+
+use pbvs_core::{
+    LedTarget, Observation, PinholeIntrinsics, Pose, PoseEstimator, Timestamp, Twist, adjoint,
+    nalgebra::{DMatrix, DVector, Matrix2x3, Matrix2x6, Matrix6, Point2, Point3, Vector3, Vector6},
+    skew, so3_left_jacobian_inverse, theta_u, twist_from_vector,
+};
+use pbvs_estimators::LmPnp;
+
+use path::CommandPath;
+
+/// Why a log cannot be calibrated.
+#[derive(Clone, Debug, thiserror::Error)]
+pub enum CalibrationError {
+    /// A log with too few frames with 4 or more labelled LEDs of the target.
+    #[error("log {log}: {frames} frames with 4 or more known LEDs; calibration needs at least {required}")]
+    TooFewFrames {
+        /// The log's index.
+        log: usize,
+        /// Usable frames.
+        frames: usize,
+        /// The minimum.
+        required: usize,
+    },
+    /// No log commands any motion: without it, neither the hand-eye, the time offset nor the
+    /// scale is observable.
+    #[error("no commanded twists in any log: calibration needs the robot's motion")]
+    NoMotion,
+    /// The images are not in time order.
+    #[error("log {log}: image {index} is stamped before the one preceding it")]
+    UnorderedImages {
+        /// The log's index.
+        log: usize,
+        /// Index of the first out-of-order observation.
+        index: usize,
+    },
+    /// The first frame's pose could not be estimated.
+    #[error("log {0}: no starting pose from its first frame: {1}")]
+    NoStart(usize, pbvs_core::EstimateError),
+    /// The iteration put an LED behind the camera (the models are too far off to start from).
+    #[error("log {log}, frame {frame}: LED {id} behind the camera during the fit")]
+    PointBehindCamera {
+        /// The log's index.
+        log: usize,
+        /// Frame index (among the log's usable frames).
+        frame: usize,
+        /// LED id.
+        id: u32,
+    },
+    /// The information matrix is singular even with the priors (a degenerate log).
+    #[error("the information matrix is singular")]
+    Singular,
+    /// A non-finite option or input.
+    #[error("invalid option: {0}")]
+    InvalidOption(&'static str),
+}
+
+/// Prior standard deviations about the nominal models: weak, so the log decides wherever it is
+/// informative, and a parameter it does not excite stays where the nominal model put it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PriorStd {
+    /// Each LED coordinate (m). Default: 5 mm.
+    pub led_m: f64,
+    /// Hand-eye translation, each axis (m). Default: 20 mm.
+    pub hand_eye_translation_m: f64,
+    /// Hand-eye rotation, each axis of θu (rad). Default: 5°.
+    pub hand_eye_rotation_rad: f64,
+    /// Time offset (s). Default: 0.2 s.
+    pub time_offset_s: f64,
+    /// Focal lengths, relative. Default: 0.1.
+    pub focal_fraction: f64,
+    /// Principal point (px). Default: 30.
+    pub principal_point_px: f64,
+}
+
+impl Default for PriorStd {
+    fn default() -> Self {
+        Self {
+            led_m: 5e-3,
+            hand_eye_translation_m: 20e-3,
+            hand_eye_rotation_rad: 5f64.to_radians(),
+            time_offset_s: 0.2,
+            focal_fraction: 0.1,
+            principal_point_px: 30.0,
+        }
+    }
+}
+
+/// What to estimate, and how.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CalibrationOptions {
+    /// The LED positions. Default: true.
+    pub leds: bool,
+    /// The hand-eye error. Default: true.
+    pub hand_eye: bool,
+    /// The images' time offset. Default: true.
+    pub time_offset: bool,
+    /// fx, fy, cx, cy. Default: false (a servo motion excites them weakly; see the report).
+    pub intrinsics: bool,
+    /// Known pixel noise (px); `None`: estimated from the residual. Default: `None`.
+    pub pixel_std_px: Option<f64>,
+    /// The priors.
+    pub prior: PriorStd,
+    /// Iteration cap. Default: 100.
+    pub max_iterations: usize,
+}
+
+impl Default for CalibrationOptions {
+    fn default() -> Self {
+        Self {
+            leds: true,
+            hand_eye: true,
+            time_offset: true,
+            intrinsics: false,
+            pixel_std_px: None,
+            prior: PriorStd::default(),
+            max_iterations: 100,
+        }
+    }
+}
+
+/// A calibrated parameter the log did not excite: its posterior σ is above half its prior σ.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Unexcited {
+    /// The parameter, as in [`Calibration::parameter_names`].
+    pub parameter: String,
+    /// Its posterior standard deviation (SI units: m, rad, s, px).
+    pub posterior_std: f64,
+    /// Its prior standard deviation.
+    pub prior_std: f64,
+}
+
+/// The result of [`calibrate`].
+#[derive(Clone, Debug)]
+pub struct Calibration {
+    /// The LED positions in the object frame (m), in the target's id order.
+    pub leds: Vec<Point3<f64>>,
+    /// Their standard deviations per coordinate (m).
+    pub led_std_m: Vec<Vector3<f64>>,
+    /// Image time offset τ (s): each image was exposed at its stamp minus τ.
+    pub time_offset_s: f64,
+    /// Its standard deviation (s).
+    pub time_offset_std_s: f64,
+    /// The hand-eye error `E = c_from_c′`: the robot moves `c′` with the commanded twist `U`, the
+    /// camera moves with `Ad(E)·U`.
+    pub hand_eye: Pose,
+    /// The standard deviations of `E`'s left perturbation `[ρ; φ]` (m, rad).
+    pub hand_eye_std: Vector6<f64>,
+    /// The intrinsics (the nominal ones when not estimated).
+    pub intrinsics: PinholeIntrinsics,
+    /// Standard deviations of fx, fy, cx, cy (px), when estimated.
+    pub intrinsics_std: Option<[f64; 4]>,
+    /// ᶜTₒ at each log's first usable image's exposure.
+    pub c_from_o_first: Vec<Pose>,
+    /// The pixel noise the fit used (px).
+    pub pixel_std_px: f64,
+    /// Whether it was estimated from the residual.
+    pub pixel_std_estimated: bool,
+    /// The reprojection RMS at the solution (px).
+    pub reprojection_rms_px: f64,
+    /// The nominal models' reprojection RMS under the best rigid fit of the same motion (px).
+    pub nominal_rms_px: f64,
+    /// Gauss–Newton iterations.
+    pub iterations: usize,
+    /// Frames and points used.
+    pub frames: usize,
+    /// Points used.
+    pub points: usize,
+    /// Points left out (unknown or repeated ids, non-finite pixels).
+    pub skipped_points: usize,
+    /// The calibrated parameters the motion did not excite.
+    pub unexcited: Vec<Unexcited>,
+    /// The names of the covariance's rows, in order.
+    pub parameter_names: Vec<String>,
+    /// The covariance of all parameters (left perturbations for the poses; the LED rows are the
+    /// gauge-free coordinates, see [`Calibration::led_covariance`]).
+    pub covariance: DMatrix<f64>,
+    led_basis: DMatrix<f64>,
+    led_range: Option<(usize, usize)>,
+}
+
+impl Calibration {
+    /// The `3n × 3n` covariance of the LED coordinates (rank `3n − 6`: the gauge), or `None` when
+    /// the LEDs were not estimated.
+    #[must_use]
+    pub fn led_covariance(&self) -> Option<DMatrix<f64>> {
+        let (start, len) = self.led_range?;
+        let c = self.covariance.view((start, start), (len, len));
+        Some(&self.led_basis * c * self.led_basis.transpose())
+    }
+
+    /// The target with the calibrated LEDs.
+    #[must_use]
+    pub fn target(&self) -> LedTarget {
+        LedTarget::from_points(self.leds.clone())
+    }
+}
+
+/// Frames with fewer usable LEDs are left out.
+const MIN_POINTS: usize = 4;
+/// Fewest usable frames.
+pub const MIN_FRAMES: usize = 10;
+/// A parameter whose posterior σ exceeds this fraction of its prior σ counts as unexcited.
+pub const UNEXCITED_RATIO: f64 = 0.5;
+
+#[derive(Clone)]
+struct Frame {
+    t: f64,
+    points: Vec<(usize, Point2<f64>)>,
+}
+
+/// One log: its frames (seconds from its first) and its commanded motion on the same clock.
+#[derive(Clone)]
+struct Segment {
+    frames: Vec<Frame>,
+    path: CommandPath,
+}
+
+/// One servo log to calibrate from.
+#[derive(Clone, Copy, Debug)]
+pub struct Log<'a> {
+    /// The images: labelled LED points, in time order.
+    pub observations: &'a [Observation],
+    /// The commanded camera twists with the instants they were sent, each held until the next.
+    pub twists: &'a [(Timestamp, Twist)],
+}
+
+/// Column layout of the parameter vector.
+#[derive(Clone, Copy, Debug)]
+struct Layout {
+    /// Logs: a `T₀` each, in columns `6s..6s + 6`.
+    segments: usize,
+    hand_eye: Option<usize>,
+    tau: Option<usize>,
+    led: Option<(usize, usize)>,
+    intrinsics: Option<usize>,
+    len: usize,
+}
+
+impl Layout {
+    fn new(options: &CalibrationOptions, led_dims: usize, segments: usize) -> Self {
+        let mut len = 6 * segments;
+        let mut take = |on: bool, n: usize| {
+            on.then(|| {
+                let start = len;
+                len += n;
+                start
+            })
+        };
+        let hand_eye = take(options.hand_eye, 6);
+        let tau = take(options.time_offset, 1);
+        let led = take(options.leds && led_dims > 0, led_dims).map(|s| (s, led_dims));
+        let intrinsics = take(options.intrinsics, 4);
+        Self { segments, hand_eye, tau, led, intrinsics, len }
+    }
+}
+
+#[derive(Clone, Debug)]
+struct State {
+    t0: Vec<Pose>,
+    e: Pose,
+    tau: f64,
+    beta: DVector<f64>,
+    k: PinholeIntrinsics,
+}
+
+struct Problem<'a> {
+    segments: Vec<Segment>,
+    nominal_leds: Vec<Point3<f64>>,
+    nominal_k: PinholeIntrinsics,
+    basis: DMatrix<f64>,
+    layout: Layout,
+    options: &'a CalibrationOptions,
+}
+
+struct Linearised {
+    h: DMatrix<f64>,
+    g: DVector<f64>,
+    cost: f64,
+    pixel_ss: f64,
+}
+
+/// Writes a 2 × 6 block into the two Jacobian rows at column `start`.
+fn put(row0: &mut DVector<f64>, row1: &mut DVector<f64>, start: usize, block: &Matrix2x6<f64>) {
+    for c in 0..6 {
+        row0[start + c] = block[(0, c)];
+        row1[start + c] = block[(1, c)];
+    }
+}
+
+/// An orthonormal basis (`3n × (3n − 6)`) of the LED corrections that move no LED set rigidly.
+fn gauge_free_basis(leds: &[Point3<f64>]) -> DMatrix<f64> {
+    let n = leds.len();
+    let centroid = leds.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n as f64;
+    let mut g = DMatrix::zeros(3 * n, 6);
+    for (j, p) in leds.iter().enumerate() {
+        let r = skew(&(p.coords - centroid));
+        for a in 0..3 {
+            g[(3 * j + a, a)] = 1.0;
+            for b in 0..3 {
+                // δPⱼ = ω × (Pⱼ − c) = −[Pⱼ − c]× ω
+                g[(3 * j + a, 3 + b)] = -r[(a, b)];
+            }
+        }
+    }
+    // The projector onto the complement, and its unit-eigenvalue eigenvectors.
+    let gtg = g.transpose() * &g;
+    let Some(inv) = gtg.try_inverse() else { return DMatrix::zeros(3 * n, 0) };
+    let projector = DMatrix::identity(3 * n, 3 * n) - &g * inv * g.transpose();
+    let eigen = projector.symmetric_eigen();
+    let columns: Vec<_> = (0..3 * n)
+        .filter(|&i| eigen.eigenvalues[i] > 0.5)
+        .map(|i| eigen.eigenvectors.column(i).into_owned())
+        .collect();
+    DMatrix::from_columns(&columns)
+}
+
+impl Problem<'_> {
+    fn leds(&self, state: &State) -> Vec<Point3<f64>> {
+        let delta = &self.basis * &state.beta;
+        self.nominal_leds
+            .iter()
+            .enumerate()
+            .map(|(j, p)| p + Vector3::new(delta[3 * j], delta[3 * j + 1], delta[3 * j + 2]))
+            .collect()
+    }
+
+    /// The camera motion `Mₖ` from a log's first frame's exposure to frame k's, for every frame.
+    fn motions(segment: &Segment, state: &State) -> Vec<Pose> {
+        let e_inv = state.e.inverse();
+        let mut m = Pose::identity();
+        let mut previous = segment.frames[0].t - state.tau;
+        segment
+            .frames
+            .iter()
+            .map(|f| {
+                let a = f.t - state.tau;
+                m = segment.path.motion(previous, a) * m;
+                previous = a;
+                state.e * m * e_inv
+            })
+            .collect()
+    }
+
+    /// The camera twist held at `t` (camera frame): `Ad(E)·U(t)`.
+    fn camera_twist(segment: &Segment, state: &State, t: f64) -> Vector6<f64> {
+        adjoint(&state.e) * segment.path.twist_at(t).to_vector()
+    }
+
+    fn linearise(&self, state: &State, sigma: f64, jacobian: bool) -> Result<Linearised, CalibrationError> {
+        let np = self.layout.len;
+        let mut h = DMatrix::zeros(if jacobian { np } else { 0 }, if jacobian { np } else { 0 });
+        let mut g = DVector::zeros(if jacobian { np } else { 0 });
+        let (mut cost, mut pixel_ss) = (0.0, 0.0);
+        let leds = self.leds(state);
+        let k = &state.k;
+        let mut row0 = DVector::zeros(np);
+        let mut row1 = DVector::zeros(np);
+        for (log, segment) in self.segments.iter().enumerate() {
+            let motions = Self::motions(segment, state);
+            let u0 = Self::camera_twist(segment, state, segment.frames[0].t - state.tau);
+            for (index, (frame, m)) in segment.frames.iter().zip(&motions).enumerate() {
+                let t_k = m * state.t0[log];
+                let ad = adjoint(m);
+                let d_tau = Self::camera_twist(segment, state, frame.t - state.tau) - ad * u0;
+                let rotation = t_k.rotation.to_rotation_matrix();
+                for &(j, uv) in &frame.points {
+                    let p = t_k * leds[j];
+                    if !(p.z > 0.0 && p.z.is_finite()) {
+                        return Err(CalibrationError::PointBehindCamera { log, frame: index, id: j as u32 });
+                    }
+                    let (x, y) = (p.x / p.z, p.y / p.z);
+                    let r = [(k.fx * x + k.cx - uv.x) / sigma, (k.fy * y + k.cy - uv.y) / sigma];
+                    pixel_ss += (r[0] * r[0] + r[1] * r[1]) * sigma * sigma;
+                    cost += 0.5 * (r[0] * r[0] + r[1] * r[1]);
+                    if !jacobian {
+                        continue;
+                    }
+                    let iz = 1.0 / p.z;
+                    let jp = Matrix2x3::new(k.fx * iz, 0.0, -k.fx * x * iz, 0.0, k.fy * iz, -k.fy * y * iz)
+                        / sigma;
+                    // ∂π/∂δ for a left perturbation of ᶜTₒ at this frame: Jp·[I  −[p]×]
+                    let mut jd = Matrix2x6::zeros();
+                    jd.fixed_view_mut::<2, 3>(0, 0).copy_from(&jp);
+                    jd.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-jp * skew(&p.coords)));
+                    row0.fill(0.0);
+                    row1.fill(0.0);
+                    put(&mut row0, &mut row1, 6 * log, &(jd * ad));
+                    if let Some(s) = self.layout.hand_eye {
+                        put(&mut row0, &mut row1, s, &(jd * (Matrix6::identity() - ad)));
+                    }
+                    if let Some(s) = self.layout.tau {
+                        let col = jd * d_tau;
+                        row0[s] = col[0];
+                        row1[s] = col[1];
+                    }
+                    if let Some((s, len)) = self.layout.led {
+                        let jr = jp * rotation.matrix();
+                        for c in 0..len {
+                            let b = Vector3::new(
+                                self.basis[(3 * j, c)],
+                                self.basis[(3 * j + 1, c)],
+                                self.basis[(3 * j + 2, c)],
+                            );
+                            let col = jr * b;
+                            row0[s + c] = col[0];
+                            row1[s + c] = col[1];
+                        }
+                    }
+                    if let Some(s) = self.layout.intrinsics {
+                        row0[s] = x / sigma;
+                        row0[s + 2] = 1.0 / sigma;
+                        row1[s + 1] = y / sigma;
+                        row1[s + 3] = 1.0 / sigma;
+                    }
+                    h.ger(1.0, &row0, &row0, 1.0);
+                    h.ger(1.0, &row1, &row1, 1.0);
+                    g.axpy(r[0], &row0, 1.0);
+                    g.axpy(r[1], &row1, 1.0);
+                }
+            }
+        }
+        self.add_priors(state, jacobian, &mut h, &mut g, &mut cost);
+        Ok(Linearised { h, g, cost, pixel_ss })
+    }
+
+    /// The priors' residuals `(θ − θ_nominal)/σ_prior`, with their exact Jacobians.
+    fn add_priors(
+        &self,
+        state: &State,
+        jacobian: bool,
+        h: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+        cost: &mut f64,
+    ) {
+        let prior = &self.options.prior;
+        let mut add = |index: &[usize], r: f64, j: &[f64]| {
+            *cost += 0.5 * r * r;
+            if jacobian {
+                for (a, &ia) in index.iter().enumerate() {
+                    g[ia] += j[a] * r;
+                    for (b, &ib) in index.iter().enumerate() {
+                        h[(ia, ib)] += j[a] * j[b];
+                    }
+                }
+            }
+        };
+        if let Some(s) = self.layout.hand_eye {
+            // translation t_E: ∂t/∂[ρ; φ] = [I  −[t]×];  rotation θu: ∂θu/∂φ = J_l(θu)⁻¹
+            let t = state.e.translation.vector;
+            let phi = theta_u(&state.e.rotation);
+            let tx = skew(&t);
+            let jl_inv = so3_left_jacobian_inverse(&phi);
+            let idx: Vec<usize> = (s..s + 6).collect();
+            for a in 0..3 {
+                let mut row = [0.0; 6];
+                row[a] = 1.0;
+                for b in 0..3 {
+                    row[3 + b] = -tx[(a, b)];
+                }
+                let st = prior.hand_eye_translation_m;
+                add(&idx, t[a] / st, &row.map(|v| v / st));
+                let mut row = [0.0; 6];
+                for b in 0..3 {
+                    row[3 + b] = jl_inv[(a, b)];
+                }
+                let sr = prior.hand_eye_rotation_rad;
+                add(&idx, phi[a] / sr, &row.map(|v| v / sr));
+            }
+        }
+        if let Some(s) = self.layout.tau {
+            add(&[s], state.tau / prior.time_offset_s, &[1.0 / prior.time_offset_s]);
+        }
+        if let Some((s, len)) = self.layout.led {
+            for i in 0..len {
+                add(&[s + i], state.beta[i] / prior.led_m, &[1.0 / prior.led_m]);
+            }
+        }
+        if let Some(s) = self.layout.intrinsics {
+            let (k, k0) = (&state.k, &self.nominal_k);
+            let sf = [prior.focal_fraction * k0.fx, prior.focal_fraction * k0.fy];
+            let sp = prior.principal_point_px;
+            add(&[s], (k.fx - k0.fx) / sf[0], &[1.0 / sf[0]]);
+            add(&[s + 1], (k.fy - k0.fy) / sf[1], &[1.0 / sf[1]]);
+            add(&[s + 2], (k.cx - k0.cx) / sp, &[1.0 / sp]);
+            add(&[s + 3], (k.cy - k0.cy) / sp, &[1.0 / sp]);
+        }
+    }
+
+    fn apply(&self, state: &State, delta: &DVector<f64>) -> State {
+        let mut next = state.clone();
+        let six = |s: usize| Vector6::from_fn(|i, _| delta[s + i]);
+        for (s, t0) in next.t0.iter_mut().enumerate() {
+            *t0 = twist_from_vector(&six(6 * s)).exp(1.0) * *t0;
+        }
+        if let Some(s) = self.layout.hand_eye {
+            next.e = twist_from_vector(&six(s)).exp(1.0) * state.e;
+        }
+        if let Some(s) = self.layout.tau {
+            next.tau += delta[s];
+        }
+        if let Some((s, len)) = self.layout.led {
+            next.beta += delta.rows(s, len);
+        }
+        if let Some(s) = self.layout.intrinsics {
+            next.k.fx += delta[s];
+            next.k.fy += delta[s + 1];
+            next.k.cx += delta[s + 2];
+            next.k.cy += delta[s + 3];
+        }
+        next
+    }
+
+    /// Levenberg–Marquardt to the minimum at pixel noise `sigma`.
+    fn solve(&self, mut state: State, sigma: f64) -> Result<(State, Linearised, usize), CalibrationError> {
+        let mut lin = self.linearise(&state, sigma, true)?;
+        let mut lambda = 1e-6;
+        let mut iterations = 0;
+        while iterations < self.options.max_iterations {
+            iterations += 1;
+            let mut a = lin.h.clone();
+            for i in 0..a.nrows() {
+                a[(i, i)] += lambda * lin.h[(i, i)].max(1e-12);
+            }
+            let Some(chol) = a.cholesky() else {
+                lambda *= 10.0;
+                if lambda > 1e12 {
+                    return Err(CalibrationError::Singular);
+                }
+                continue;
+            };
+            let delta = -chol.solve(&lin.g);
+            // the step's length in standard deviations: δᵀHδ
+            let quadratic = delta.dot(&(&lin.h * &delta));
+            let candidate = self.apply(&state, &delta);
+            match self.linearise(&candidate, sigma, true) {
+                Ok(next) if next.cost <= lin.cost => {
+                    state = candidate;
+                    lin = next;
+                    lambda = (lambda * 0.1).max(1e-12);
+                    if quadratic < 1e-10 {
+                        break;
+                    }
+                }
+                _ => {
+                    lambda *= 10.0;
+                    if lambda > 1e12 {
+                        break;
+                    }
+                }
+            }
+        }
+        Ok((state, lin, iterations))
+    }
+}
+
+/// Calibrates the models of one or more servo logs of a static target, jointly: one starting
+/// pose per log, every other model shared.
+///
+/// Each log's `observations` are its images (labelled LED points, in time order; points with an
+/// id the target lacks, repeated ids or non-finite pixels are skipped), its `twists` the
+/// commanded camera twists with the instants they were sent (each held until the next), on the
+/// images' clock. `intrinsics` and `target` are the nominal models.
+///
+/// # Errors
+/// [`CalibrationError`]: too few usable frames in a log, no commanded motion in any, images out
+/// of order, no starting pose, a fit that diverges behind the camera, or a singular information
+/// matrix.
+pub fn calibrate(
+    logs: &[Log<'_>],
+    intrinsics: PinholeIntrinsics,
+    target: &LedTarget,
+    options: &CalibrationOptions,
+) -> Result<Calibration, CalibrationError> {
+    if logs.iter().all(|l| l.twists.iter().all(|(_, u)| u.to_vector().norm() == 0.0)) {
+        return Err(CalibrationError::NoMotion);
+    }
+    if let Some(s) = options.pixel_std_px
+        && !(s.is_finite() && s > 0.0)
+    {
+        return Err(CalibrationError::InvalidOption("pixel_std_px must be finite and > 0"));
+    }
+    let p = &options.prior;
+    if ![
+        p.led_m,
+        p.hand_eye_translation_m,
+        p.hand_eye_rotation_rad,
+        p.time_offset_s,
+        p.focal_fraction,
+        p.principal_point_px,
+    ]
+    .iter()
+    .all(|v| v.is_finite() && *v > 0.0)
+    {
+        return Err(CalibrationError::InvalidOption("prior standard deviations must be finite and > 0"));
+    }
+    let n_leds = target.len();
+    let mut skipped = 0;
+    let mut segments = Vec::new();
+    let mut starts = Vec::new();
+    let mut lm = LmPnp::new(intrinsics, target.clone());
+    for (log, data) in logs.iter().enumerate() {
+        if let Some(index) = data.observations.windows(2).position(|w| w[1].stamp < w[0].stamp) {
+            return Err(CalibrationError::UnorderedImages { log, index: index + 1 });
+        }
+        let mut usable = Vec::new();
+        for obs in data.observations {
+            let mut seen = vec![false; n_leds];
+            let mut points = Vec::new();
+            for lp in &obs.points {
+                match lp.id.map(|id| id as usize) {
+                    Some(j) if j < n_leds && !seen[j] && lp.uv.x.is_finite() && lp.uv.y.is_finite() => {
+                        seen[j] = true;
+                        points.push((j, lp.uv));
+                    }
+                    _ => skipped += 1,
+                }
+            }
+            if points.len() >= MIN_POINTS {
+                usable.push((obs, points));
+            } else {
+                skipped += points.len();
+            }
+        }
+        if usable.len() < MIN_FRAMES {
+            return Err(CalibrationError::TooFewFrames { log, frames: usable.len(), required: MIN_FRAMES });
+        }
+        let base = usable[0].0.stamp;
+        starts.push(lm.estimate(usable[0].0).map_err(|e| CalibrationError::NoStart(log, e))?.c_from_o);
+        let frames = usable
+            .iter()
+            .map(|(obs, points)| Frame {
+                t: (i128::from(obs.stamp.0) - i128::from(base.0)) as f64 * 1e-9,
+                points: points.clone(),
+            })
+            .collect();
+        segments.push(Segment { frames, path: CommandPath::new(data.twists, base) });
+    }
+    let nominal_leds = target.points_in_object().to_vec();
+    let basis = if options.leds { gauge_free_basis(&nominal_leds) } else { DMatrix::zeros(3 * n_leds, 0) };
+    let layout = Layout::new(options, basis.ncols(), segments.len());
+    let problem = Problem { segments, nominal_leds, nominal_k: intrinsics, basis, layout, options };
+    let start = State {
+        t0: starts,
+        e: Pose::identity(),
+        tau: 0.0,
+        beta: DVector::zeros(layout.led.map_or(0, |l| l.1)),
+        k: intrinsics,
+    };
+
+    // The nominal models' fit: only the starting poses free.
+    let nominal_options = CalibrationOptions {
+        leds: false,
+        hand_eye: false,
+        time_offset: false,
+        intrinsics: false,
+        ..*options
+    };
+    let nominal_problem = Problem {
+        layout: Layout::new(&nominal_options, 0, problem.segments.len()),
+        basis: DMatrix::zeros(3 * n_leds, 0),
+        options: &nominal_options,
+        segments: problem.segments.clone(),
+        nominal_leds: problem.nominal_leds.clone(),
+        nominal_k: intrinsics,
+    };
+    let nominal_start = State { beta: DVector::zeros(0), ..start.clone() };
+    let (nominal_state, nominal_lin, _) =
+        nominal_problem.solve(nominal_start, options.pixel_std_px.unwrap_or(1.0))?;
+    let points: usize = problem.segments.iter().flat_map(|s| &s.frames).map(|f| f.points.len()).sum();
+    let nominal_rms_px = (nominal_lin.pixel_ss / points as f64).sqrt();
+
+    let start = State { t0: nominal_state.t0, ..start };
+    let (mut state, mut lin, mut iterations) = problem.solve(start, options.pixel_std_px.unwrap_or(1.0))?;
+    let dof = (2 * points).saturating_sub(layout.len).max(1);
+    let sigma = match options.pixel_std_px {
+        Some(s) => s,
+        None => {
+            // Re-weigh the data against the priors at the noise the residual shows.
+            let s = (lin.pixel_ss / dof as f64).sqrt().max(1e-6);
+            let (st, l, more) = problem.solve(state, s)?;
+            state = st;
+            lin = l;
+            iterations += more;
+            s
+        }
+    };
+    let covariance = lin.h.clone().cholesky().ok_or(CalibrationError::Singular)?.inverse();
+    let std = |i: usize| covariance[(i, i)].max(0.0).sqrt();
+
+    let leds = problem.leds(&state);
+    let led_cov = layout.led.map(|(s, len)| {
+        let c = covariance.view((s, s), (len, len));
+        &problem.basis * c * problem.basis.transpose()
+    });
+    let led_std_m = (0..n_leds)
+        .map(|j| match &led_cov {
+            Some(c) => Vector3::from_fn(|a, _| c[(3 * j + a, 3 * j + a)].max(0.0).sqrt()),
+            None => Vector3::zeros(),
+        })
+        .collect();
+
+    let mut names: Vec<String> = (0..layout.segments)
+        .flat_map(|s| ["ρx", "ρy", "ρz", "φx", "φy", "φz"].map(|c| format!("log {s} T0.{c}")))
+        .collect();
+    if layout.hand_eye.is_some() {
+        names.extend(
+            ["hand_eye.ρx", "hand_eye.ρy", "hand_eye.ρz", "hand_eye.φx", "hand_eye.φy", "hand_eye.φz"]
+                .map(String::from),
+        );
+    }
+    if layout.tau.is_some() {
+        names.push("time_offset".into());
+    }
+    if let Some((_, len)) = layout.led {
+        names.extend((0..len).map(|i| format!("led_shape.{i}")));
+    }
+    if layout.intrinsics.is_some() {
+        names.extend(["fx", "fy", "cx", "cy"].map(String::from));
+    }
+
+    let mut unexcited = Vec::new();
+    let mut check = |name: String, posterior: f64, prior: f64| {
+        if posterior > UNEXCITED_RATIO * prior {
+            unexcited.push(Unexcited { parameter: name, posterior_std: posterior, prior_std: prior });
+        }
+    };
+    if let Some(s) = layout.hand_eye {
+        for a in 0..3 {
+            check(names[s + a].clone(), std(s + a), p.hand_eye_translation_m);
+            check(names[s + 3 + a].clone(), std(s + 3 + a), p.hand_eye_rotation_rad);
+        }
+    }
+    if let Some(s) = layout.tau {
+        check(names[s].clone(), std(s), p.time_offset_s);
+    }
+    if let Some(c) = &led_cov {
+        // each LED coordinate against the prior it has after the gauge (σ²·Pᵢᵢ, P the projector)
+        let projector = &problem.basis * problem.basis.transpose();
+        for j in 0..n_leds {
+            for (a, axis) in ["x", "y", "z"].iter().enumerate() {
+                let i = 3 * j + a;
+                let prior = p.led_m * projector[(i, i)].max(0.0).sqrt();
+                check(format!("led {j} {axis}"), c[(i, i)].max(0.0).sqrt(), prior);
+            }
+        }
+    }
+    if let Some(s) = layout.intrinsics {
+        check("fx".into(), std(s), p.focal_fraction * intrinsics.fx);
+        check("fy".into(), std(s + 1), p.focal_fraction * intrinsics.fy);
+        check("cx".into(), std(s + 2), p.principal_point_px);
+        check("cy".into(), std(s + 3), p.principal_point_px);
+    }
+
+    Ok(Calibration {
+        leds,
+        led_std_m,
+        time_offset_s: state.tau,
+        time_offset_std_s: layout.tau.map_or(0.0, std),
+        hand_eye: state.e,
+        hand_eye_std: layout.hand_eye.map_or(Vector6::zeros(), |s| Vector6::from_fn(|i, _| std(s + i))),
+        intrinsics: state.k,
+        intrinsics_std: layout.intrinsics.map(|s| [std(s), std(s + 1), std(s + 2), std(s + 3)]),
+        c_from_o_first: state.t0,
+        pixel_std_px: sigma,
+        pixel_std_estimated: options.pixel_std_px.is_none(),
+        reprojection_rms_px: (lin.pixel_ss / points as f64).sqrt(),
+        nominal_rms_px,
+        iterations,
+        frames: problem.segments.iter().map(|s| s.frames.len()).sum(),
+        points,
+        skipped_points: skipped,
+        unexcited,
+        parameter_names: names,
+        covariance,
+        led_basis: problem.basis.clone(),
+        led_range: layout.led,
+    })
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,372 @@
+use super::*;
+use pbvs_core::{LedPoint, Situation, nalgebra::UnitQuaternion};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+/// The models a simulated log is made with.
+#[derive(Clone)]
+struct Truth {
+    leds: Vec<Point3<f64>>,
+    k: PinholeIntrinsics,
+    e: Pose,
+    tau: f64,
+}
+
+const PERIOD: f64 = 0.08;
+
+fn injected(seed: u64, led_error_m: f64) -> Truth {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let normal = Normal::new(0.0, led_error_m.max(1e-300)).unwrap();
+    let leds = LedTarget::default()
+        .points_in_object()
+        .iter()
+        .map(|p| p + Vector3::from_fn(|_, _| if led_error_m > 0.0 { normal.sample(&mut rng) } else { 0.0 }))
+        .collect();
+    let k0 = PinholeIntrinsics::default();
+    let k = PinholeIntrinsics::new(k0.fx * 1.02, k0.fy * 1.02, k0.cx, k0.cy);
+    let d = 3f64.to_radians() / 3f64.sqrt();
+    let e = Pose::from_parts(
+        Vector3::new(3e-3, -3e-3, 0.0).into(),
+        UnitQuaternion::from_scaled_axis(Vector3::new(d, -d, d)),
+    );
+    Truth { leds, k, e, tau: 0.06 }
+}
+
+/// A servo log: a proportional law drives the camera through waypoints (rotations about three
+/// axes, changes of depth), the robot moves `c′` with the command, images are exposed `τ` before
+/// their stamps. Returns the observations and the commands.
+fn simulate(
+    truth: &Truth,
+    frames: usize,
+    sigma_px: f64,
+    seed: u64,
+) -> (Vec<Observation>, Vec<(Timestamp, Twist)>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(7919).wrapping_add(1));
+    let noise = Normal::new(0.0, sigma_px.max(1e-300)).unwrap();
+    let waypoints = [
+        Situation::new(0.02, 0.01, 0.6, 12.0, -8.0, 10.0),
+        Situation::new(-0.02, 0.02, 0.85, -6.0, 14.0, -12.0),
+        Situation::new(0.01, -0.02, 0.55, -12.0, -10.0, 20.0),
+        Situation::new(0.0, 0.0, 0.75, 8.0, 10.0, -20.0),
+    ];
+    let base = 1.0;
+    let mut c_from_o = Situation::new(0.0, 0.0, 0.7, 0.0, 0.0, 0.0).to_pose();
+    let mut commands = Vec::new();
+    let ad_e = adjoint(&truth.e);
+    for k in 0..frames {
+        let goal = waypoints[(k * waypoints.len() / frames).min(waypoints.len() - 1)].to_pose();
+        // U = 0.8·log(c_from_o·cd_from_o⁻¹): the camera's twist that closes the error
+        let u = Twist::log(&(c_from_o * goal.inverse())).scaled(0.8);
+        commands.push((Timestamp::from_secs(base + k as f64 * PERIOD), u));
+        let executed = twist_from_vector(&(ad_e * u.to_vector()));
+        c_from_o = executed.scaled(-1.0).exp(PERIOD) * c_from_o;
+    }
+    // the true pose at any instant, from the first command's
+    let path = CommandPath::new(&commands, Timestamp::from_secs(base));
+    let start = Situation::new(0.0, 0.0, 0.7, 0.0, 0.0, 0.0).to_pose();
+    let observations = (0..frames)
+        .map(|k| {
+            let exposure = k as f64 * PERIOD - truth.tau;
+            let m = truth.e * path.motion(-1.0, exposure) * truth.e.inverse();
+            let pose = m * start;
+            let points = truth
+                .leds
+                .iter()
+                .enumerate()
+                .map(|(j, p)| {
+                    let uv = truth.k.project(&(pose * p)).unwrap();
+                    let uv = Point2::new(uv.x + noise.sample(&mut rng), uv.y + noise.sample(&mut rng));
+                    LedPoint { id: Some(j as u32), uv }
+                })
+                .collect();
+            Observation {
+                stamp: Timestamp::from_secs(base + k as f64 * PERIOD),
+                points,
+                ground_truth_c_from_o: Some(pose),
+            }
+        })
+        .collect();
+    (observations, commands)
+}
+
+fn every_part() -> CalibrationOptions {
+    CalibrationOptions { intrinsics: true, ..CalibrationOptions::default() }
+}
+
+/// The calibrated parameters' errors and their covariance: the hand-eye's left perturbation, τ,
+/// the LED set's pairwise distances (its gauge-free shape: 6 for 4 LEDs) and fx fy cx cy.
+fn errors(c: &Calibration, truth: &Truth, options: &CalibrationOptions) -> (DVector<f64>, DMatrix<f64>) {
+    let mut e: Vec<f64> = Twist::log(&(c.hand_eye * truth.e.inverse())).to_vector().iter().copied().collect();
+    e.push(c.time_offset_s - truth.tau);
+    let (_, n_shape) = c.led_range.unwrap();
+    let n = c.leds.len();
+    let pairs: Vec<(usize, usize)> = (0..n).flat_map(|a| ((a + 1)..n).map(move |b| (a, b))).collect();
+    // ∂dₐᵦ/∂β = uₐᵦᵀ (Bₐ − Bᵦ), u the unit vector between the estimated LEDs
+    let mut jd = DMatrix::zeros(pairs.len(), n_shape);
+    for (row, &(a, b)) in pairs.iter().enumerate() {
+        let diff = c.leds[a] - c.leds[b];
+        e.push(diff.norm() - (truth.leds[a] - truth.leds[b]).norm());
+        let u = diff / diff.norm();
+        for col in 0..n_shape {
+            jd[(row, col)] =
+                (0..3).map(|x| u[x] * (c.led_basis[(3 * a + x, col)] - c.led_basis[(3 * b + x, col)])).sum();
+        }
+    }
+    if options.intrinsics {
+        e.extend([
+            c.intrinsics.fx - truth.k.fx,
+            c.intrinsics.fy - truth.k.fy,
+            c.intrinsics.cx - truth.k.cx,
+            c.intrinsics.cy - truth.k.cy,
+        ]);
+    }
+    // parameters 6.. are (hand-eye 6, τ, β, K 4): map them to (hand-eye, τ, distances, K)
+    let n_params = c.covariance.nrows() - 6;
+    let mut t = DMatrix::zeros(e.len(), n_params);
+    for i in 0..7 {
+        t[(i, i)] = 1.0;
+    }
+    t.view_mut((7, 7), (pairs.len(), n_shape)).copy_from(&jd);
+    for i in 0..(n_params - 7 - n_shape) {
+        t[(7 + pairs.len() + i, 7 + n_shape + i)] = 1.0;
+    }
+    let cov = &t * c.covariance.view((6, 6), (n_params, n_params)) * t.transpose();
+    (DVector::from_vec(e), cov)
+}
+
+#[test]
+fn gradient_matches_finite_differences() {
+    let truth = injected(1, 1e-3);
+    let (obs, twists) = simulate(&truth, 60, 0.5, 1);
+    let options = every_part();
+    let target = LedTarget::default();
+    let frames: Vec<Frame> = obs
+        .iter()
+        .map(|o| Frame {
+            t: (o.stamp.0 - obs[0].stamp.0) as f64 * 1e-9,
+            points: o.points.iter().map(|p| (p.id.unwrap() as usize, p.uv)).collect(),
+        })
+        .collect();
+    let basis = gauge_free_basis(target.points_in_object());
+    let layout = Layout::new(&options, basis.ncols(), 1);
+    let problem = Problem {
+        segments: vec![Segment { frames, path: CommandPath::new(&twists, obs[0].stamp) }],
+        nominal_leds: target.points_in_object().to_vec(),
+        nominal_k: PinholeIntrinsics::default(),
+        basis,
+        layout,
+        options: &options,
+    };
+    // a state away from the solution in every parameter
+    let mut state = State {
+        t0: vec![obs[0].ground_truth_c_from_o.unwrap()],
+        e: truth.e,
+        tau: 0.03,
+        beta: DVector::from_fn(layout.led.unwrap().1, |i, _| 1e-3 * (i as f64 - 2.0)),
+        k: PinholeIntrinsics::new(790.0, 812.0, 390.0, 280.0),
+    };
+    state.e =
+        Twist::new(Vector3::new(0.002, 0.001, -0.004), Vector3::new(0.01, -0.03, 0.02)).exp(1.0) * state.e;
+    let sigma = 0.5;
+    let lin = problem.linearise(&state, sigma, true).unwrap();
+    for i in 0..layout.len {
+        let h = if layout.intrinsics.is_some_and(|s| i >= s) { 1e-4 } else { 1e-7 };
+        let mut d = DVector::zeros(layout.len);
+        d[i] = h;
+        let plus = problem.linearise(&problem.apply(&state, &d), sigma, false).unwrap().cost;
+        let minus = problem.linearise(&problem.apply(&state, &(-&d)), sigma, false).unwrap().cost;
+        let fd = (plus - minus) / (2.0 * h);
+        assert!(
+            (fd - lin.g[i]).abs() < 1e-4 * (1.0 + lin.g[i].abs()),
+            "parameter {i}: finite difference {fd}, gradient {}",
+            lin.g[i]
+        );
+    }
+}
+
+#[test]
+fn noise_free_logs_give_the_injected_models_back() {
+    let truth = injected(2, 1e-3);
+    let (obs, twists) = simulate(&truth, 200, 0.0, 2);
+    // known tiny noise, so the weak priors pull by nothing measurable
+    let options = CalibrationOptions { pixel_std_px: Some(1e-4), ..every_part() };
+    let c = calibrate(
+        &[Log { observations: &obs, twists: &twists }],
+        PinholeIntrinsics::default(),
+        &LedTarget::default(),
+        &options,
+    )
+    .unwrap();
+    let (e, _) = errors(&c, &truth, &options);
+    assert!(e.amax() < 1e-6, "errors {e}");
+    assert!(c.reprojection_rms_px < 1e-5, "{}", c.reprojection_rms_px);
+    assert!(c.nominal_rms_px > 1.0, "the nominal models should not fit: {}", c.nominal_rms_px);
+    assert!(c.unexcited.is_empty(), "{:?}", c.unexcited);
+}
+
+/// Over 50 seeds at 0.5 px with every injected error, each calibrated parameter's normalised
+/// error has unit variance (within the χ² interval for 50 samples), and the whole vector's NEES
+/// averages its dimension: the reported uncertainty is the estimator's actual one.
+#[test]
+fn reported_uncertainty_matches_the_errors_over_seeds() {
+    let options = every_part();
+    let seeds = 50;
+    let mut z2: Vec<f64> = Vec::new();
+    let mut nees = 0.0;
+    let mut dim = 0;
+    for seed in 0..seeds {
+        let truth = injected(100 + seed, 1e-3);
+        let (obs, twists) = simulate(&truth, 200, 0.5, 100 + seed);
+        let c = calibrate(
+            &[Log { observations: &obs, twists: &twists }],
+            PinholeIntrinsics::default(),
+            &LedTarget::default(),
+            &options,
+        )
+        .unwrap();
+        let (e, cov) = errors(&c, &truth, &options);
+        dim = e.len();
+        if z2.is_empty() {
+            z2 = vec![0.0; dim];
+        }
+        for i in 0..dim {
+            z2[i] += e[i] * e[i] / cov[(i, i)];
+            assert!(
+                e[i].abs() < 4.5 * cov[(i, i)].sqrt(),
+                "seed {seed}, component {i}: {} σ",
+                e[i] / cov[(i, i)].sqrt()
+            );
+        }
+        nees += (e.transpose() * cov.try_inverse().unwrap() * &e)[(0, 0)];
+    }
+    // χ²(50)/50 lies in [0.57, 1.49] with 99.8 % probability (each of the 17 parameters)
+    for (i, v) in z2.iter().enumerate() {
+        let mean = v / seeds as f64;
+        assert!((0.57..1.49).contains(&mean), "parameter {i}: mean z² {mean}");
+    }
+    // the NEES of the whole vector: χ²(50·dim)/50 has mean dim and standard deviation √(2 dim / 50)
+    let mean_nees = nees / seeds as f64;
+    let sd = (2.0 * dim as f64 / seeds as f64).sqrt();
+    assert!((mean_nees - dim as f64).abs() < 3.0 * sd, "mean NEES {mean_nees}, dimension {dim}");
+}
+
+#[test]
+fn unexcited_parameters_are_named() {
+    // Pure translation along one direction: the hand-eye translation is invisible (a lever arm
+    // needs rotation) and stays at its prior.
+    let truth = Truth {
+        e: Pose::identity(),
+        tau: 0.0,
+        leds: LedTarget::default().points_in_object().to_vec(),
+        k: PinholeIntrinsics::default(),
+    };
+    let base = 1.0;
+    let u = Twist::new(Vector3::new(0.02, -0.01, -0.05), Vector3::zeros());
+    let commands: Vec<_> = (0..100)
+        .map(|k| (Timestamp::from_secs(base + k as f64 * PERIOD), u.scaled((-0.03 * k as f64).exp())))
+        .collect();
+    let path = CommandPath::new(&commands, Timestamp::from_secs(base));
+    let start = Situation::new(0.0, 0.0, 0.7, 0.0, 0.0, 0.0).to_pose();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let noise = Normal::new(0.0, 0.5).unwrap();
+    let obs: Vec<_> = (0..100)
+        .map(|k| {
+            let pose = path.motion(-1.0, k as f64 * PERIOD) * start;
+            Observation {
+                stamp: Timestamp::from_secs(base + k as f64 * PERIOD),
+                points: truth
+                    .leds
+                    .iter()
+                    .enumerate()
+                    .map(|(j, p)| {
+                        let uv = truth.k.project(&(pose * p)).unwrap();
+                        LedPoint {
+                            id: Some(j as u32),
+                            uv: Point2::new(uv.x + noise.sample(&mut rng), uv.y + noise.sample(&mut rng)),
+                        }
+                    })
+                    .collect(),
+                ground_truth_c_from_o: Some(pose),
+            }
+        })
+        .collect();
+    let c = calibrate(
+        &[Log { observations: &obs, twists: &commands }],
+        truth.k,
+        &LedTarget::default(),
+        &CalibrationOptions::default(),
+    )
+    .unwrap();
+    let names: Vec<&str> = c.unexcited.iter().map(|u| u.parameter.as_str()).collect();
+    for axis in ["hand_eye.ρx", "hand_eye.ρy", "hand_eye.ρz"] {
+        assert!(names.contains(&axis), "{axis} should be reported: {names:?}");
+    }
+    // A translation t sees the hand-eye rotation through t × φ: the rotation about the direction
+    // of travel (mostly z here) is invisible, the other two are measured.
+    assert!(names.contains(&"hand_eye.φz"), "{names:?}");
+    assert!(!names.contains(&"hand_eye.φx") && !names.contains(&"hand_eye.φy"), "{names:?}");
+}
+
+#[test]
+fn bad_logs_are_refused() {
+    let truth = injected(3, 0.0);
+    let (obs, twists) = simulate(&truth, 30, 0.5, 3);
+    let (k, target, o) = (PinholeIntrinsics::default(), LedTarget::default(), CalibrationOptions::default());
+    assert!(matches!(
+        calibrate(&[Log { observations: &obs, twists: &[] }], k, &target, &o),
+        Err(CalibrationError::NoMotion)
+    ));
+    assert!(matches!(
+        calibrate(&[Log { observations: &obs[..5], twists: &twists }], k, &target, &o),
+        Err(CalibrationError::TooFewFrames { log: 0, frames: 5, .. })
+    ));
+    let mut shuffled = obs.clone();
+    shuffled.swap(3, 4);
+    assert!(matches!(
+        calibrate(&[Log { observations: &shuffled, twists: &twists }], k, &target, &o),
+        Err(CalibrationError::UnorderedImages { log: 0, index: 4 })
+    ));
+    let mut nan = obs.clone();
+    nan[7].points[0].uv.x = f64::NAN;
+    let c = calibrate(&[Log { observations: &nan, twists: &twists }], k, &target, &o).unwrap();
+    assert_eq!(c.frames, 29, "the frame left with 3 LEDs is skipped");
+    assert_eq!(c.skipped_points, 4);
+    let bad = CalibrationOptions { pixel_std_px: Some(f64::NAN), ..o };
+    assert!(matches!(
+        calibrate(&[Log { observations: &obs, twists: &twists }], k, &target, &bad),
+        Err(CalibrationError::InvalidOption(_))
+    ));
+}
+
+#[test]
+fn logs_calibrate_jointly() {
+    let truth = injected(4, 1e-3);
+    let (a, ta) = simulate(&truth, 120, 0.5, 40);
+    let (b, tb) = simulate(&truth, 120, 0.5, 41);
+    let options = every_part();
+    let (k, target) = (PinholeIntrinsics::default(), LedTarget::default());
+    let one = calibrate(&[Log { observations: &a, twists: &ta }], k, &target, &options).unwrap();
+    let both = calibrate(
+        &[Log { observations: &a, twists: &ta }, Log { observations: &b, twists: &tb }],
+        k,
+        &target,
+        &options,
+    )
+    .unwrap();
+    assert_eq!(both.c_from_o_first.len(), 2);
+    assert_eq!(both.frames, 240);
+    // twice the images: the uncertainty falls by about √2
+    let ratio = both.time_offset_std_s / one.time_offset_std_s;
+    assert!((0.6..0.8).contains(&ratio), "{ratio}");
+    assert!((both.time_offset_s - truth.tau).abs() < 4.0 * both.time_offset_std_s);
+    let he = Twist::log(&(both.hand_eye * truth.e.inverse())).to_vector();
+    for i in 0..6 {
+        assert!(
+            he[i].abs() < 4.0 * both.hand_eye_std[i],
+            "hand-eye {i}: {} vs σ {}",
+            he[i],
+            both.hand_eye_std[i]
+        );
+    }
+}
