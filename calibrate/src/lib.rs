@@ -234,6 +234,9 @@ impl Calibration {
 
 /// Frames with fewer usable LEDs are left out.
 const MIN_POINTS: usize = 4;
+/// The floor of the estimated pixel noise (px): a noise-free log would otherwise weigh the priors
+/// down to round-off.
+pub const MIN_PIXEL_STD_PX: f64 = 1e-3;
 /// Fewest usable frames.
 pub const MIN_FRAMES: usize = 10;
 /// A parameter whose posterior σ exceeds this fraction of its prior σ counts as unexcited.
@@ -523,6 +526,35 @@ impl Problem<'_> {
         }
     }
 
+    /// `a ⊖ b` in this layout's coordinates (left perturbations for the poses).
+    fn difference(&self, a: &State, b: &State) -> DVector<f64> {
+        let mut d = DVector::zeros(self.layout.len);
+        let mut set = |start: usize, v: &Vector6<f64>| {
+            for i in 0..6 {
+                d[start + i] = v[i];
+            }
+        };
+        for (s, (x, y)) in a.t0.iter().zip(&b.t0).enumerate() {
+            set(6 * s, &Twist::log(&(x * y.inverse())).to_vector());
+        }
+        if let Some(s) = self.layout.hand_eye {
+            set(s, &Twist::log(&(a.e * b.e.inverse())).to_vector());
+        }
+        if let Some(s) = self.layout.tau {
+            d[s] = a.tau - b.tau;
+        }
+        if let Some((s, len)) = self.layout.led {
+            d.rows_mut(s, len).copy_from(&(&a.beta - &b.beta));
+        }
+        if let Some(s) = self.layout.intrinsics {
+            d[s] = a.k.fx - b.k.fx;
+            d[s + 1] = a.k.fy - b.k.fy;
+            d[s + 2] = a.k.cx - b.k.cx;
+            d[s + 3] = a.k.cy - b.k.cy;
+        }
+        d
+    }
+
     fn apply(&self, state: &State, delta: &DVector<f64>) -> State {
         let mut next = state.clone();
         let six = |s: usize| Vector6::from_fn(|i, _| delta[s + i]);
@@ -574,7 +606,7 @@ impl Problem<'_> {
                     state = candidate;
                     lin = next;
                     lambda = (lambda * 0.1).max(1e-12);
-                    if quadratic < 1e-10 {
+                    if quadratic < 1e-8 {
                         break;
                     }
                 }
@@ -675,7 +707,13 @@ pub fn calibrate(
     let nominal_leds = target.points_in_object().to_vec();
     let basis = if options.leds { gauge_free_basis(&nominal_leds) } else { DMatrix::zeros(3 * n_leds, 0) };
     let layout = Layout::new(options, basis.ncols(), segments.len());
-    let problem = Problem { segments, nominal_leds, nominal_k: intrinsics, basis, layout, options };
+    // τ is not a Gauss–Newton unknown: with images exposed at the instants the commands change
+    // (a triggered camera, the ideal simulation), the likelihood has a kink in τ at the truth.
+    // The other parameters are solved at fixed τ, and τ found on that profile (docs).
+    let fixed_tau_options = CalibrationOptions { time_offset: false, ..*options };
+    let solve_layout = Layout::new(&fixed_tau_options, basis.ncols(), segments.len());
+    let problem =
+        Problem { segments, nominal_leds, nominal_k: intrinsics, basis, layout: solve_layout, options };
     let start = State {
         t0: starts,
         e: Pose::identity(),
@@ -707,21 +745,105 @@ pub fn calibrate(
     let nominal_rms_px = (nominal_lin.pixel_ss / points as f64).sqrt();
 
     let start = State { t0: nominal_state.t0, ..start };
-    let (mut state, mut lin, mut iterations) = problem.solve(start, options.pixel_std_px.unwrap_or(1.0))?;
+    let mut iterations = 0;
+    let tau_prior = |tau: f64| if options.time_offset { 0.5 * (tau / p.time_offset_s).powi(2) } else { 0.0 };
+    // The profile: the cost minimised over every other parameter at a given τ.
+    let mut profile =
+        |from: &State, tau: f64, sigma: f64| -> Result<(f64, State, Linearised), CalibrationError> {
+            let (state, lin, n) = problem.solve(State { tau, ..from.clone() }, sigma)?;
+            iterations += n;
+            Ok((lin.cost + tau_prior(tau), state, lin))
+        };
+    let sigma0 = options.pixel_std_px.unwrap_or(1.0);
+    let (mut best_cost, mut state, mut lin) = profile(&start, 0.0, sigma0)?;
+    if options.time_offset {
+        // a scan of ±0.2 s in 10 ms, then golden-section search about the best
+        let mut from = state.clone();
+        for k in (-20..=20).filter(|&k| k != 0) {
+            let tau = f64::from(k) * 0.01;
+            if let Ok((cost, st, l)) = profile(&from, tau, sigma0) {
+                from = st.clone();
+                if cost < best_cost {
+                    (best_cost, state, lin) = (cost, st, l);
+                }
+            }
+        }
+        let g = 0.5 * (5f64.sqrt() - 1.0);
+        let (mut a, mut b) = (state.tau - 0.01, state.tau + 0.01);
+        let from = state.clone();
+        while b - a > 1e-6 {
+            let (c, d) = (b - g * (b - a), a + g * (b - a));
+            let (fc, fd) = (profile(&from, c, sigma0)?.0, profile(&from, d, sigma0)?.0);
+            if fc < fd { b = d } else { a = c }
+        }
+        let (cost, st, l) = profile(&from, 0.5 * (a + b), sigma0)?;
+        if cost < best_cost {
+            (state, lin) = (st, l);
+        }
+    }
     let dof = (2 * points).saturating_sub(layout.len).max(1);
     let sigma = match options.pixel_std_px {
         Some(s) => s,
         None => {
             // Re-weigh the data against the priors at the noise the residual shows.
-            let s = (lin.pixel_ss / dof as f64).sqrt().max(1e-6);
-            let (st, l, more) = problem.solve(state, s)?;
-            state = st;
-            lin = l;
-            iterations += more;
+            let s = (lin.pixel_ss / dof as f64).sqrt().max(MIN_PIXEL_STD_PX);
+            let (_, st, l) = profile(&state, state.tau, s)?;
+            (state, lin) = (st, l);
             s
         }
     };
-    let covariance = lin.h.clone().cholesky().ok_or(CalibrationError::Singular)?.inverse();
+    let conditional = lin.h.clone().cholesky().ok_or(CalibrationError::Singular)?.inverse();
+    let covariance = match layout.tau {
+        None => conditional,
+        Some(tau_index) => {
+            // σ_τ from the profile's likelihood-ratio interval (a cost 0.5 above its minimum, on
+            // each side), and the others' marginal covariance by the delta method:
+            // Σ = Σ_{|τ} + (∂θ/∂τ) σ_τ² (∂θ/∂τ)ᵀ, with ∂θ/∂τ from the solutions at the ends.
+            let (tau, base) = (state.tau, lin.cost + tau_prior(state.tau));
+            let mut end = |direction: f64| -> Result<(f64, State), CalibrationError> {
+                let (mut inside, mut step) = (0.0f64, 1e-4);
+                let mut outside = None;
+                while step < 1.0 {
+                    let (cost, st, _) = profile(&state, tau + direction * step, sigma)?;
+                    if cost - base >= 0.5 {
+                        outside = Some((step, st));
+                        break;
+                    }
+                    inside = step;
+                    step *= 2.0;
+                }
+                let Some((mut hi, mut at)) = outside else { return Ok((1.0, state.clone())) };
+                let mut lo = inside;
+                for _ in 0..12 {
+                    let mid = 0.5 * (lo + hi);
+                    let (cost, st, _) = profile(&state, tau + direction * mid, sigma)?;
+                    if cost - base >= 0.5 {
+                        (hi, at) = (mid, st);
+                    } else {
+                        lo = mid;
+                    }
+                }
+                Ok((0.5 * (lo + hi), at))
+            };
+            let (up, at_up) = end(1.0)?;
+            let (down, at_down) = end(-1.0)?;
+            let sigma_tau = 0.5 * (up + down);
+            let slope = problem.difference(&at_up, &at_down) / (up + down);
+            let n = layout.len;
+            let full = |i: usize| if i < tau_index { i } else { i + 1 };
+            let mut c = DMatrix::zeros(n, n);
+            let s2 = sigma_tau * sigma_tau;
+            for i in 0..n - 1 {
+                for j in 0..n - 1 {
+                    c[(full(i), full(j))] = conditional[(i, j)] + slope[i] * slope[j] * s2;
+                }
+                c[(full(i), tau_index)] = slope[i] * s2;
+                c[(tau_index, full(i))] = slope[i] * s2;
+            }
+            c[(tau_index, tau_index)] = s2;
+            c
+        }
+    };
     let std = |i: usize| covariance[(i, i)].max(0.0).sqrt();
 
     let leds = problem.leds(&state);

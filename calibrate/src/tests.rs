@@ -370,3 +370,25 @@ fn logs_calibrate_jointly() {
         );
     }
 }
+
+/// Images exposed at the very instants the commands change (τ = 0 here: a camera triggered with
+/// the servo): the likelihood has a kink in τ at the truth, which the profile search handles.
+#[test]
+fn exposures_at_the_command_instants() {
+    let options = every_part();
+    let (k, target) = (PinholeIntrinsics::default(), LedTarget::default());
+    let mut truth = injected(7, 1e-3);
+    truth.tau = 0.0;
+    let (obs, twists) = simulate(&truth, 200, 0.0, 7);
+    let exact = CalibrationOptions { pixel_std_px: Some(1e-4), ..options };
+    let c = calibrate(&[Log { observations: &obs, twists: &twists }], k, &target, &exact).unwrap();
+    let (e, _) = errors(&c, &truth, &exact);
+    assert!(e.amax() < 1e-6, "errors {e}");
+    let mut worst = 0.0f64;
+    for seed in 0..10 {
+        let (obs, twists) = simulate(&truth, 200, 0.5, 300 + seed);
+        let c = calibrate(&[Log { observations: &obs, twists: &twists }], k, &target, &options).unwrap();
+        worst = worst.max((c.time_offset_s - truth.tau).abs() / c.time_offset_std_s);
+    }
+    assert!(worst < 4.0, "τ {worst} σ from the truth");
+}

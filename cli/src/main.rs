@@ -74,6 +74,10 @@ enum Command {
     Inspect(InspectArgs),
     /// Replay logs' LED points through every chosen estimator × filter and compare them.
     Evaluate(EvaluateArgs),
+    /// Calibrate the LED model, the images' time offset, the hand-eye error and optionally the
+    /// intrinsics from servo logs of a static target, jointly, with their uncertainties
+    /// (docs/calibration.md); write the calibrated scenario with --out.
+    Calibrate(CalibrateArgs),
     /// Turn an image log into a points log: the LEDs of every camera image detected
     /// (docs/led-imaging.md), every other topic pbvs reads kept.
     Detect(DetectArgs),
@@ -572,6 +576,35 @@ struct EvaluateArgs {
 
 #[derive(clap::Args, Debug)]
 #[command(allow_negative_numbers = true)]
+struct CalibrateArgs {
+    /// Servo logs of one setup (pbvs logs or ROS 2 bags with LED points and commanded twists).
+    #[arg(required = true, value_name = "LOG.mcap")]
+    logs: Vec<PathBuf>,
+    /// Also estimate fx, fy, cx, cy.
+    #[arg(long)]
+    intrinsics: bool,
+    /// Keep the LED model as it is.
+    #[arg(long)]
+    no_leds: bool,
+    /// Keep the hand-eye as it is.
+    #[arg(long)]
+    no_hand_eye: bool,
+    /// Keep the images' stamps as they are.
+    #[arg(long)]
+    no_time_offset: bool,
+    /// The pixel noise (px); default: estimated from the residual.
+    #[arg(long)]
+    pixel_noise_px: Option<f64>,
+    /// Write the calibrated scenario (the first log's recorded scenario, or the default one,
+    /// with its `[calibration]` table set) to this TOML file.
+    #[arg(long, value_name = "FILE.toml")]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    log: LogArgs,
+}
+
+#[derive(clap::Args, Debug)]
+#[command(allow_negative_numbers = true)]
 struct InspectArgs {
     /// MCAP logs to describe.
     #[arg(required = true, value_name = "LOG.mcap")]
@@ -815,6 +848,33 @@ fn pbvs_serve_network(
     loss: f64,
 ) -> pbvs_lab::serve::NetworkModel {
     pbvs_lab::serve::NetworkModel { delay_s: delay.as_secs_f64(), jitter_s: jitter.as_secs_f64(), loss }
+}
+
+fn calibrate(args: &CalibrateArgs) -> Result<(), Failure> {
+    if let Some(s) = args.pixel_noise_px
+        && !(s.is_finite() && s > 0.0)
+    {
+        return Err(usage(anyhow::anyhow!("--pixel-noise-px must be a positive number, got {s}")));
+    }
+    let options = pbvs_lab::calibrate::Options {
+        logs: args.logs.clone(),
+        input: args.log.input().map_err(usage)?,
+        calibration: pbvs_calibrate::CalibrationOptions {
+            leds: !args.no_leds,
+            hand_eye: !args.no_hand_eye,
+            time_offset: !args.no_time_offset,
+            intrinsics: args.intrinsics,
+            pixel_std_px: args.pixel_noise_px,
+            ..pbvs_calibrate::CalibrationOptions::default()
+        },
+        out: args.out.clone(),
+    };
+    let outcome = pbvs_lab::calibrate::run(&options).map_err(|m| Failure(1, anyhow::anyhow!(m)))?;
+    print!("{}", pbvs_lab::calibrate::report(&outcome, &args.logs));
+    for f in &outcome.written {
+        eprintln!("pbvs: wrote {}", f.display());
+    }
+    Ok(())
 }
 
 fn inspect(args: &InspectArgs) -> Result<(), Failure> {
@@ -1069,6 +1129,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Run(args) => run(args),
         Command::Inspect(args) => inspect(args),
+        Command::Calibrate(args) => calibrate(args),
         Command::Evaluate(args) => evaluate(args),
         Command::Dataset { command: DatasetCommand::ImportCsv(args) } => import_csv(args),
         Command::Dataset { command: DatasetCommand::Generate { out } } => generate(out),

@@ -31,6 +31,7 @@
 //! # Ok::<(), pbvs_lab::ScenarioError>(())
 //! ```
 
+pub mod calibrate;
 pub mod detect;
 pub mod evaluate;
 pub mod experiments;
@@ -51,8 +52,8 @@ pub mod serve;
 
 pub use kinds::{ControllerKind, EstimatorKind, FilterKind, Kind, UnknownKind};
 pub use scenario::{
-    CameraConfig, ControllerConfig, ESTIMATOR_TOLERANCE_RANGE, EstimatorConfig, FilterConfig,
-    LatencyCompensation, LatencyConfig, MAX_ESTIMATOR_ITERATIONS, MAX_ITERATIONS, PaperRow, RobotConfig,
-    Scenario, ScenarioError, SensorConfig, SensorKind, ServoLoopDyn, SingularityConfig, StopConfig,
-    TargetConfig,
+    CalibrationConfig, CameraConfig, ControllerConfig, ESTIMATOR_TOLERANCE_RANGE, EstimatorConfig,
+    FilterConfig, LatencyCompensation, LatencyConfig, MAX_ESTIMATOR_ITERATIONS, MAX_ITERATIONS, PaperRow,
+    RobotConfig, Scenario, ScenarioError, SensorConfig, SensorKind, ServoLoopDyn, SingularityConfig,
+    StopConfig, TargetConfig,
 };

@@ -1,5 +1,6 @@
 //! Cross-crate integration tests: one binary (nalgebra's `tests/lib.rs` style).
 
+mod calibrate;
 mod closed_loop;
 mod conformance;
 mod controllers;

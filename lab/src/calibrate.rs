@@ -1,0 +1,253 @@
+//! `pbvs calibrate`: the LED model, the images' time offset, the hand-eye error and optionally the
+//! intrinsics from servo logs (`pbvs_calibrate`), a report of every parameter with its
+//! uncertainty and excitation, and the calibrated scenario.
+
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::PathBuf;
+
+use pbvs_calibrate::{Calibration, CalibrationOptions, Log};
+use pbvs_core::{Pose, theta_u};
+
+use crate::logs::LogInput;
+use crate::output::{AtomicFile, check_file};
+use crate::{CalibrationConfig, Scenario};
+
+/// What to calibrate from and where the result goes.
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// The logs (calibrated jointly: a starting pose each, every model shared).
+    pub logs: Vec<PathBuf>,
+    /// How to read them.
+    pub input: LogInput,
+    /// What to estimate.
+    pub calibration: CalibrationOptions,
+    /// The calibrated scenario TOML to write.
+    pub out: Option<PathBuf>,
+}
+
+/// The result of [`run`].
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    /// The estimate.
+    pub calibration: Calibration,
+    /// The scenario with `[calibration]` set: the first log's recorded scenario, else the
+    /// default one, with the models the estimate gives (composed with a calibration the logs
+    /// were recorded under).
+    pub scenario: Scenario,
+    /// The files written.
+    pub written: Vec<PathBuf>,
+    /// The logs' LED model.
+    pub nominal_leds: Vec<pbvs_core::nalgebra::Point3<f64>>,
+    /// The logs' camera model.
+    pub nominal_intrinsics: pbvs_core::PinholeIntrinsics,
+}
+
+/// Calibrates from the logs, and writes the calibrated scenario when asked.
+///
+/// # Errors
+/// A log cannot be read or lacks a camera or target model (give `--fx …`, `--target-edge-m`), the
+/// logs disagree on their models or recorded calibration, the calibration fails
+/// ([`pbvs_calibrate::CalibrationError`]), or the output cannot be written (then it is unchanged).
+pub fn run(options: &Options) -> Result<Outcome, String> {
+    if let Some(out) = &options.out {
+        check_file(out, &["toml"]).map_err(|e| e.to_string())?;
+    }
+    let mut episodes = Vec::new();
+    for path in &options.logs {
+        let log = options.input.read(path).map_err(|m| format!("{}: {m}", path.display()))?;
+        episodes.push((path, log.episode));
+    }
+    let (first_path, first) = episodes.first().ok_or("no log given")?;
+    let intrinsics = first.intrinsics.ok_or_else(|| {
+        format!("{}: no camera calibration; give it with --fx --fy --cx --cy", first_path.display())
+    })?;
+    let target = first.target.clone().ok_or_else(|| {
+        format!("{}: no target model; give it with --target-edge-m or --target-points", first_path.display())
+    })?;
+    let recorded = |e: &pbvs_datasets::Episode| {
+        e.metadata.get("pbvs").and_then(|m| m.get("scenario_toml")).and_then(|t| Scenario::from_toml(t).ok())
+    };
+    let base = recorded(first);
+    for (path, e) in &episodes[1..] {
+        if e.intrinsics != Some(intrinsics) || e.target.as_ref() != Some(&target) {
+            return Err(format!(
+                "{}: its camera or target model differs from {}'s; calibrate logs of one setup together",
+                path.display(),
+                first_path.display()
+            ));
+        }
+        if recorded(e).map(|s| s.calibration) != base.as_ref().map(|s| s.calibration.clone()) {
+            return Err(format!(
+                "{}: recorded under another [calibration] than {}",
+                path.display(),
+                first_path.display()
+            ));
+        }
+    }
+    let logs: Vec<Log<'_>> =
+        episodes.iter().map(|(_, e)| Log { observations: &e.observations, twists: &e.twists }).collect();
+    let calibration = pbvs_calibrate::calibrate(&logs, intrinsics, &target, &options.calibration)
+        .map_err(|e| e.to_string())?;
+
+    let mut scenario = base.clone().unwrap_or_default();
+    scenario.calibration = compose(&scenario.calibration, &calibration, options.calibration.intrinsics);
+    scenario.validate().map_err(|e| format!("the calibrated scenario is not valid: {e}"))?;
+    let mut written = Vec::new();
+    if let Some(out) = &options.out {
+        let text = scenario.to_toml().map_err(|e| e.to_string())?;
+        let header = format!(
+            "# Written by pbvs calibrate from {} (see the [calibration] table).\n",
+            options.logs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+        );
+        let write = || -> std::io::Result<()> {
+            let mut file = AtomicFile::create(out)?;
+            let f = file.file().expect("created files are open");
+            f.write_all(header.as_bytes())?;
+            f.write_all(text.as_bytes())?;
+            file.commit()
+        };
+        write().map_err(|e| format!("writing {}: {e}", out.display()))?;
+        written.push(out.clone());
+    }
+    Ok(Outcome {
+        calibration,
+        scenario,
+        written,
+        nominal_leds: target.points_in_object().to_vec(),
+        nominal_intrinsics: intrinsics,
+    })
+}
+
+/// The loop's calibration after this one: the logs' twists and stamps were already in the
+/// recorded calibration's terms, so the hand-eye errors compose (`E = E_new·E_old`) and the time
+/// offsets add; LEDs and intrinsics are absolute.
+fn compose(old: &CalibrationConfig, new: &Calibration, intrinsics: bool) -> CalibrationConfig {
+    let e = new.hand_eye * old.hand_eye();
+    let (roll, pitch, yaw) = e.rotation.euler_angles();
+    let t = e.translation.vector * 1e3;
+    let k = &new.intrinsics;
+    CalibrationConfig {
+        leds_m: Some(new.leds.iter().map(|p| [p.x, p.y, p.z]).collect()),
+        fx_px: if intrinsics { Some(k.fx) } else { old.fx_px },
+        fy_px: if intrinsics { Some(k.fy) } else { old.fy_px },
+        cx_px: if intrinsics { Some(k.cx) } else { old.cx_px },
+        cy_px: if intrinsics { Some(k.cy) } else { old.cy_px },
+        hand_eye_translation_mm: [t.x, t.y, t.z],
+        hand_eye_rotation_deg: [roll.to_degrees(), pitch.to_degrees(), yaw.to_degrees()],
+        stamp_offset_ms: old.stamp_offset_ms + new.time_offset_s * 1e3,
+    }
+}
+
+fn triple(v: [f64; 3], digits: usize) -> String {
+    format!("({:.d$}, {:.d$}, {:.d$})", v[0], v[1], v[2], d = digits)
+}
+
+/// The report: every parameter with its σ, the fit before and after, and the parameters the
+/// recorded motion did not excite.
+#[must_use]
+pub fn report(outcome: &Outcome, logs: &[PathBuf]) -> String {
+    let c = &outcome.calibration;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "pbvs calibrate · {} log{} · {} frames, {} points ({} left out) · pixel noise {:.3} px ({})",
+        logs.len(),
+        if logs.len() == 1 { "" } else { "s" },
+        c.frames,
+        c.points,
+        c.skipped_points,
+        c.pixel_std_px,
+        if c.pixel_std_estimated { "estimated from the residual" } else { "given" }
+    );
+    let _ = writeln!(
+        s,
+        "reprojection RMS: {:.3} px with the nominal models, {:.3} px calibrated ({} iterations)\n",
+        c.nominal_rms_px, c.reprojection_rms_px, c.iterations
+    );
+    let _ = writeln!(s, "{:<44}{:<30}{:<26}from nominal", "parameter", "estimate", "σ");
+    // the largest |estimate − nominal|/σ of a row: below ~2 the log does not contradict the
+    // nominal model there
+    let z = |d: &[f64], sd: &[f64]| {
+        let m = d.iter().zip(sd).map(|(d, s)| if *s > 0.0 { (d / s).abs() } else { 0.0 }).fold(0.0, f64::max);
+        format!("{m:.1} σ")
+    };
+    let row = |s: &mut String, name: &str, value: String, sigma: String, z: String| {
+        let _ = writeln!(s, "{name:<44}{value:<30}{sigma:<26}{z}");
+    };
+    row(
+        &mut s,
+        "time offset τ [ms] (exposure = stamp − τ)",
+        format!("{:.2}", c.time_offset_s * 1e3),
+        format!("{:.2}", c.time_offset_std_s * 1e3),
+        z(&[c.time_offset_s], &[c.time_offset_std_s]),
+    );
+    let e: &Pose = &c.hand_eye;
+    let t = e.translation.vector * 1e3;
+    let phi = theta_u(&e.rotation).map(f64::to_degrees);
+    let sd = c.hand_eye_std;
+    row(
+        &mut s,
+        "hand-eye E = c_from_c′: t [mm]",
+        triple([t.x, t.y, t.z], 2),
+        triple([sd[0] * 1e3, sd[1] * 1e3, sd[2] * 1e3], 2),
+        z(&[t.x, t.y, t.z], &[sd[0] * 1e3, sd[1] * 1e3, sd[2] * 1e3]),
+    );
+    row(
+        &mut s,
+        "hand-eye rotation θu [°]",
+        triple([phi.x, phi.y, phi.z], 3),
+        triple([sd[3].to_degrees(), sd[4].to_degrees(), sd[5].to_degrees()], 3),
+        z(&[phi.x, phi.y, phi.z], &[sd[3].to_degrees(), sd[4].to_degrees(), sd[5].to_degrees()]),
+    );
+    for (j, (p, sd)) in c.leds.iter().zip(&c.led_std_m).enumerate() {
+        let d = p - outcome.nominal_leds[j];
+        row(
+            &mut s,
+            &format!("LED {j} [mm]"),
+            triple([p.x * 1e3, p.y * 1e3, p.z * 1e3], 3),
+            triple([sd.x * 1e3, sd.y * 1e3, sd.z * 1e3], 3),
+            z(d.as_slice(), sd.as_slice()),
+        );
+    }
+    if let Some(sd) = c.intrinsics_std {
+        let k = &c.intrinsics;
+        row(
+            &mut s,
+            "fx, fy, cx, cy [px]",
+            format!("({:.2}, {:.2}, {:.2}, {:.2})", k.fx, k.fy, k.cx, k.cy),
+            format!("({:.2}, {:.2}, {:.2}, {:.2})", sd[0], sd[1], sd[2], sd[3]),
+            z(
+                &[
+                    k.fx - outcome.nominal_intrinsics.fx,
+                    k.fy - outcome.nominal_intrinsics.fy,
+                    k.cx - outcome.nominal_intrinsics.cx,
+                    k.cy - outcome.nominal_intrinsics.cy,
+                ],
+                &sd,
+            ),
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\n(from nominal: the largest |estimate − nominal|/σ of the row; below about 2 the log does not \
+         contradict the nominal model there, and applying the estimate trades a model error for its σ)"
+    );
+    if c.unexcited.is_empty() {
+        let _ = writeln!(s, "\nevery parameter is excited by the recorded motion");
+    } else {
+        let names: Vec<&str> = c.unexcited.iter().map(|u| u.parameter.as_str()).collect();
+        let _ = writeln!(
+            s,
+            "\nwarning: not excited by the recorded motion (posterior σ above half the prior's, so the \
+             estimate stays near the nominal value): {}",
+            names.join(", ")
+        );
+        let _ = writeln!(
+            s,
+            "to excite them, record runs towards goals that rotate the camera about different axes \
+             (and change its depth) and calibrate them together"
+        );
+    }
+    s
+}

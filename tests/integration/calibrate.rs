@@ -1,0 +1,97 @@
+//! Calibration from the simulator's own servo runs: the injected LED, hand-eye, stamp and focal
+//! errors come back within their reported uncertainty, and a loop given the calibrated models
+//! servos like one with the true models.
+
+use pbvs_calibrate::{CalibrationOptions, Log, calibrate};
+use pbvs_control::Episode;
+use pbvs_core::{Observation, Situation, Timestamp, Twist};
+use pbvs_lab::{CalibrationConfig, Scenario};
+
+/// A servo run towards `desired` with every injected error; images stamped 60 ms late.
+fn scenario(desired: Situation, seed: u64) -> Scenario {
+    let mut s = Scenario::experiment_1();
+    s.desired = desired;
+    s.iterations = 120;
+    s.sensor.noise_px = 0.5;
+    s.sensor.seed = seed;
+    s.sensor.led_model_error_mm = 1.0;
+    s.sensor.focal_error = 0.02;
+    s.sensor.stamp_delay_ms = 60.0;
+    s.robot.hand_eye_translation_mm = [3.0, -3.0, 0.0];
+    s.robot.hand_eye_rotation_deg = [1.8, -1.8, 1.8];
+    s
+}
+
+fn log_of(episode: &Episode) -> (Vec<Observation>, Vec<(Timestamp, Twist)>) {
+    let steps = episode.steps.iter().filter(|s| !s.repeated_image);
+    let observations = steps.map(|s| s.observation.clone()).collect();
+    let twists = episode.steps.iter().map(|s| (s.command_stamp, s.twist)).collect();
+    (observations, twists)
+}
+
+const GOALS: [Situation; 3] = [
+    Situation::new(0.0, 0.0, 1.2, 15.0, -15.0, -30.0),
+    Situation::new(0.05, -0.03, 0.9, -20.0, 10.0, 15.0),
+    Situation::new(-0.04, 0.04, 1.0, 10.0, 20.0, -10.0),
+];
+
+#[test]
+fn three_servo_runs_calibrate_the_simulated_errors() {
+    let runs: Vec<_> = GOALS
+        .iter()
+        .map(|g| {
+            // One physical target: the simulator draws its LED error from the sensor seed, so the
+            // runs share it (and, frame by frame, their noise values, at different poses).
+            let s = scenario(*g, 20);
+            log_of(&s.build().unwrap().run(s.stop_rule()))
+        })
+        .collect();
+    let logs: Vec<Log<'_>> = runs.iter().map(|(o, t)| Log { observations: o, twists: t }).collect();
+    let s = scenario(GOALS[0], 20);
+    let options = CalibrationOptions { intrinsics: true, ..CalibrationOptions::default() };
+    let c = calibrate(&logs, s.intrinsics(), &s.target_model(), &options).unwrap();
+    // the time offset: images stamped 60 ms after their exposure
+    let z_tau = (c.time_offset_s - 0.060) / c.time_offset_std_s;
+    assert!(z_tau.abs() < 4.0, "τ {} ms ± {}", c.time_offset_s * 1e3, c.time_offset_std_s * 1e3);
+    // the hand-eye error, as the simulator applies it
+    let truth = s.robot.model().hand_eye_error;
+    let he = Twist::log(&(c.hand_eye * truth.inverse())).to_vector();
+    for i in 0..6 {
+        assert!(he[i].abs() < 4.0 * c.hand_eye_std[i], "hand-eye {i}: {} ± {}", he[i], c.hand_eye_std[i]);
+    }
+    // the focal lengths, 2 % long
+    let fx = s.intrinsics().fx * 1.02;
+    let sd = c.intrinsics_std.unwrap();
+    assert!((c.intrinsics.fx - fx).abs() < 4.0 * sd[0], "fx {} ± {} against {fx}", c.intrinsics.fx, sd[0]);
+    // the fit: the calibrated models explain the pixels to the noise, the nominal ones do not
+    assert!(
+        c.reprojection_rms_px < 0.75 && c.nominal_rms_px > 2.0,
+        "{} / {}",
+        c.reprojection_rms_px,
+        c.nominal_rms_px
+    );
+
+    // The same servo run with the calibrated models: its path is back to the error-free one's.
+    let mut calibrated = scenario(GOALS[0], 20);
+    let (roll, pitch, yaw) = c.hand_eye.rotation.euler_angles();
+    let t = c.hand_eye.translation.vector * 1e3;
+    calibrated.calibration = CalibrationConfig {
+        leds_m: Some(c.leds.iter().map(|p| [p.x, p.y, p.z]).collect()),
+        fx_px: Some(c.intrinsics.fx),
+        fy_px: Some(c.intrinsics.fy),
+        cx_px: Some(c.intrinsics.cx),
+        cy_px: Some(c.intrinsics.cy),
+        hand_eye_translation_mm: [t.x, t.y, t.z],
+        hand_eye_rotation_deg: [roll.to_degrees(), pitch.to_degrees(), yaw.to_degrees()],
+        stamp_offset_ms: c.time_offset_s * 1e3,
+    };
+    calibrated.iterations = 300;
+    let mut nominal = calibrated.clone();
+    nominal.calibration = CalibrationConfig::default();
+    let final_error = |s: &Scenario| {
+        let e = s.build().unwrap().run(s.stop_rule());
+        e.final_true_state.unwrap().x.norm()
+    };
+    let (with, without) = (final_error(&calibrated), final_error(&nominal));
+    assert!(with < 2e-3 && without > 2.0 * with, "final error {with} m calibrated, {without} m nominal");
+}
