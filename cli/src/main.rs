@@ -231,6 +231,11 @@ struct RunArgs {
     /// from its stamp.
     #[arg(long, value_name = "MS")]
     assumed_latency_ms: Option<f64>,
+    /// Servo through four goals about the desired pose (rotations about the target's three axes,
+    /// changes of depth) before it, a fifth of the iterations each: the motion `pbvs calibrate`
+    /// needs (`controller.calibration_motion`).
+    #[arg(long)]
+    calibration_motion: bool,
     /// Number of iterations (at most 10,000,000).
     #[arg(long)]
     iterations: Option<usize>,
@@ -667,6 +672,9 @@ fn scenario_of(args: &RunArgs) -> anyhow::Result<Scenario> {
     if let Some(ms) = args.assumed_latency_ms {
         scenario.latency =
             pbvs_lab::LatencyConfig { assumed_ms: ms, ..pbvs_lab::LatencyConfig::uncompensated() };
+    }
+    if args.calibration_motion {
+        scenario.controller.calibration_motion = true;
     }
     scenario.validate().context("invalid scenario")?;
     Ok(scenario)

@@ -30,6 +30,7 @@ mod pd;
 mod saturation;
 mod servo_loop;
 mod theta_u;
+mod waypoints;
 
 pub use error::LoopError;
 pub use metrics::EpisodeSummary;
@@ -39,6 +40,7 @@ pub use pd::PdBaseline;
 pub use saturation::VelocityLimits;
 pub use servo_loop::{Episode, Latency, RunEnd, ServoLoop, StepRecord, StopReason, StopRule};
 pub use theta_u::ThetaUPbvs;
+pub use waypoints::Waypoints;
 
 use pbvs_core::{ControlError, PbvsState, PoseEstimate, nalgebra::Vector6};
 

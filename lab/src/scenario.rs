@@ -347,6 +347,11 @@ pub struct ControllerConfig {
     pub singularity: SingularityConfig,
     /// Angle of the singularity policy, degrees in (0, 90). Default: 80.
     pub singularity_angle_deg: f64,
+    /// Before the desired pose, servo to four goals about it that rotate the camera about the
+    /// target's three axes and change its depth, `iterations / 5` periods each: a motion that
+    /// excites every parameter `pbvs calibrate` estimates ([`Scenario::calibration_goals`]).
+    /// Default: false.
+    pub calibration_motion: bool,
 }
 
 impl Default for ControllerConfig {
@@ -359,6 +364,7 @@ impl Default for ControllerConfig {
             max_angular_deg_per_s: 90.0,
             singularity: SingularityConfig::Switch,
             singularity_angle_deg: 80.0,
+            calibration_motion: false,
         }
     }
 }
@@ -716,6 +722,11 @@ impl Scenario {
         for (key, s) in [("initial", &self.initial), ("desired", &self.desired)] {
             self.check_situation(key, s)?;
         }
+        if self.controller.calibration_motion {
+            for g in self.calibration_goals() {
+                self.check_situation("controller.calibration_motion", &g)?;
+            }
+        }
         self.sensor.model().validate().map_err(model_error)?;
         if self.sensor.model == SensorKind::Image {
             self.check_image_sensor()?;
@@ -875,6 +886,29 @@ impl Scenario {
         LedTarget::tetrahedron(self.target.edge_m)
     }
 
+    /// The goals of `controller.calibration_motion`, in order, ending with the desired pose: the
+    /// desired situation rolled by 12° and 0.15 m nearer, pitched by 12° and 3 cm aside, yawed by
+    /// 20° (rolled back 8°) and 0.1 m further, pitched by −10° and 3 cm the other way.
+    #[must_use]
+    pub fn calibration_goals(&self) -> Vec<Situation> {
+        let d = self.desired;
+        let shifted = |dx: f64, dy: f64, dz: f64, roll: f64, pitch: f64, yaw: f64| Situation {
+            x_m: d.x_m + dx,
+            y_m: d.y_m + dy,
+            z_m: d.z_m + dz,
+            roll_deg: d.roll_deg + roll,
+            pitch_deg: d.pitch_deg + pitch,
+            yaw_deg: d.yaw_deg + yaw,
+        };
+        vec![
+            shifted(0.0, 0.0, -0.15, 12.0, 0.0, 0.0),
+            shifted(0.03, 0.0, 0.0, 0.0, 12.0, 0.0),
+            shifted(0.0, 0.0, 0.1, -8.0, 0.0, 20.0),
+            shifted(0.0, -0.03, 0.0, 0.0, -10.0, 0.0),
+            d,
+        ]
+    }
+
     /// The camera model the loop's estimators use: [`Scenario::intrinsics`] with `[calibration]`'s
     /// values where it has them.
     #[must_use]
@@ -992,15 +1026,18 @@ impl Scenario {
                 },
             },
         );
-        ServoLoop::new(
-            plant,
-            estimator,
-            parts::filter(&self.filter),
-            parts::controller(&self.controller, &self.desired.to_pose()),
-        )
-        .dt_secs(self.dt_secs)
-        .max_consecutive_failures(self.stop.max_consecutive_failures)
-        .latency(self.latency.loop_latency())
+        let controller: Box<dyn Controller> = if self.controller.calibration_motion {
+            let goals = self.calibration_goals();
+            let per_leg = (self.iterations / goals.len()).max(1);
+            let legs = goals.iter().map(|g| parts::controller(&self.controller, &g.to_pose())).collect();
+            Box::new(pbvs_control::Waypoints::new(legs, per_leg))
+        } else {
+            parts::controller(&self.controller, &self.desired.to_pose())
+        };
+        ServoLoop::new(plant, estimator, parts::filter(&self.filter), controller)
+            .dt_secs(self.dt_secs)
+            .max_consecutive_failures(self.stop.max_consecutive_failures)
+            .latency(self.latency.loop_latency())
     }
 }
 

@@ -95,3 +95,42 @@ fn three_servo_runs_calibrate_the_simulated_errors() {
     let (with, without) = (final_error(&calibrated), final_error(&nominal));
     assert!(with < 2e-3 && without > 2.0 * with, "final error {with} m calibrated, {without} m nominal");
 }
+
+/// `controller.calibration_motion` (`pbvs run --calibration-motion`): one run through the goals
+/// about the desired pose excites every parameter, and gives each injected error back.
+#[test]
+fn the_calibration_motion_excites_every_parameter() {
+    let mut s = scenario(Situation::new(0.0, 0.0, 1.0, 10.0, -10.0, -20.0), 3);
+    s.iterations = 300;
+    s.controller.calibration_motion = true;
+    let (observations, twists) = log_of(&s.build().unwrap().run(s.stop_rule()));
+    let options = CalibrationOptions { intrinsics: true, ..CalibrationOptions::default() };
+    let c = calibrate(
+        &[Log { observations: &observations, twists: &twists }],
+        s.intrinsics(),
+        &s.target_model(),
+        &options,
+    )
+    .unwrap();
+    assert!(c.unexcited.is_empty(), "{:?}", c.unexcited);
+    assert!(
+        ((c.time_offset_s - 0.060) / c.time_offset_std_s).abs() < 4.0,
+        "τ {} ± {}",
+        c.time_offset_s,
+        c.time_offset_std_s
+    );
+    let he = Twist::log(&(c.hand_eye * s.robot.model().hand_eye_error.inverse())).to_vector();
+    for i in 0..6 {
+        assert!(he[i].abs() < 4.0 * c.hand_eye_std[i], "hand-eye {i}: {} ± {}", he[i], c.hand_eye_std[i]);
+    }
+    let sd = c.intrinsics_std.unwrap();
+    for (est, truth, sd) in [
+        (c.intrinsics.fx, s.intrinsics().fx * 1.02, sd[0]),
+        (c.intrinsics.fy, s.intrinsics().fy * 1.02, sd[1]),
+    ] {
+        assert!((est - truth).abs() < 4.0 * sd, "focal {est} ± {sd} against {truth}");
+    }
+    // the goals were checked to keep the target in view
+    assert_eq!(s.calibration_goals().len(), 5);
+    assert!(s.validate().is_ok());
+}
