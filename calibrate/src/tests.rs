@@ -90,6 +90,21 @@ fn simulate(
     (observations, commands)
 }
 
+/// One log with the nominal default camera and target.
+fn calibrate_one(
+    obs: &[Observation],
+    twists: &[(Timestamp, Twist)],
+    options: &CalibrationOptions,
+) -> Calibration {
+    calibrate(
+        &[Log { observations: obs, twists }],
+        PinholeIntrinsics::default(),
+        &LedTarget::default(),
+        options,
+    )
+    .unwrap()
+}
+
 fn every_part() -> CalibrationOptions {
     CalibrationOptions { intrinsics: true, ..CalibrationOptions::default() }
 }
@@ -191,13 +206,7 @@ fn noise_free_logs_give_the_injected_models_back() {
     let (obs, twists) = simulate(&truth, 200, 0.0, 2);
     // known tiny noise, so the weak priors pull by nothing measurable
     let options = CalibrationOptions { pixel_std_px: Some(1e-4), ..every_part() };
-    let c = calibrate(
-        &[Log { observations: &obs, twists: &twists }],
-        PinholeIntrinsics::default(),
-        &LedTarget::default(),
-        &options,
-    )
-    .unwrap();
+    let c = calibrate_one(&obs, &twists, &options);
     let (e, _) = errors(&c, &truth, &options);
     assert!(e.amax() < 1e-6, "errors {e}");
     assert!(c.reprojection_rms_px < 1e-5, "{}", c.reprojection_rms_px);
@@ -218,13 +227,7 @@ fn reported_uncertainty_matches_the_errors_over_seeds() {
     for seed in 0..seeds {
         let truth = injected(100 + seed, 1e-3);
         let (obs, twists) = simulate(&truth, 200, 0.5, 100 + seed);
-        let c = calibrate(
-            &[Log { observations: &obs, twists: &twists }],
-            PinholeIntrinsics::default(),
-            &LedTarget::default(),
-            &options,
-        )
-        .unwrap();
+        let c = calibrate_one(&obs, &twists, &options);
         let (e, cov) = errors(&c, &truth, &options);
         dim = e.len();
         if z2.is_empty() {
