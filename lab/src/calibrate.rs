@@ -172,8 +172,14 @@ pub fn report(outcome: &Outcome, logs: &[PathBuf]) -> String {
         let m = d.iter().zip(sd).map(|(d, s)| if *s > 0.0 { (d / s).abs() } else { 0.0 }).fold(0.0, f64::max);
         format!("{m:.1} σ")
     };
-    let row = |s: &mut String, name: &str, value: String, sigma: String, z: String| {
-        let _ = writeln!(s, "{name:<44}{value:<30}{sigma:<26}{z}");
+    // a model the options kept as it is has no σ: say so rather than print zeros
+    let estimated = |prefix: &str| c.parameter_names.iter().any(|n| n.starts_with(prefix));
+    let row = |s: &mut String, name: &str, value: String, sigma: String, z: String, on: bool| {
+        if on {
+            let _ = writeln!(s, "{name:<44}{value:<30}{sigma:<26}{z}");
+        } else {
+            let _ = writeln!(s, "{name:<44}{value:<30}kept (not estimated)");
+        }
     };
     row(
         &mut s,
@@ -181,6 +187,7 @@ pub fn report(outcome: &Outcome, logs: &[PathBuf]) -> String {
         format!("{:.2}", c.time_offset_s * 1e3),
         format!("{:.2}", c.time_offset_std_s * 1e3),
         z(&[c.time_offset_s], &[c.time_offset_std_s]),
+        estimated("time_offset"),
     );
     let e: &Pose = &c.hand_eye;
     let t = e.translation.vector * 1e3;
@@ -192,6 +199,7 @@ pub fn report(outcome: &Outcome, logs: &[PathBuf]) -> String {
         triple([t.x, t.y, t.z], 2),
         triple([sd[0] * 1e3, sd[1] * 1e3, sd[2] * 1e3], 2),
         z(&[t.x, t.y, t.z], &[sd[0] * 1e3, sd[1] * 1e3, sd[2] * 1e3]),
+        estimated("hand_eye"),
     );
     row(
         &mut s,
@@ -199,6 +207,7 @@ pub fn report(outcome: &Outcome, logs: &[PathBuf]) -> String {
         triple([phi.x, phi.y, phi.z], 3),
         triple([sd[3].to_degrees(), sd[4].to_degrees(), sd[5].to_degrees()], 3),
         z(&[phi.x, phi.y, phi.z], &[sd[3].to_degrees(), sd[4].to_degrees(), sd[5].to_degrees()]),
+        estimated("hand_eye"),
     );
     for (j, (p, sd)) in c.leds.iter().zip(&c.led_std_m).enumerate() {
         let d = p - outcome.nominal_leds[j];
@@ -208,6 +217,7 @@ pub fn report(outcome: &Outcome, logs: &[PathBuf]) -> String {
             triple([p.x * 1e3, p.y * 1e3, p.z * 1e3], 3),
             triple([sd.x * 1e3, sd.y * 1e3, sd.z * 1e3], 3),
             z(d.as_slice(), sd.as_slice()),
+            estimated("led_shape"),
         );
     }
     if let Some(sd) = c.intrinsics_std {
@@ -226,6 +236,7 @@ pub fn report(outcome: &Outcome, logs: &[PathBuf]) -> String {
                 ],
                 &sd,
             ),
+            true,
         );
     }
     let _ = writeln!(
