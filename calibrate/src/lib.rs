@@ -381,9 +381,9 @@ impl Problem<'_> {
             .collect()
     }
 
-    /// The camera twist held at `t` (camera frame): `Ad(E)·U(t)`.
-    fn camera_twist(segment: &Segment, state: &State, t: f64) -> Vector6<f64> {
-        adjoint(&state.e) * segment.path.twist_at(t).to_vector()
+    /// The camera twist held at `t` (camera frame): `Ad(E)·U(t)`, with `ad_e = Ad(E)`.
+    fn camera_twist(segment: &Segment, ad_e: &Matrix6<f64>, t: f64) -> Vector6<f64> {
+        ad_e * segment.path.twist_at(t).to_vector()
     }
 
     fn linearise(&self, state: &State, sigma: f64, jacobian: bool) -> Result<Linearised, CalibrationError> {
@@ -397,11 +397,12 @@ impl Problem<'_> {
         let mut row1 = DVector::zeros(np);
         for (log, segment) in self.segments.iter().enumerate() {
             let motions = Self::motions(segment, state);
-            let u0 = Self::camera_twist(segment, state, segment.frames[0].t - state.tau);
+            let ad_e = adjoint(&state.e);
+            let u0 = Self::camera_twist(segment, &ad_e, segment.frames[0].t - state.tau);
             for (index, (frame, m)) in segment.frames.iter().zip(&motions).enumerate() {
                 let t_k = m * state.t0[log];
                 let ad = adjoint(m);
-                let d_tau = Self::camera_twist(segment, state, frame.t - state.tau) - ad * u0;
+                let d_tau = Self::camera_twist(segment, &ad_e, frame.t - state.tau) - ad * u0;
                 let rotation = t_k.rotation.to_rotation_matrix();
                 for &(j, uv) in &frame.points {
                     let p = t_k * leds[j];
