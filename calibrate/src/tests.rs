@@ -212,6 +212,14 @@ fn noise_free_logs_give_the_injected_models_back() {
     assert!(c.reprojection_rms_px < 1e-5, "{}", c.reprojection_rms_px);
     assert!(c.nominal_rms_px > 1.0, "the nominal models should not fit: {}", c.nominal_rms_px);
     assert!(c.unexcited.is_empty(), "{:?}", c.unexcited);
+    // The gauge: the calibrated LEDs are the true ones in the frame they define against the
+    // nominal model, their rigid least-squares fit to it (what the robustness sweep scores in).
+    let nominal = LedTarget::default();
+    let fit = pbvs_core::rigid_fit(&truth.leds, nominal.points_in_object()).unwrap();
+    for (estimated, true_led) in c.leds.iter().zip(&truth.leds) {
+        let gap = (estimated - fit * true_led).norm();
+        assert!(gap < 1e-8, "LED {estimated} against {} ({gap} m)", fit * true_led);
+    }
 }
 
 /// Over 50 seeds at 0.5 px with every injected error, each calibrated parameter's normalised

@@ -412,8 +412,12 @@ struct RobustnessArgs {
     /// Merge shards' runs-*.csv files into the full tables and plots.
     #[arg(long, value_name = "RUNS.csv", num_args = 1..)]
     merge: Vec<PathBuf>,
+    /// On the LED-model and hand-eye axes, servo with models calibrated from a calibration-motion
+    /// run of each draw's world (`pbvs calibrate`'s estimate) instead of the nominal ones.
+    #[arg(long, conflicts_with = "merge")]
+    calibrated: bool,
     /// Instead of the sweep: time 10,000 episodes of 200 steps (POSIT + non-linear law, 0.5 px).
-    #[arg(long, conflicts_with_all = ["merge", "shard"])]
+    #[arg(long, conflicts_with_all = ["merge", "shard", "calibrated"])]
     bench: bool,
     /// Output directory (its files are replaced).
     #[arg(long, default_value = "robustness")]
@@ -1029,9 +1033,10 @@ fn robustness(args: &RobustnessArgs) -> Result<(), Failure> {
             iterations: args.iterations as usize,
             threads,
             shard,
+            calibrated: args.calibrated,
         };
         options.check().map_err(usage)?;
-        let bar = progress_bar(options.shard_jobs());
+        let bar = progress_bar(options.work_units());
         let output = rb::sweep(&options, &args.out, |_, _| bar.inc(1));
         bar.finish_and_clear();
         let output = output.map_err(usage)?;

@@ -23,7 +23,9 @@
 //!   (Barfoot 2017, *State estimation for robotics*, eqs. 7.83–7.86; Taylor series below θ = 1e-2)
 //! ```
 
-use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix4, Matrix6, Point3, Quaternion, Translation3, UnitQuaternion, Vector3, Vector6,
+};
 
 /// A rigid transform, always bound to a name `a_from_b` (see the crate docs).
 pub type Pose = Isometry3<f64>;
@@ -275,6 +277,50 @@ pub fn so3_left_jacobian_inverse(phi: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::identity() - k * 0.5 + k * k * c
 }
 
+/// The rigid transform `T` that minimises `Σ‖T·fromᵢ − toᵢ‖²`: the centroids matched, the rotation
+/// the unit quaternion of largest eigenvalue of Horn's symmetric 4 × 4 matrix of the
+/// cross-covariance `S = Σ (aᵢ − ā)(bᵢ − b̄)ᵀ` (Horn 1987, *J. Opt. Soc. Am. A* 4(4), §4), a proper
+/// rotation even for a mirror-image point set (the SVD route of Kabsch 1976 needs a sign
+/// correction for that, and nalgebra's 3 × 3 SVD goes through `SᵀS`, squaring its condition).
+///
+/// At the minimum the residuals `δᵢ = T·fromᵢ − toᵢ` have no net translation (`Σ δᵢ = 0`) and no
+/// net rotation about `to`'s centroid (`Σ (toᵢ − b̄) × δᵢ = 0`): `T·from` is `from` in the frame
+/// that `to` defines, with only a change of shape left. `None` for fewer than three pairs,
+/// unequal lengths, a non-finite coordinate, or (nearly) collinear points, where the rotation is
+/// not unique (the two largest eigenvalues meet).
+#[must_use]
+pub fn rigid_fit(from: &[Point3<f64>], to: &[Point3<f64>]) -> Option<Pose> {
+    let n = from.len();
+    if n < 3 || to.len() != n {
+        return None;
+    }
+    let mean = |p: &[Point3<f64>]| p.iter().map(|q| q.coords).sum::<Vector3<f64>>() / n as f64;
+    let (a, b) = (mean(from), mean(to));
+    let m: Matrix3<f64> = from.iter().zip(to).map(|(p, q)| (p.coords - a) * (q.coords - b).transpose()).sum();
+    if !m.iter().chain(a.iter()).chain(b.iter()).all(|x| x.is_finite()) {
+        return None;
+    }
+    let s = |i: usize, j: usize| m[(i, j)];
+    #[rustfmt::skip]
+    let horn = Matrix4::new(
+        s(0, 0) + s(1, 1) + s(2, 2), s(1, 2) - s(2, 1),           s(2, 0) - s(0, 2),           s(0, 1) - s(1, 0),
+        s(1, 2) - s(2, 1),           s(0, 0) - s(1, 1) - s(2, 2), s(0, 1) + s(1, 0),           s(2, 0) + s(0, 2),
+        s(2, 0) - s(0, 2),           s(0, 1) + s(1, 0),          -s(0, 0) + s(1, 1) - s(2, 2), s(1, 2) + s(2, 1),
+        s(0, 1) - s(1, 0),           s(2, 0) + s(0, 2),           s(1, 2) + s(2, 1),          -s(0, 0) - s(1, 1) + s(2, 2),
+    );
+    let eigen = horn.symmetric_eigen();
+    let mut order = [0, 1, 2, 3];
+    order.sort_by(|&i, &j| eigen.eigenvalues[j].total_cmp(&eigen.eigenvalues[i]));
+    let (first, second) = (eigen.eigenvalues[order[0]], eigen.eigenvalues[order[1]]);
+    let scale = eigen.eigenvalues.amax();
+    if scale == 0.0 || first - second <= 1e-12 * scale {
+        return None;
+    }
+    let q = eigen.eigenvectors.column(order[0]);
+    let rotation = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+    Some(Pose::from_parts(Translation3::from(b - rotation * a), rotation))
+}
+
 /// `(a, b, c)` of `Q` (module docs), by their Taylor series (for θ < 1e-2: truncation below
 /// 1e-19, where the closed forms lose up to 6 digits to cancellation) or in closed form.
 fn q_coefficients(theta: f64, series: bool) -> (f64, f64, f64) {
@@ -350,6 +396,63 @@ mod tests {
                 rel(s.0, c.0) < tolerance[0] && rel(s.1, c.1) < tolerance[1] && rel(s.2, c.2) < tolerance[2]
             );
         }
+    }
+
+    #[test]
+    fn rigid_fit_recovers_a_transform_and_leaves_shape_without_net_motion() {
+        use rand_chacha::rand_core::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut u = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+        for trial in 0..200 {
+            let n = 3 + trial % 6;
+            let to: Vec<Point3<f64>> = (0..n).map(|_| Point3::new(u(), u(), u()) * 0.1).collect();
+            // a large rotation (up to about π) and translation
+            let axis = Vector3::new(u(), u(), u()) * 1.8;
+            let t =
+                Pose::from_parts(Translation3::new(u(), u(), u()), UnitQuaternion::from_scaled_axis(axis));
+            let exact: Vec<Point3<f64>> = to.iter().map(|p| t.inverse() * p).collect();
+            let fit = rigid_fit(&exact, &to).unwrap();
+            let gap = (fit.to_homogeneous() - t.to_homogeneous()).amax();
+            assert!(gap < 1e-12, "trial {trial}: {gap}");
+            // with a change of shape: the residuals have no net translation or rotation
+            let bent: Vec<Point3<f64>> =
+                exact.iter().map(|p| p + Vector3::new(u(), u(), u()) * 3e-3).collect();
+            let fit = rigid_fit(&bent, &to).unwrap();
+            let c = to.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n as f64;
+            let (mut net, mut moment) = (Vector3::zeros(), Vector3::zeros());
+            for (p, q) in bent.iter().zip(&to) {
+                let d = fit * p - q;
+                net += d;
+                moment += (q.coords - c).cross(&d);
+            }
+            assert!(net.norm() < 1e-14 && moment.norm() < 1e-15, "trial {trial}: {net} {moment}");
+            // and no other rigid motion fits better
+            let cost =
+                |pose: &Pose| bent.iter().zip(&to).map(|(p, q)| (pose * p - q).norm_squared()).sum::<f64>();
+            let nudge = Pose::from_parts(
+                Translation3::new(1e-4 * u(), 1e-4 * u(), 1e-4 * u()),
+                UnitQuaternion::from_scaled_axis(Vector3::new(u(), u(), u()) * 1e-3),
+            );
+            assert!(cost(&fit) < cost(&(nudge * fit)), "trial {trial}");
+        }
+        // refused: too few pairs, unequal lengths, collinear points, NaN
+        let line: Vec<Point3<f64>> = (0..4).map(|i| Point3::new(f64::from(i), 0.0, 0.0)).collect();
+        let tri = [Point3::origin(), Point3::new(1.0, 0.0, 0.0), Point3::new(0.0, 1.0, 0.0)];
+        assert!(rigid_fit(&tri[..2], &tri[..2]).is_none());
+        assert!(rigid_fit(&tri, &tri[..2]).is_none());
+        assert!(rigid_fit(&line, &line).is_none());
+        assert!(rigid_fit(&[tri[0], tri[1], Point3::new(f64::NAN, 0.0, 0.0)], &tri).is_none());
+        // three points are enough, and a mirror image is fitted by a rotation, never a reflection
+        let fit = rigid_fit(&tri, &tri).unwrap();
+        assert!((fit.to_homogeneous() - Matrix4::identity()).amax() < 1e-15);
+        let mirrored: Vec<Point3<f64>> = [tri[0], tri[1], tri[2], Point3::new(0.0, 0.0, 1.0)]
+            .iter()
+            .map(|p| Point3::new(p.x, p.y, -p.z))
+            .collect();
+        let tetra = [tri[0], tri[1], tri[2], Point3::new(0.0, 0.0, 1.0)];
+        assert!(
+            rigid_fit(&mirrored, &tetra).unwrap().rotation.to_rotation_matrix().matrix().determinant() > 0.0
+        );
     }
 
     #[test]

@@ -52,7 +52,7 @@ mod traits;
 pub use camera::{Distortion, ImageSize, PinholeIntrinsics};
 pub use error::{ControlError, EstimateError, FilterError, PlantError};
 pub use geometry::{
-    Pose, Situation, Twist, adjoint, rotation_from_rpy, skew, so3_left_jacobian_inverse, theta_u,
+    Pose, Situation, Twist, adjoint, rigid_fit, rotation_from_rpy, skew, so3_left_jacobian_inverse, theta_u,
     twist_from_vector, vee,
 };
 pub use history::TwistHistory;

@@ -122,7 +122,7 @@ pub fn run(options: &Options) -> Result<Outcome, String> {
 /// The loop's calibration after this one: the logs' twists and stamps were already in the
 /// recorded calibration's terms, so the hand-eye errors compose (`E = E_new·E_old`) and the time
 /// offsets add; LEDs and intrinsics are absolute.
-fn compose(old: &CalibrationConfig, new: &Calibration, intrinsics: bool) -> CalibrationConfig {
+pub(crate) fn compose(old: &CalibrationConfig, new: &Calibration, intrinsics: bool) -> CalibrationConfig {
     let e = new.hand_eye * old.hand_eye();
     let (roll, pitch, yaw) = e.rotation.euler_angles();
     let t = e.translation.vector * 1e3;

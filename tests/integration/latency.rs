@@ -68,7 +68,7 @@ fn outcomes(axis: Axis, level: f64, estimator: EstimatorKind, filter: FilterKind
         .into_iter()
         .filter(|j| j.axis == axis && j.level == level && j.estimator == estimator && j.filter == filter)
         .filter(|j| j.controller == pbvs_lab::ControllerKind::Nonlinear)
-        .map(|j| run_job(&j, 1, 200))
+        .map(|j| run_job(&j, 1, 200, None))
         .collect()
 }
 

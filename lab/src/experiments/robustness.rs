@@ -10,6 +10,19 @@
 //! so combinations are compared on the same noise and model errors), so results do not depend on
 //! the thread count, and `--shard i/n` runs every
 //! n-th run from the i-th: shards' CSVs merged with `--merge` give exactly the unsharded table.
+//!
+//! Final errors are scored twice. In the simulator's object frame, the one the nominal LED model
+//! is written in; and in the frame the LEDs themselves define (their rigid best fit to the
+//! nominal model, [`pbvs_core::rigid_fit`]), which differs from it only on the LED-model axis, by
+//! the rigid part of the drawn error. That part is a target pose, not a shape: no image sequence
+//! can tell it apart, so a calibration from images finds the LEDs in exactly that frame (its
+//! gauge), and a goal taught through the camera is in it too.
+//!
+//! With [`Options::calibrated`], every run on the LED-model and hand-eye axes first records a
+//! calibration-motion run of its own world (the same LED error draw and hand-eye error, POSIT,
+//! 300 iterations through [`Scenario::calibration_goals`]), calibrates the LED model, the
+//! hand-eye error and the images' time offset from it ([`pbvs_calibrate`]), and then servos with
+//! the calibrated models. Calibrations go by the draw, so the combinations of a cell share one.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -69,6 +82,12 @@ impl Axis {
     fn parse(s: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|a| a.name() == s)
     }
+
+    /// A model error `pbvs calibrate` estimates (what [`Options::calibrated`] calibrates).
+    #[must_use]
+    pub fn is_calibrated_model(self) -> bool {
+        matches!(self, Axis::LedModel | Axis::HandEye)
+    }
 }
 
 /// One run of the sweep.
@@ -94,23 +113,75 @@ pub struct Job {
     pub draw: usize,
 }
 
+/// The models a run's loop used.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Models {
+    /// The nominal ones (the scenario's).
+    Nominal,
+    /// Calibrated from a calibration-motion run of the same world.
+    Calibrated,
+    /// The calibration failed; the run did not servo and counts as a failure.
+    CalibrationFailed,
+}
+
+impl Models {
+    fn name(self) -> &'static str {
+        match self {
+            Models::Nominal => "nominal",
+            Models::Calibrated => "calibrated",
+            Models::CalibrationFailed => "calibration-failed",
+        }
+    }
+
+    fn parse(s: &str) -> Option<Self> {
+        [Models::Nominal, Models::Calibrated, Models::CalibrationFailed].into_iter().find(|m| m.name() == s)
+    }
+}
+
 /// One run's outcome.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Outcome {
-    /// Not aborted, final error < 1 cm and < 1°.
+    /// Not aborted, final error < 1 cm and < 1° in the object frame.
     pub success: bool,
+    /// Not aborted, final error < 1 cm and < 1° in the LEDs' own frame (module docs).
+    pub success_in_led_frame: bool,
     /// Iterations to 1 % of ‖x(0)‖ and ‖y(0)‖.
     pub iterations_to_1_percent: Option<usize>,
-    /// Final translation error (m).
+    /// Final translation error (m), object frame.
     pub final_translation_m: f64,
-    /// Final rotation error (°).
+    /// Final rotation error (°), object frame.
     pub final_rotation_deg: f64,
+    /// Final translation error (m) in the LEDs' frame.
+    pub final_translation_led_frame_m: f64,
+    /// Final rotation error (°) in the LEDs' frame.
+    pub final_rotation_led_frame_deg: f64,
     /// Largest distance of the path from the straight line (m).
     pub path_deviation_m: f64,
     /// Peak |V| (m/s).
     pub peak_linear_m_per_s: f64,
     /// Peak |Ω| (°/s).
     pub peak_angular_deg_per_s: f64,
+    /// The models the loop used.
+    pub models: Models,
+}
+
+impl Outcome {
+    /// A run that did not servo: no success, no figures.
+    fn failed(models: Models) -> Self {
+        Self {
+            success: false,
+            success_in_led_frame: false,
+            iterations_to_1_percent: None,
+            final_translation_m: f64::NAN,
+            final_rotation_deg: f64::NAN,
+            final_translation_led_frame_m: f64::NAN,
+            final_rotation_led_frame_deg: f64::NAN,
+            path_deviation_m: f64::NAN,
+            peak_linear_m_per_s: f64::NAN,
+            peak_angular_deg_per_s: f64::NAN,
+            models,
+        }
+    }
 }
 
 /// The sweep's settings.
@@ -126,11 +197,21 @@ pub struct Options {
     pub threads: usize,
     /// `(i, n)`: run only the jobs with `index % n == i`.
     pub shard: (usize, usize),
+    /// Servo the LED-model and hand-eye axes with models calibrated from a calibration-motion
+    /// run of each draw's world (module docs).
+    pub calibrated: bool,
 }
 
 impl Default for Options {
     fn default() -> Self {
-        Self { seeds: 10, base_seed: 1, iterations: 200, threads: super::available_threads(), shard: (0, 1) }
+        Self {
+            seeds: 10,
+            base_seed: 1,
+            iterations: 200,
+            threads: super::available_threads(),
+            shard: (0, 1),
+            calibrated: false,
+        }
     }
 }
 
@@ -222,15 +303,77 @@ pub fn scenario(job: &Job, base_seed: u64, iterations: usize) -> Scenario {
     s
 }
 
-/// Runs one job.
+/// The iterations of the calibration-motion run a calibrated job is calibrated from.
+pub const CALIBRATION_ITERATIONS: usize = 300;
+
+/// What a calibration goes by: the job's world (axis, level, draw), not its combination.
+type CalibrationKey = (Axis, u64, usize);
+
+fn calibration_key(job: &Job) -> CalibrationKey {
+    (job.axis, job.level.to_bits(), job.draw)
+}
+
+/// The models calibrated for `job`'s world: a calibration-motion run of it recorded (POSIT, the
+/// non-linear law, [`CALIBRATION_ITERATIONS`]), then the LED model, the hand-eye error and the
+/// images' time offset estimated from the log ([`pbvs_calibrate::calibrate`]).
+///
+/// # Errors
+/// The recording run or the calibration failed (the message says which).
+pub fn calibrated_models(job: &Job, base_seed: u64) -> Result<crate::CalibrationConfig, String> {
+    let mut s = scenario(job, base_seed, CALIBRATION_ITERATIONS);
+    s.estimator.kind = EstimatorKind::Posit;
+    s.filter.kind = FilterKind::None;
+    s.controller.kind = ControllerKind::Nonlinear;
+    s.controller.calibration_motion = true;
+    let mut servo = s.build().map_err(|e| format!("the calibration run: {e}"))?;
+    let episode = servo.run(s.stop_rule());
+    let observations: Vec<_> =
+        episode.steps.iter().filter(|k| !k.repeated_image).map(|k| k.observation.clone()).collect();
+    let twists: Vec<_> = episode.steps.iter().map(|k| (k.command_stamp, k.twist)).collect();
+    let log = pbvs_calibrate::Log { observations: &observations, twists: &twists };
+    let c = pbvs_calibrate::calibrate(
+        &[log],
+        s.intrinsics(),
+        &s.target_model(),
+        &pbvs_calibrate::CalibrationOptions::default(),
+    )
+    .map_err(|e| format!("the calibration: {e}"))?;
+    Ok(crate::calibrate::compose(&s.calibration, &c, false))
+}
+
+/// `l_from_o`: the frame the simulated world's true LEDs define, their rigid best fit to the
+/// nominal model; `None` when they are the nominal ones (the frames coincide).
+fn led_frame(s: &Scenario) -> Option<pbvs_core::Pose> {
+    let nominal = s.target_model();
+    let truth = crate::parts::plant(s).ok()?.true_target().clone();
+    (truth != nominal).then(|| pbvs_core::rigid_fit(truth.points_in_object(), nominal.points_in_object()))?
+}
+
+/// Runs one job, with the nominal models or with `calibration` (its result).
 ///
 /// # Panics
 /// A sweep scenario that does not validate: a bug, since every one is built from the paper's
-/// experiments with in-range levels.
+/// experiments with in-range levels (and a calibration's models are validated by `build`).
 #[must_use]
-pub fn run_job(job: &Job, base_seed: u64, iterations: usize) -> Outcome {
-    let s = scenario(job, base_seed, iterations);
-    let mut servo = s.build().expect("the sweep's scenarios are valid");
+pub fn run_job(
+    job: &Job,
+    base_seed: u64,
+    iterations: usize,
+    calibration: Option<&Result<crate::CalibrationConfig, String>>,
+) -> Outcome {
+    let mut s = scenario(job, base_seed, iterations);
+    let models = match calibration {
+        None => Models::Nominal,
+        Some(Err(_)) => return Outcome::failed(Models::CalibrationFailed),
+        Some(Ok(c)) => {
+            s.calibration = c.clone();
+            Models::Calibrated
+        }
+    };
+    let Ok(mut servo) = s.build() else {
+        assert!(models == Models::Calibrated, "the sweep's scenarios are valid");
+        return Outcome::failed(Models::CalibrationFailed);
+    };
     let mut summary = pbvs_control::SummaryBuilder::new();
     let (mut peak_v, mut peak_w) = (0.0f64, 0.0f64);
     let end = servo.run_streaming(s.stop_rule(), |step| {
@@ -243,14 +386,33 @@ pub fn run_job(job: &Job, base_seed: u64, iterations: usize) -> Outcome {
     let aborted = matches!(end.stop, StopReason::Aborted(_));
     let final_translation_m = summary.final_translation_error_m.unwrap_or(f64::NAN);
     let final_rotation_deg = summary.final_rotation_error_rad.map_or(f64::NAN, f64::to_degrees);
+    // In the LEDs' frame: cd_from_c′ = cd_from_o · l_from_o · cd_from_o⁻¹ · cd_from_c.
+    let in_led_frame = |l_from_o: pbvs_core::Pose| {
+        end.final_true_state.as_ref().map_or((f64::NAN, f64::NAN), |x| {
+            use pbvs_core::nalgebra::{Rotation3, UnitQuaternion};
+            let rotation =
+                UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(x.rotation));
+            let cd_from_c = pbvs_core::Pose::from_parts(x.x.into(), rotation);
+            let cd_from_o = s.desired.to_pose();
+            let e = cd_from_o * l_from_o * cd_from_o.inverse() * cd_from_c;
+            (e.translation.vector.norm(), e.rotation.angle().to_degrees())
+        })
+    };
+    let (led_translation_m, led_rotation_deg) =
+        led_frame(&s).map_or((final_translation_m, final_rotation_deg), in_led_frame);
+    let succeeded = |t: f64, r: f64| !aborted && t < 0.01 && r < 1.0;
     Outcome {
-        success: !aborted && final_translation_m < 0.01 && final_rotation_deg < 1.0,
+        success: succeeded(final_translation_m, final_rotation_deg),
+        success_in_led_frame: succeeded(led_translation_m, led_rotation_deg),
         iterations_to_1_percent: summary.iterations_to_1_percent,
         final_translation_m,
         final_rotation_deg,
+        final_translation_led_frame_m: led_translation_m,
+        final_rotation_led_frame_deg: led_rotation_deg,
         path_deviation_m: summary.max_path_deviation_m.unwrap_or(f64::NAN),
         peak_linear_m_per_s: peak_v,
         peak_angular_deg_per_s: peak_w,
+        models,
     }
 }
 
@@ -274,6 +436,34 @@ impl Options {
     pub fn shard_jobs(&self) -> usize {
         let (i, n) = self.shard;
         total_jobs(self.seeds).saturating_sub(i).div_ceil(n.max(1))
+    }
+
+    /// This shard's jobs, in index order.
+    fn my_jobs(&self) -> Vec<Job> {
+        let (i, n) = self.shard;
+        (i..total_jobs(self.seeds)).step_by(n.max(1)).filter_map(|index| Job::at(index, self.seeds)).collect()
+    }
+
+    /// The calibrations this shard's jobs need (none unless [`Options::calibrated`]), each with
+    /// its first job.
+    fn my_calibrations(&self, jobs: &[Job]) -> Vec<(CalibrationKey, Job)> {
+        let mut keys: BTreeMap<CalibrationKey, Job> = BTreeMap::new();
+        if self.calibrated {
+            for j in jobs.iter().filter(|j| j.axis.is_calibrated_model()) {
+                keys.entry(calibration_key(j)).or_insert(*j);
+            }
+        }
+        keys.into_iter().collect()
+    }
+
+    /// The work of this shard, what progress counts: its calibrations, then its runs.
+    #[must_use]
+    pub fn work_units(&self) -> usize {
+        if self.calibrated {
+            self.my_calibrations(&self.my_jobs()).len() + self.shard_jobs()
+        } else {
+            self.shard_jobs()
+        }
     }
 
     /// Checks the settings, and that this shard's runs fit in one process, before any work.
@@ -320,21 +510,35 @@ pub fn run(
     progress: impl Fn(usize, usize) + Sync,
 ) -> Result<Vec<(Job, Outcome)>, SweepError> {
     options.check()?;
-    let (i, n) = options.shard;
-    let mine: Vec<Job> =
-        (i..total_jobs(options.seeds)).step_by(n).filter_map(|index| Job::at(index, options.seeds)).collect();
-    let total = mine.len();
+    let mine = options.my_jobs();
+    let keys = options.my_calibrations(&mine);
+    let total = keys.len() + mine.len();
+    let calibrations: BTreeMap<CalibrationKey, Result<crate::CalibrationConfig, String>> = keys
+        .iter()
+        .map(|(key, _)| *key)
+        .zip(parallel_map(
+            &keys,
+            options.threads,
+            |(_, job)| calibrated_models(job, options.base_seed),
+            |d| {
+                progress(d, total);
+            },
+        ))
+        .collect();
     let outcomes = parallel_map(
         &mine,
         options.threads,
-        |j| run_job(j, options.base_seed, options.iterations),
-        |d| progress(d, total),
+        |j| run_job(j, options.base_seed, options.iterations, calibrations.get(&calibration_key(j))),
+        |d| progress(keys.len() + d, total),
     );
     Ok(mine.into_iter().zip(outcomes).collect())
 }
 
 /// The per-run CSV header (what shards write and `--merge` reads).
-pub const RUNS_HEADER: &str = "index,axis,level,estimator,filter,controller,run,success,iterations_to_1pc,final_translation_m,final_rotation_deg,path_deviation_m,peak_linear_m_per_s,peak_angular_deg_per_s";
+pub const RUNS_HEADER: &str = "index,axis,level,estimator,filter,controller,run,models,success,success_led_frame,iterations_to_1pc,final_translation_m,final_rotation_deg,final_translation_led_frame_m,final_rotation_led_frame_deg,path_deviation_m,peak_linear_m_per_s,peak_angular_deg_per_s";
+
+/// The fields of a runs line.
+const RUNS_FIELDS: usize = 18;
 
 /// What a runs file was made from: its first line, so that shards of different sweeps are not
 /// merged.
@@ -348,6 +552,8 @@ pub struct Provenance {
     pub iterations: usize,
     /// `(i, n)`.
     pub shard: (usize, usize),
+    /// Calibrated models on the model axes.
+    pub calibrated: bool,
 }
 
 impl Provenance {
@@ -359,23 +565,25 @@ impl Provenance {
             base_seed: options.base_seed,
             iterations: options.iterations,
             shard: options.shard,
+            calibrated: options.calibrated,
         }
     }
 
     fn line(&self) -> String {
         format!(
-            "# pbvs robustness runs v1: pbvs {} seeds={} base_seed={} iterations={} shard={}/{}",
+            "# pbvs robustness runs v2: pbvs {} seeds={} base_seed={} iterations={} calibrated={} shard={}/{}",
             env!("CARGO_PKG_VERSION"),
             self.seeds,
             self.base_seed,
             self.iterations,
+            u8::from(self.calibrated),
             self.shard.0,
             self.shard.1
         )
     }
 
     fn parse(line: &str) -> Option<Self> {
-        let rest = line.strip_prefix("# pbvs robustness runs v1: pbvs ")?;
+        let rest = line.strip_prefix("# pbvs robustness runs v2: pbvs ")?;
         let (version, rest) = rest.split_once(' ')?;
         if version != env!("CARGO_PKG_VERSION") {
             return None;
@@ -385,9 +593,14 @@ impl Provenance {
         let seeds = next("seeds")?.parse().ok()?;
         let base_seed = next("base_seed")?.parse().ok()?;
         let iterations = next("iterations")?.parse().ok()?;
+        let calibrated = match next("calibrated")?.as_str() {
+            "0" => false,
+            "1" => true,
+            _ => return None,
+        };
         let shard = next("shard")?;
         let (i, n) = shard.split_once('/')?;
-        Some(Self { seeds, base_seed, iterations, shard: (i.parse().ok()?, n.parse().ok()?) })
+        Some(Self { seeds, base_seed, iterations, shard: (i.parse().ok()?, n.parse().ok()?), calibrated })
     }
 }
 
@@ -398,7 +611,7 @@ pub fn runs_csv(provenance: &Provenance, results: &[(Job, Outcome)]) -> String {
     for (j, o) in results {
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{},{},{:e},{:e},{:e},{:e},{:e}",
+            "{},{},{},{},{},{},{},{},{},{},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
             j.index,
             j.axis.name(),
             j.level,
@@ -406,10 +619,14 @@ pub fn runs_csv(provenance: &Provenance, results: &[(Job, Outcome)]) -> String {
             j.filter.name(),
             j.controller.name(),
             j.run,
+            o.models.name(),
             u8::from(o.success),
+            u8::from(o.success_in_led_frame),
             o.iterations_to_1_percent.map_or(String::new(), |n| n.to_string()),
             o.final_translation_m,
             o.final_rotation_deg,
+            o.final_translation_led_frame_m,
+            o.final_rotation_led_frame_deg,
             o.path_deviation_m,
             o.peak_linear_m_per_s,
             o.peak_angular_deg_per_s
@@ -444,24 +661,28 @@ pub fn merge(texts: &[(String, String)]) -> Result<(Provenance, Vec<(Job, Outcom
         match common {
             None => common = Some(provenance),
             Some(c)
-                if (c.seeds, c.base_seed, c.iterations, c.shard.1)
+                if (c.seeds, c.base_seed, c.iterations, c.calibrated, c.shard.1)
                     != (
                         provenance.seeds,
                         provenance.base_seed,
                         provenance.iterations,
+                        provenance.calibrated,
                         provenance.shard.1,
                     ) =>
             {
+                let models = |c: bool| if c { "calibrated" } else { "nominal" };
                 return Err(format!(
-                    "{name} is from another sweep (seeds {}, base seed {}, {} iterations, {} shards) than the \
-                     first file (seeds {}, base seed {}, {} iterations, {} shards)",
+                    "{name} is from another sweep (seeds {}, base seed {}, {} iterations, {} models, {} \
+                     shards) than the first file (seeds {}, base seed {}, {} iterations, {} models, {} shards)",
                     provenance.seeds,
                     provenance.base_seed,
                     provenance.iterations,
+                    models(provenance.calibrated),
                     provenance.shard.1,
                     c.seeds,
                     c.base_seed,
                     c.iterations,
+                    models(c.calibrated),
                     c.shard.1
                 ));
             }
@@ -473,7 +694,7 @@ pub fn merge(texts: &[(String, String)]) -> Result<(Provenance, Vec<(Job, Outcom
         for (n, line) in lines.enumerate() {
             let bad = || format!("{name}, line {}: cannot read `{line}`", n + 3);
             let f: Vec<&str> = line.split(',').collect();
-            if f.len() != 14 {
+            if f.len() != RUNS_FIELDS {
                 return Err(bad());
             }
             let num = |i: usize| f[i].parse::<f64>().map_err(|_| bad());
@@ -498,21 +719,37 @@ pub fn merge(texts: &[(String, String)]) -> Result<(Provenance, Vec<(Job, Outcom
                     n + 3
                 ));
             }
-            let success = match f[7] {
-                "0" => false,
-                "1" => true,
-                other => {
-                    return Err(format!("{name}, line {}: success must be 0 or 1, got `{other}`", n + 3));
-                }
+            let flag = |i: usize| match f[i] {
+                "0" => Ok(false),
+                "1" => Ok(true),
+                other => Err(format!("{name}, line {}: success must be 0 or 1, got `{other}`", n + 3)),
             };
+            let models = Models::parse(f[7]).ok_or_else(bad)?;
+            let expected = if provenance.calibrated && job.axis.is_calibrated_model() {
+                models != Models::Nominal
+            } else {
+                models == Models::Nominal
+            };
+            if !expected {
+                return Err(format!(
+                    "{name}, line {}: models `{}` in a sweep with {} models on the model axes",
+                    n + 3,
+                    f[7],
+                    if provenance.calibrated { "calibrated" } else { "nominal" }
+                ));
+            }
             let outcome = Outcome {
-                success,
-                iterations_to_1_percent: parse_optional(f[8]).map_err(|()| bad())?,
-                final_translation_m: num(9)?,
-                final_rotation_deg: num(10)?,
-                path_deviation_m: num(11)?,
-                peak_linear_m_per_s: num(12)?,
-                peak_angular_deg_per_s: num(13)?,
+                success: flag(8)?,
+                success_in_led_frame: flag(9)?,
+                iterations_to_1_percent: parse_optional(f[10]).map_err(|()| bad())?,
+                final_translation_m: num(11)?,
+                final_rotation_deg: num(12)?,
+                final_translation_led_frame_m: num(13)?,
+                final_rotation_led_frame_deg: num(14)?,
+                path_deviation_m: num(15)?,
+                peak_linear_m_per_s: num(16)?,
+                peak_angular_deg_per_s: num(17)?,
+                models,
             };
             if all.insert(index, (job, outcome)).is_some() {
                 return Err(format!("{name}: run {index} appears twice"));
@@ -541,12 +778,18 @@ pub struct Cell {
     pub combination: (EstimatorKind, FilterKind, ControllerKind),
     /// Runs.
     pub runs: usize,
-    /// Fraction of successful runs.
+    /// Fraction of successful runs (object frame).
     pub success_rate: f64,
+    /// Fraction of successful runs in the LEDs' frame.
+    pub success_rate_led_frame: f64,
+    /// Runs whose calibration failed (counted as failures).
+    pub calibration_failures: usize,
     /// Median iterations to 1 % over the runs that got there.
     pub median_iterations_to_1_percent: Option<f64>,
-    /// Median final translation error (m).
+    /// Median final translation error (m), object frame.
     pub median_final_translation_m: f64,
+    /// Median final translation error (m) in the LEDs' frame.
+    pub median_final_translation_led_frame_m: f64,
     /// Median path deviation (m).
     pub median_path_deviation_m: f64,
     /// Median peak |V| (m/s).
@@ -584,11 +827,18 @@ pub fn cells(results: &[(Job, Outcome)]) -> Vec<Cell> {
             combination: (e, f, c),
             runs: v.len(),
             success_rate: v.iter().filter(|o| o.success).count() as f64 / v.len() as f64,
+            success_rate_led_frame: v.iter().filter(|o| o.success_in_led_frame).count() as f64
+                / v.len() as f64,
+            calibration_failures: v.iter().filter(|o| o.models == Models::CalibrationFailed).count(),
             median_iterations_to_1_percent: median(
                 v.iter().filter_map(|o| o.iterations_to_1_percent.map(|n| n as f64)).collect(),
             ),
             median_final_translation_m: median(v.iter().map(|o| o.final_translation_m).collect())
                 .unwrap_or(f64::NAN),
+            median_final_translation_led_frame_m: median(
+                v.iter().map(|o| o.final_translation_led_frame_m).collect(),
+            )
+            .unwrap_or(f64::NAN),
             median_path_deviation_m: median(v.iter().map(|o| o.path_deviation_m).collect())
                 .unwrap_or(f64::NAN),
             median_peak_linear_m_per_s: median(v.iter().map(|o| o.peak_linear_m_per_s).collect())
@@ -620,19 +870,22 @@ fn combination_name(c: &(EstimatorKind, FilterKind, ControllerKind)) -> String {
 #[must_use]
 pub fn cells_csv(cells: &[Cell]) -> String {
     let mut out = String::from(
-        "axis,level,combination,runs,success_rate,median_iterations_to_1pc,median_final_translation_m,median_path_deviation_m,median_peak_linear_m_per_s,median_peak_angular_deg_per_s\n",
+        "axis,level,combination,runs,success_rate,success_rate_led_frame,calibration_failures,median_iterations_to_1pc,median_final_translation_m,median_final_translation_led_frame_m,median_path_deviation_m,median_peak_linear_m_per_s,median_peak_angular_deg_per_s\n",
     );
     for c in cells {
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{:e},{:e},{:e},{:e}",
+            "{},{},{},{},{},{},{},{},{:e},{:e},{:e},{:e},{:e}",
             c.axis.name(),
             c.level,
             combination_name(&c.combination),
             c.runs,
             c.success_rate,
+            c.success_rate_led_frame,
+            c.calibration_failures,
             c.median_iterations_to_1_percent.map_or(String::new(), |v| v.to_string()),
             c.median_final_translation_m,
+            c.median_final_translation_led_frame_m,
             c.median_path_deviation_m,
             c.median_peak_linear_m_per_s,
             c.median_peak_angular_deg_per_s
@@ -641,36 +894,55 @@ pub fn cells_csv(cells: &[Cell]) -> String {
     out
 }
 
-/// A short table: success rate per axis level for each combination with the non-linear law,
-/// and per controller with POSIT and no filter.
+/// A short table: success rate per axis level for each combination (and its median iterations to
+/// 1 %); for the LED-model axis also the success rate in the LEDs' own frame, for the hand-eye
+/// axis the median path deviation; calibration failures counted below their axis.
 #[must_use]
 pub fn table(cells: &[Cell]) -> String {
     let mut out = String::new();
-    for axis in Axis::ALL {
-        let _ = writeln!(out, "{} — success rate % (median iterations to 1 %)", axis.name());
+    let block = |out: &mut String, axis: Axis, title: &str, text: &dyn Fn(&Cell) -> String| {
+        let _ = writeln!(out, "{} — {title}", axis.name());
         let levels = axis.levels();
         let _ = write!(out, "{:<28}", "");
         for l in levels {
             let _ = write!(out, "{:>11}", format!("{l}"));
         }
         let _ = writeln!(out);
-        let combos = combinations(cells.iter().filter(|c| c.axis == axis));
-        for combo in combos {
+        for combo in combinations(cells.iter().filter(|c| c.axis == axis)) {
             let _ = write!(out, "{:<28}", combination_name(&combo));
             for &l in levels {
                 let c = cells.iter().find(|c| c.axis == axis && c.combination == combo && c.level == l);
-                let text = c.map_or("-".to_owned(), |c| {
-                    format!(
-                        "{:.0} ({})",
-                        100.0 * c.success_rate,
-                        c.median_iterations_to_1_percent.map_or("-".to_owned(), |n| format!("{n:.0}"))
-                    )
-                });
-                let _ = write!(out, "{text:>11}");
+                let _ = write!(out, "{:>11}", c.map_or("-".to_owned(), text));
             }
             let _ = writeln!(out);
         }
         let _ = writeln!(out);
+    };
+    for axis in Axis::ALL {
+        block(&mut out, axis, "success rate % (median iterations to 1 %)", &|c| {
+            format!(
+                "{:.0} ({})",
+                100.0 * c.success_rate,
+                c.median_iterations_to_1_percent.map_or("-".to_owned(), |n| format!("{n:.0}"))
+            )
+        });
+        match axis {
+            Axis::LedModel => block(&mut out, axis, "success rate % in the LEDs' own frame", &|c| {
+                format!("{:.0}", 100.0 * c.success_rate_led_frame)
+            }),
+            Axis::HandEye => block(&mut out, axis, "median path deviation (mm)", &|c| {
+                format!("{:.1}", 1e3 * c.median_path_deviation_m)
+            }),
+            _ => {}
+        }
+        let failures: usize = cells.iter().filter(|c| c.axis == axis).map(|c| c.calibration_failures).sum();
+        if failures > 0 {
+            let _ = writeln!(
+                out,
+                "{}: {failures} runs whose calibration failed, counted as failures\n",
+                axis.name()
+            );
+        }
     }
     out
 }
