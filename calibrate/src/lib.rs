@@ -11,13 +11,14 @@
 //!            τ  = the images' time offset: exposure = stamp − τ   (1)
 //!            Pⱼ = the LED positions, object frame           (3n − 6: the gauge fixed)
 //!            K  = fx, fy, cx, cy                             (4, optional)
+//!            k1, k2 = radial distortion of the logged points (2, optional)
 //! motion     Mₖ = E·M′(t₀ − τ → tₖ − τ)·E⁻¹,   M′ = Π exp(−U Δ) over the commanded twists U
-//! pixels     rₖⱼ = (π_K(Mₖ T₀ Pⱼ) − uₖⱼ)/σ
-//! priors     weak, centred on the nominal models (E = I, τ = 0, the given LEDs and K)
+//! pixels     rₖⱼ = (π_K(Mₖ T₀ Pⱼ) − uₖⱼ)/σ,   π_K(p) = K·(x, y)·(1 + k1 r² + k2 r⁴), (x, y) = p/z
+//! priors     weak, centred on the nominal models (E = I, τ = 0, the given LEDs and K, no distortion)
 //! cost       ½ Σ ‖rₖⱼ‖² + ½ Σ (θ − θ_nominal)²/σ²_prior
 //! ```
 //!
-//! Gauss–Newton with Levenberg damping on SE(3) × SE(3) × ℝ^(3n − 2 + 4), analytic Jacobians
+//! Gauss–Newton with Levenberg damping on SE(3) × SE(3) × ℝ^(3n − 2 + 4 + 2), analytic Jacobians
 //! (left perturbations, `[ρ; φ]` as everywhere in pbvs):
 //!
 //! ```text
@@ -107,6 +108,9 @@ pub struct PriorStd {
     pub focal_fraction: f64,
     /// Principal point (px). Default: 30.
     pub principal_point_px: f64,
+    /// Each radial distortion coefficient `k1`, `k2` (dimensionless, about zero: the logged
+    /// points are the nominal model's pinhole points). Default: 0.5.
+    pub radial_distortion: f64,
 }
 
 impl Default for PriorStd {
@@ -118,6 +122,7 @@ impl Default for PriorStd {
             time_offset_s: 0.2,
             focal_fraction: 0.1,
             principal_point_px: 30.0,
+            radial_distortion: 0.5,
         }
     }
 }
@@ -133,6 +138,9 @@ pub struct CalibrationOptions {
     pub time_offset: bool,
     /// fx, fy, cx, cy. Default: false (a servo motion excites them weakly; see the report).
     pub intrinsics: bool,
+    /// The radial distortion `k1`, `k2` left in the logged points (Brown–Conrady's first two
+    /// radial terms, in the nominal intrinsics' normalised coordinates). Default: false.
+    pub distortion: bool,
     /// Known pixel noise (px); `None`: estimated from the residual. Default: `None`.
     pub pixel_std_px: Option<f64>,
     /// The priors.
@@ -148,6 +156,7 @@ impl Default for CalibrationOptions {
             hand_eye: true,
             time_offset: true,
             intrinsics: false,
+            distortion: false,
             pixel_std_px: None,
             prior: PriorStd::default(),
             max_iterations: 100,
@@ -186,6 +195,11 @@ pub struct Calibration {
     pub intrinsics: PinholeIntrinsics,
     /// Standard deviations of fx, fy, cx, cy (px), when estimated.
     pub intrinsics_std: Option<[f64; 4]>,
+    /// The radial distortion `[k1, k2]` of the logged points: the camera maps normalised
+    /// `(x, y)` to `(x, y)·(1 + k1 r² + k2 r⁴)` before the intrinsics (zero when not estimated).
+    pub radial_distortion: [f64; 2],
+    /// Their standard deviations, when estimated.
+    pub radial_distortion_std: Option<[f64; 2]>,
     /// ᶜTₒ at each log's first usable image's exposure.
     pub c_from_o_first: Vec<Pose>,
     /// The pixel noise the fit used (px).
@@ -273,6 +287,7 @@ struct Layout {
     tau: Option<usize>,
     led: Option<(usize, usize)>,
     intrinsics: Option<usize>,
+    distortion: Option<usize>,
     len: usize,
 }
 
@@ -290,7 +305,8 @@ impl Layout {
         let tau = take(options.time_offset, 1);
         let led = take(options.leds && led_dims > 0, led_dims).map(|s| (s, led_dims));
         let intrinsics = take(options.intrinsics, 4);
-        Self { segments, hand_eye, tau, led, intrinsics, len }
+        let distortion = take(options.distortion, 2);
+        Self { segments, hand_eye, tau, led, intrinsics, distortion, len }
     }
 }
 
@@ -301,6 +317,8 @@ struct State {
     tau: f64,
     beta: DVector<f64>,
     k: PinholeIntrinsics,
+    /// `[k1, k2]`.
+    radial: [f64; 2],
 }
 
 struct Problem<'a> {
@@ -410,15 +428,29 @@ impl Problem<'_> {
                         return Err(CalibrationError::PointBehindCamera { log, frame: index, id: j as u32 });
                     }
                     let (x, y) = (p.x / p.z, p.y / p.z);
-                    let r = [(k.fx * x + k.cx - uv.x) / sigma, (k.fy * y + k.cy - uv.y) / sigma];
+                    // radial distortion: (x, y)·d, d = 1 + k1 r² + k2 r⁴
+                    let r2 = x * x + y * y;
+                    let [k1, k2] = state.radial;
+                    let d = 1.0 + r2 * (k1 + r2 * k2);
+                    let (xd, yd) = (x * d, y * d);
+                    let r = [(k.fx * xd + k.cx - uv.x) / sigma, (k.fy * yd + k.cy - uv.y) / sigma];
                     pixel_ss += (r[0] * r[0] + r[1] * r[1]) * sigma * sigma;
                     cost += 0.5 * (r[0] * r[0] + r[1] * r[1]);
                     if !jacobian {
                         continue;
                     }
                     let iz = 1.0 / p.z;
-                    let jp = Matrix2x3::new(k.fx * iz, 0.0, -k.fx * x * iz, 0.0, k.fy * iz, -k.fy * y * iz)
-                        / sigma;
+                    // ∂(xd, yd)/∂(x, y) = d·I + 2 (∂d/∂r²)·(x, y)(x, y)ᵀ, then ∂(x, y)/∂p
+                    let dd = 2.0 * (k1 + 2.0 * k2 * r2);
+                    let (axx, axy, ayy) = (d + dd * x * x, dd * x * y, d + dd * y * y);
+                    let jp = Matrix2x3::new(
+                        k.fx * axx * iz,
+                        k.fx * axy * iz,
+                        -k.fx * (axx * x + axy * y) * iz,
+                        k.fy * axy * iz,
+                        k.fy * ayy * iz,
+                        -k.fy * (axy * x + ayy * y) * iz,
+                    ) / sigma;
                     // ∂π/∂δ for a left perturbation of ᶜTₒ at this frame: Jp·[I  −[p]×]
                     let mut jd = Matrix2x6::zeros();
                     jd.fixed_view_mut::<2, 3>(0, 0).copy_from(&jp);
@@ -448,10 +480,17 @@ impl Problem<'_> {
                         }
                     }
                     if let Some(s) = self.layout.intrinsics {
-                        row0[s] = x / sigma;
+                        row0[s] = xd / sigma;
                         row0[s + 2] = 1.0 / sigma;
-                        row1[s + 1] = y / sigma;
+                        row1[s + 1] = yd / sigma;
                         row1[s + 3] = 1.0 / sigma;
+                    }
+                    if let Some(s) = self.layout.distortion {
+                        let (fx, fy) = (k.fx * r2 / sigma, k.fy * r2 / sigma);
+                        row0[s] = fx * x;
+                        row0[s + 1] = fx * x * r2;
+                        row1[s] = fy * y;
+                        row1[s + 1] = fy * y * r2;
                     }
                     h.ger(1.0, &row0, &row0, 1.0);
                     h.ger(1.0, &row1, &row1, 1.0);
@@ -525,6 +564,11 @@ impl Problem<'_> {
             add(&[s + 2], (k.cx - k0.cx) / sp, &[1.0 / sp]);
             add(&[s + 3], (k.cy - k0.cy) / sp, &[1.0 / sp]);
         }
+        if let Some(s) = self.layout.distortion {
+            let sd = prior.radial_distortion;
+            add(&[s], state.radial[0] / sd, &[1.0 / sd]);
+            add(&[s + 1], state.radial[1] / sd, &[1.0 / sd]);
+        }
     }
 
     /// `a ⊖ b` in this layout's coordinates (left perturbations for the poses).
@@ -553,6 +597,10 @@ impl Problem<'_> {
             d[s + 2] = a.k.cx - b.k.cx;
             d[s + 3] = a.k.cy - b.k.cy;
         }
+        if let Some(s) = self.layout.distortion {
+            d[s] = a.radial[0] - b.radial[0];
+            d[s + 1] = a.radial[1] - b.radial[1];
+        }
         d
     }
 
@@ -576,6 +624,10 @@ impl Problem<'_> {
             next.k.fy += delta[s + 1];
             next.k.cx += delta[s + 2];
             next.k.cy += delta[s + 3];
+        }
+        if let Some(s) = self.layout.distortion {
+            next.radial[0] += delta[s];
+            next.radial[1] += delta[s + 1];
         }
         next
     }
@@ -657,6 +709,7 @@ pub fn calibrate(
         p.time_offset_s,
         p.focal_fraction,
         p.principal_point_px,
+        p.radial_distortion,
     ]
     .iter()
     .all(|v| v.is_finite() && *v > 0.0)
@@ -721,6 +774,7 @@ pub fn calibrate(
         tau: 0.0,
         beta: DVector::zeros(layout.led.map_or(0, |l| l.1)),
         k: intrinsics,
+        radial: [0.0; 2],
     };
 
     // The nominal models' fit: only the starting poses free.
@@ -729,6 +783,7 @@ pub fn calibrate(
         hand_eye: false,
         time_offset: false,
         intrinsics: false,
+        distortion: false,
         ..*options
     };
     let nominal_problem = Problem {
@@ -877,6 +932,9 @@ pub fn calibrate(
     if layout.intrinsics.is_some() {
         names.extend(["fx", "fy", "cx", "cy"].map(String::from));
     }
+    if layout.distortion.is_some() {
+        names.extend(["k1", "k2"].map(String::from));
+    }
 
     let mut unexcited = Vec::new();
     let mut check = |name: String, posterior: f64, prior: f64| {
@@ -910,6 +968,10 @@ pub fn calibrate(
         check("cx".into(), std(s + 2), p.principal_point_px);
         check("cy".into(), std(s + 3), p.principal_point_px);
     }
+    if let Some(s) = layout.distortion {
+        check("k1".into(), std(s), p.radial_distortion);
+        check("k2".into(), std(s + 1), p.radial_distortion);
+    }
 
     Ok(Calibration {
         leds,
@@ -920,6 +982,8 @@ pub fn calibrate(
         hand_eye_std: layout.hand_eye.map_or(Vector6::zeros(), |s| Vector6::from_fn(|i, _| std(s + i))),
         intrinsics: state.k,
         intrinsics_std: layout.intrinsics.map(|s| [std(s), std(s + 1), std(s + 2), std(s + 3)]),
+        radial_distortion: state.radial,
+        radial_distortion_std: layout.distortion.map(|s| [std(s), std(s + 1)]),
         c_from_o_first: state.t0,
         pixel_std_px: sigma,
         pixel_std_estimated: options.pixel_std_px.is_none(),

@@ -11,6 +11,8 @@ struct Truth {
     k: PinholeIntrinsics,
     e: Pose,
     tau: f64,
+    /// `[k1, k2]`
+    radial: [f64; 2],
 }
 
 const PERIOD: f64 = 0.08;
@@ -30,7 +32,7 @@ fn injected(seed: u64, led_error_m: f64) -> Truth {
         Vector3::new(3e-3, -3e-3, 0.0).into(),
         UnitQuaternion::from_scaled_axis(Vector3::new(d, -d, d)),
     );
-    Truth { leds, k, e, tau: 0.06 }
+    Truth { leds, k, e, tau: 0.06, radial: [-0.2, 0.1] }
 }
 
 /// A servo log: a proportional law drives the camera through waypoints (rotations about three
@@ -44,11 +46,13 @@ fn simulate(
 ) -> (Vec<Observation>, Vec<(Timestamp, Twist)>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(7919).wrapping_add(1));
     let noise = Normal::new(0.0, sigma_px.max(1e-300)).unwrap();
+    // the target's image visits the four quadrants, a third of the way to the corners and more
+    // (radial distortion needs the radius), rotated about three axes
     let waypoints = [
-        Situation::new(0.02, 0.01, 0.6, 12.0, -8.0, 10.0),
-        Situation::new(-0.02, 0.02, 0.85, -6.0, 14.0, -12.0),
-        Situation::new(0.01, -0.02, 0.55, -12.0, -10.0, 20.0),
-        Situation::new(0.0, 0.0, 0.75, 8.0, 10.0, -20.0),
+        Situation::new(0.22, 0.15, 0.65, 12.0, -8.0, 10.0),
+        Situation::new(-0.24, 0.16, 0.75, -6.0, 14.0, -12.0),
+        Situation::new(-0.2, -0.15, 0.6, -12.0, -10.0, 20.0),
+        Situation::new(0.22, -0.17, 0.7, 8.0, 10.0, -20.0),
     ];
     let base = 1.0;
     let mut c_from_o = Situation::new(0.0, 0.0, 0.7, 0.0, 0.0, 0.0).to_pose();
@@ -75,7 +79,11 @@ fn simulate(
                 .iter()
                 .enumerate()
                 .map(|(j, p)| {
-                    let uv = truth.k.project(&(pose * p)).unwrap();
+                    let q = pose * p;
+                    let (x, y) = (q.x / q.z, q.y / q.z);
+                    let r2 = x * x + y * y;
+                    let d = 1.0 + r2 * (truth.radial[0] + r2 * truth.radial[1]);
+                    let uv = Point2::new(truth.k.fx * x * d + truth.k.cx, truth.k.fy * y * d + truth.k.cy);
                     let uv = Point2::new(uv.x + noise.sample(&mut rng), uv.y + noise.sample(&mut rng));
                     LedPoint { id: Some(j as u32), uv }
                 })
@@ -106,11 +114,11 @@ fn calibrate_one(
 }
 
 fn every_part() -> CalibrationOptions {
-    CalibrationOptions { intrinsics: true, ..CalibrationOptions::default() }
+    CalibrationOptions { intrinsics: true, distortion: true, ..CalibrationOptions::default() }
 }
 
 /// The calibrated parameters' errors and their covariance: the hand-eye's left perturbation, τ,
-/// the LED set's pairwise distances (its gauge-free shape: 6 for 4 LEDs) and fx fy cx cy.
+/// the LED set's pairwise distances (its gauge-free shape: 6 for 4 LEDs), fx fy cx cy, k1 k2.
 fn errors(c: &Calibration, truth: &Truth, options: &CalibrationOptions) -> (DVector<f64>, DMatrix<f64>) {
     let mut e: Vec<f64> = Twist::log(&(c.hand_eye * truth.e.inverse())).to_vector().iter().copied().collect();
     e.push(c.time_offset_s - truth.tau);
@@ -136,7 +144,10 @@ fn errors(c: &Calibration, truth: &Truth, options: &CalibrationOptions) -> (DVec
             c.intrinsics.cy - truth.k.cy,
         ]);
     }
-    // parameters 6.. are (hand-eye 6, τ, β, K 4): map them to (hand-eye, τ, distances, K)
+    if options.distortion {
+        e.extend([c.radial_distortion[0] - truth.radial[0], c.radial_distortion[1] - truth.radial[1]]);
+    }
+    // parameters 6.. are (hand-eye 6, τ, β, K 4, k 2): map them to (hand-eye, τ, distances, K, k)
     let n_params = c.covariance.nrows() - 6;
     let mut t = DMatrix::zeros(e.len(), n_params);
     for i in 0..7 {
@@ -180,6 +191,7 @@ fn gradient_matches_finite_differences() {
         tau: 0.03,
         beta: DVector::from_fn(layout.led.unwrap().1, |i, _| 1e-3 * (i as f64 - 2.0)),
         k: PinholeIntrinsics::new(790.0, 812.0, 390.0, 280.0),
+        radial: [-0.1, 0.05],
     };
     state.e =
         Twist::new(Vector3::new(0.002, 0.001, -0.004), Vector3::new(0.01, -0.03, 0.02)).exp(1.0) * state.e;
@@ -251,7 +263,7 @@ fn reported_uncertainty_matches_the_errors_over_seeds() {
         }
         nees += (e.transpose() * cov.try_inverse().unwrap() * &e)[(0, 0)];
     }
-    // χ²(50)/50 lies in [0.57, 1.49] with 99.8 % probability (each of the 17 parameters)
+    // χ²(50)/50 lies in [0.57, 1.49] with 99.8 % probability (each of the 19 parameters)
     for (i, v) in z2.iter().enumerate() {
         let mean = v / seeds as f64;
         assert!((0.57..1.49).contains(&mean), "parameter {i}: mean z² {mean}");
@@ -271,6 +283,7 @@ fn unexcited_parameters_are_named() {
         tau: 0.0,
         leds: LedTarget::default().points_in_object().to_vec(),
         k: PinholeIntrinsics::default(),
+        radial: [0.0; 2],
     };
     let base = 1.0;
     let u = Twist::new(Vector3::new(0.02, -0.01, -0.05), Vector3::zeros());
@@ -317,6 +330,18 @@ fn unexcited_parameters_are_named() {
     // of travel (mostly z here) is invisible, the other two are measured.
     assert!(names.contains(&"hand_eye.φz"), "{names:?}");
     assert!(!names.contains(&"hand_eye.φx") && !names.contains(&"hand_eye.φy"), "{names:?}");
+    // The target's image stays within about 100 px of the centre (r < 0.13): radial distortion
+    // moves a point there by less than r³·k1, so both coefficients are named.
+    let with_distortion = CalibrationOptions { distortion: true, ..CalibrationOptions::default() };
+    let c = calibrate(
+        &[Log { observations: &obs, twists: &commands }],
+        truth.k,
+        &LedTarget::default(),
+        &with_distortion,
+    )
+    .unwrap();
+    let names: Vec<&str> = c.unexcited.iter().map(|u| u.parameter.as_str()).collect();
+    assert!(names.contains(&"k1") && names.contains(&"k2"), "{names:?}");
 }
 
 #[test]

@@ -592,6 +592,10 @@ struct CalibrateArgs {
     /// Also estimate fx, fy, cx, cy.
     #[arg(long)]
     intrinsics: bool,
+    /// Also estimate the radial distortion k1, k2 left in the points (needs a motion that moves
+    /// the target's image towards the corners; the report names what it did not excite).
+    #[arg(long)]
+    distortion: bool,
     /// Keep the LED model as it is.
     #[arg(long)]
     no_leds: bool,
@@ -876,6 +880,7 @@ fn calibrate(args: &CalibrateArgs) -> Result<(), Failure> {
             hand_eye: !args.no_hand_eye,
             time_offset: !args.no_time_offset,
             intrinsics: args.intrinsics,
+            distortion: args.distortion,
             pixel_std_px: args.pixel_noise_px,
             ..pbvs_calibrate::CalibrationOptions::default()
         },

@@ -540,6 +540,21 @@ fn values_outside_the_models_validity_are_refused_with_their_key() {
         ("dt.toml", "dt_secs = 1e-300\n", "dt_secs"),
         ("long.toml", "iterations = 10000000\ndt_secs = 1000.0\n[controller]\ngain = 1e-6\n", "iterations"),
         ("lat.toml", "[sensor]\nlatency_ms = 1e300\n", "sensor.latency_ms: 1e300"),
+        // A lens distortion that folds the image over, in the world or in the loop's model.
+        ("k.toml", "[sensor]\nradial_distortion = [-3.0, 0.0]\n", "sensor.radial_distortion"),
+        ("k3.toml", "[sensor]\nradial_distortion = [0.1, 0.0, 0.01]\n", "sensor.radial_distortion"),
+        ("kc.toml", "[calibration]\nradial_distortion = [0.0, 1e9]\n", "calibration.radial_distortion"),
+        // Convergence is judged per leg: the calibration motion would stop at its first goal.
+        (
+            "cm.toml",
+            "[controller]\ncalibration_motion = true\n[stop]\ntranslation_m = 0.001\n",
+            "controller.calibration_motion",
+        ),
+        (
+            "ki.toml",
+            "[sensor]\nmodel = \"image\"\nradial_distortion = [0.1, 0.0]\n",
+            "sensor.radial_distortion",
+        ),
     ];
     for (name, text, key) in cases {
         let o = pbvs(&["run", "--config", config(name, text).to_str().unwrap()]);

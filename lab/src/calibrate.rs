@@ -33,7 +33,7 @@ pub struct Outcome {
     pub calibration: Calibration,
     /// The scenario with `[calibration]` set: the first log's recorded scenario, else the
     /// default one, with the models the estimate gives (composed with a calibration the logs
-    /// were recorded under).
+    /// were recorded under) and the calibration motion off.
     pub scenario: Scenario,
     /// The files written.
     pub written: Vec<PathBuf>,
@@ -65,9 +65,7 @@ pub fn run(options: &Options) -> Result<Outcome, String> {
     let target = first.target.clone().ok_or_else(|| {
         format!("{}: no target model; give it with --target-edge-m or --target-points", first_path.display())
     })?;
-    let recorded = |e: &pbvs_datasets::Episode| {
-        e.metadata.get("pbvs").and_then(|m| m.get("scenario_toml")).and_then(|t| Scenario::from_toml(t).ok())
-    };
+    let recorded = crate::record::recorded_scenario;
     let base = recorded(first);
     for (path, e) in &episodes[1..] {
         if e.intrinsics != Some(intrinsics) || e.target.as_ref() != Some(&target) {
@@ -85,13 +83,26 @@ pub fn run(options: &Options) -> Result<Outcome, String> {
             ));
         }
     }
+    if options.calibration.distortion
+        && base.as_ref().is_some_and(|s| s.calibration.radial_distortion != [0.0; 2])
+    {
+        // Two radial polynomials do not compose into one: the distortion must be estimated from
+        // the points as the camera gave them.
+        return Err(format!(
+            "{}: recorded with a radial distortion already taken out ([calibration] radial_distortion); \
+             calibrate the distortion from a log recorded without it, or calibrate without --distortion",
+            first_path.display()
+        ));
+    }
     let logs: Vec<Log<'_>> =
         episodes.iter().map(|(_, e)| Log { observations: &e.observations, twists: &e.twists }).collect();
     let calibration = pbvs_calibrate::calibrate(&logs, intrinsics, &target, &options.calibration)
         .map_err(|e| e.to_string())?;
 
     let mut scenario = base.clone().unwrap_or_default();
-    scenario.calibration = compose(&scenario.calibration, &calibration, options.calibration.intrinsics);
+    scenario.calibration = compose(&scenario.calibration, &calibration, &options.calibration);
+    // The motion was for the calibration; the calibrated scenario servos.
+    scenario.controller.calibration_motion = false;
     scenario.validate().map_err(|e| format!("the calibrated scenario is not valid: {e}"))?;
     let mut written = Vec::new();
     if let Some(out) = &options.out {
@@ -121,8 +132,14 @@ pub fn run(options: &Options) -> Result<Outcome, String> {
 
 /// The loop's calibration after this one: the logs' twists and stamps were already in the
 /// recorded calibration's terms, so the hand-eye errors compose (`E = E_new·E_old`) and the time
-/// offsets add; LEDs and intrinsics are absolute.
-pub(crate) fn compose(old: &CalibrationConfig, new: &Calibration, intrinsics: bool) -> CalibrationConfig {
+/// offsets add; LEDs, intrinsics and the distortion are absolute (the distortion is only
+/// estimated from logs recorded without one taken out, see [`run`]).
+pub(crate) fn compose(
+    old: &CalibrationConfig,
+    new: &Calibration,
+    options: &CalibrationOptions,
+) -> CalibrationConfig {
+    let intrinsics = options.intrinsics;
     let e = new.hand_eye * old.hand_eye();
     let (roll, pitch, yaw) = e.rotation.euler_angles();
     let t = e.translation.vector * 1e3;
@@ -136,6 +153,7 @@ pub(crate) fn compose(old: &CalibrationConfig, new: &Calibration, intrinsics: bo
         hand_eye_translation_mm: [t.x, t.y, t.z],
         hand_eye_rotation_deg: [roll.to_degrees(), pitch.to_degrees(), yaw.to_degrees()],
         stamp_offset_ms: old.stamp_offset_ms + new.time_offset_s * 1e3,
+        radial_distortion: if options.distortion { new.radial_distortion } else { old.radial_distortion },
     }
 }
 
@@ -165,7 +183,7 @@ pub fn report(outcome: &Outcome, logs: &[PathBuf]) -> String {
         "reprojection RMS: {:.3} px with the nominal models, {:.3} px calibrated ({} iterations)\n",
         c.nominal_rms_px, c.reprojection_rms_px, c.iterations
     );
-    let _ = writeln!(s, "{:<44}{:<30}{:<26}from nominal", "parameter", "estimate", "σ");
+    let _ = writeln!(s, "{:<44}{:<34}{:<30}from nominal", "parameter", "estimate", "σ");
     // the largest |estimate − nominal|/σ of a row: below ~2 the log does not contradict the
     // nominal model there
     let z = |d: &[f64], sd: &[f64]| {
@@ -176,9 +194,9 @@ pub fn report(outcome: &Outcome, logs: &[PathBuf]) -> String {
     let estimated = |prefix: &str| c.parameter_names.iter().any(|n| n.starts_with(prefix));
     let row = |s: &mut String, name: &str, value: String, sigma: String, z: String, on: bool| {
         if on {
-            let _ = writeln!(s, "{name:<44}{value:<30}{sigma:<26}{z}");
+            let _ = writeln!(s, "{name:<44}{value:<34}{sigma:<30}{z}");
         } else {
-            let _ = writeln!(s, "{name:<44}{value:<30}kept (not estimated)");
+            let _ = writeln!(s, "{name:<44}{value:<34}kept (not estimated)");
         }
     };
     row(
@@ -236,6 +254,17 @@ pub fn report(outcome: &Outcome, logs: &[PathBuf]) -> String {
                 ],
                 &sd,
             ),
+            true,
+        );
+    }
+    if let Some(sd) = c.radial_distortion_std {
+        let [k1, k2] = c.radial_distortion;
+        row(
+            &mut s,
+            "radial distortion k1, k2",
+            format!("({k1:.4}, {k2:.4})"),
+            format!("({:.4}, {:.4})", sd[0], sd[1]),
+            z(&[k1, k2], &sd),
             true,
         );
     }

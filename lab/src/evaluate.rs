@@ -20,7 +20,7 @@ use pbvs_smoother::{Smoother, Trajectory, TwistFit, TwistVerdict};
 use serde::Serialize;
 
 use crate::{
-    EstimatorConfig, EstimatorKind, FilterConfig, FilterKind, Kind, Scenario,
+    EstimatorConfig, EstimatorKind, FilterConfig, FilterKind, Kind,
     parts::{self, Labels, Sensing},
 };
 
@@ -69,12 +69,7 @@ pub fn pixel_noise_of(log: &Episode, given: Option<f64>) -> (f64, NoiseSource) {
     if let Some(sigma) = given {
         return (parts::assumed_pixel_noise(sigma), NoiseSource::Given);
     }
-    let recorded = log
-        .metadata
-        .get("pbvs")
-        .and_then(|m| m.get("scenario_toml"))
-        .and_then(|t| Scenario::from_toml(t).ok())
-        .map(|s| s.sensor.noise_px);
+    let recorded = crate::record::recorded_scenario(log).map(|s| s.sensor.noise_px);
     if let Some(sigma) = recorded {
         return (parts::assumed_pixel_noise(sigma), NoiseSource::Recorded);
     }
@@ -214,13 +209,10 @@ fn lag_ms(stamps_s: &[f64], estimated: &[Option<Pose>], truth: &[Option<Pose>]) 
 /// (its `pbvs` metadata), else none.
 #[must_use]
 pub fn label_prior(log: &Episode) -> Option<Pose> {
-    log.observations.first().and_then(|o| o.ground_truth_c_from_o).or_else(|| {
-        log.metadata
-            .get("pbvs")
-            .and_then(|m| m.get("scenario_toml"))
-            .and_then(|t| Scenario::from_toml(t).ok())
-            .map(|s| s.initial.to_pose())
-    })
+    log.observations
+        .first()
+        .and_then(|o| o.ground_truth_c_from_o)
+        .or_else(|| crate::record::recorded_scenario(log).map(|s| s.initial.to_pose()))
 }
 
 /// Which reference `evaluate` scores against.

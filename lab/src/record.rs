@@ -89,3 +89,10 @@ impl Recorder {
         }
     }
 }
+
+/// The scenario a pbvs log was recorded from (its `pbvs.scenario_toml` metadata), if it has one
+/// that reads.
+#[must_use]
+pub fn recorded_scenario(log: &pbvs_datasets::Episode) -> Option<Scenario> {
+    log.metadata.get("pbvs").and_then(|m| m.get("scenario_toml")).and_then(|t| Scenario::from_toml(t).ok())
+}

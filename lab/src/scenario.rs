@@ -7,7 +7,7 @@
 use pbvs_control::{ServoLoop, StopRule};
 use pbvs_core::{
     Controller, LedTarget, PinholeIntrinsics, Plant, Pose, PoseEstimator, PoseFilter, Situation,
-    nalgebra::{Point3, Translation3, Vector3},
+    nalgebra::{Point3, Translation3},
 };
 use pbvs_plants::{ModelError, RobotField, RobotModel, SensorField, SensorModel, TwistHold};
 use serde::{Deserialize, Deserializer, Serialize, de::DeserializeOwned};
@@ -161,6 +161,10 @@ pub struct SensorConfig {
     /// The camera stamps each image this long after its exposure, unknown to the loop (ms).
     /// Default: 0.
     pub stamp_delay_ms: f64,
+    /// The true lens's radial distortion `[k1, k2]`, which the camera model lacks (each in
+    /// [−1, 1]). Default: [0, 0].
+    #[serde(deserialize_with = "exactly::<_, 2>")]
+    pub radial_distortion: [f64; 2],
 }
 
 impl Default for SensorConfig {
@@ -182,6 +186,7 @@ impl Default for SensorConfig {
             focal_error: 0.0,
             principal_point_error_px: [0.0, 0.0],
             stamp_delay_ms: 0.0,
+            radial_distortion: [0.0, 0.0],
         }
     }
 }
@@ -204,6 +209,7 @@ impl SensorConfig {
             focal_scale_error: self.focal_error,
             principal_point_error_px: (self.principal_point_error_px[0], self.principal_point_error_px[1]),
             stamp_delay_s: self.stamp_delay_ms * 1e-3,
+            radial_distortion: self.radial_distortion,
         }
     }
 
@@ -223,6 +229,7 @@ impl SensorConfig {
             SensorField::FocalScaleError => "sensor.focal_error",
             SensorField::PrincipalPointErrorPx => "sensor.principal_point_error_px",
             SensorField::StampDelayS => "sensor.stamp_delay_ms",
+            SensorField::RadialDistortion => "sensor.radial_distortion",
         }
     }
 }
@@ -231,13 +238,8 @@ impl RobotConfig {
     /// The plant's robot model (SI units).
     #[must_use]
     pub fn model(&self) -> RobotModel {
-        let [x, y, z] = self.hand_eye_translation_mm.map(|v| v * 1e-3);
-        let [r, p, w] = self.hand_eye_rotation_deg.map(f64::to_radians);
         RobotModel {
-            hand_eye_error: Pose::from_parts(
-                Translation3::new(x, y, z),
-                pbvs_core::rotation_from_rpy(r, p, w),
-            ),
+            hand_eye_error: hand_eye_pose(self.hand_eye_translation_mm, self.hand_eye_rotation_deg),
             limits: match (self.max_linear_m_per_s, self.max_angular_deg_per_s) {
                 (None, None) => None,
                 (v, w) => Some((v.unwrap_or(f64::INFINITY), w.map_or(f64::INFINITY, f64::to_radians))),
@@ -486,23 +488,39 @@ pub struct CalibrationConfig {
     pub hand_eye_rotation_deg: [f64; 3],
     /// Every image was exposed this long before its stamp (ms). Default: 0.
     pub stamp_offset_ms: f64,
+    /// The radial distortion `[k1, k2]` left in the points, taken out of each before the
+    /// estimators (in the loop's camera model's normalised coordinates). Default: [0, 0].
+    #[serde(deserialize_with = "exactly::<_, 2>")]
+    pub radial_distortion: [f64; 2],
+}
+
+/// `c_from_c′` from a scenario's translation (mm) and roll, pitch, yaw (°).
+fn hand_eye_pose(translation_mm: [f64; 3], rotation_deg: [f64; 3]) -> Pose {
+    let [x, y, z] = translation_mm.map(|v| v * 1e-3);
+    let [r, p, w] = rotation_deg.map(f64::to_radians);
+    Pose::from_parts(Translation3::new(x, y, z), pbvs_core::rotation_from_rpy(r, p, w))
+}
+
+/// A target from a scenario's `[[x, y, z], ...]` (m).
+fn led_target(leds: &[[f64; 3]]) -> LedTarget {
+    LedTarget::from_points(leds.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect())
 }
 
 impl CalibrationConfig {
     /// `E = c_from_c′`.
     #[must_use]
     pub fn hand_eye(&self) -> Pose {
-        let [x, y, z] = self.hand_eye_translation_mm.map(|v| v * 1e-3);
-        let [r, p, w] = self.hand_eye_rotation_deg.map(f64::to_radians);
-        Pose::from_parts(Vector3::new(x, y, z).into(), pbvs_core::rotation_from_rpy(r, p, w))
+        hand_eye_pose(self.hand_eye_translation_mm, self.hand_eye_rotation_deg)
     }
 
-    /// Whether the loop's plant must be wrapped ([`pbvs_plants::Calibrated`]).
+    /// Whether the loop's plant must be wrapped ([`pbvs_plants::Calibrated`]): the commands,
+    /// the stamps or the points change.
     #[must_use]
-    pub fn moves_commands_or_stamps(&self) -> bool {
+    pub fn wraps_the_plant(&self) -> bool {
         self.hand_eye_translation_mm != [0.0; 3]
             || self.hand_eye_rotation_deg != [0.0; 3]
             || self.stamp_offset_ms != 0.0
+            || self.radial_distortion != [0.0; 2]
     }
 
     fn validate(&self) -> Result<(), ScenarioError> {
@@ -524,6 +542,9 @@ impl CalibrationConfig {
                 return Err(bad(key, "must be finite"));
             }
         }
+        if self.radial_distortion.iter().any(|k| !(k.is_finite() && k.abs() <= 1.0)) {
+            return Err(bad("calibration.radial_distortion", "each coefficient must be in [−1, 1]"));
+        }
         let o = self.stamp_offset_ms;
         if !(o.is_finite() && o.abs() <= 1000.0) {
             return Err(bad(
@@ -535,9 +556,7 @@ impl CalibrationConfig {
             if leds.iter().flatten().any(|v| !v.is_finite()) {
                 return Err(bad("calibration.leds_m", "must be finite"));
             }
-            LedTarget::from_points(leds.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect())
-                .validate()
-                .map_err(|e| bad("calibration.leds_m", e.to_string()))?;
+            led_target(leds).validate().map_err(|e| bad("calibration.leds_m", e.to_string()))?;
         }
         Ok(())
     }
@@ -726,6 +745,14 @@ impl Scenario {
             for g in self.calibration_goals() {
                 self.check_situation("controller.calibration_motion", &g)?;
             }
+            // Convergence is judged against the current leg's goal: the run would stop at the first.
+            if self.stop.translation_m.is_some() || self.stop.rotation_deg.is_some() {
+                return Err(bad(
+                    "controller.calibration_motion",
+                    "cannot be combined with [stop] translation_m or rotation_deg (the run would stop at \
+                     the first goal); it runs its iterations",
+                ));
+            }
         }
         self.sensor.model().validate().map_err(model_error)?;
         if self.sensor.model == SensorKind::Image {
@@ -887,8 +914,12 @@ impl Scenario {
     }
 
     /// The goals of `controller.calibration_motion`, in order, ending with the desired pose: the
-    /// desired situation rolled by 12° and 0.15 m nearer, pitched by 12° and 3 cm aside, yawed by
-    /// 20° (rolled back 8°) and 0.1 m further, pitched by −10° and 3 cm the other way.
+    /// desired situation rolled by 12° and 0.15 m nearer; pitched by 12° with the target moved
+    /// aside, its image half-way to a corner (0.55 of the half-width and half-height, at the
+    /// desired depth); yawed by 20° (rolled back 8°) and 0.1 m further; pitched by −10° with the
+    /// image half-way to the opposite corner. The rotations about three axes excite the
+    /// hand-eye, the accelerations the time offset, the depth changes the focal length, the
+    /// image radius the radial distortion.
     #[must_use]
     pub fn calibration_goals(&self) -> Vec<Situation> {
         let d = self.desired;
@@ -900,11 +931,13 @@ impl Scenario {
             pitch_deg: d.pitch_deg + pitch,
             yaw_deg: d.yaw_deg + yaw,
         };
+        let k = self.intrinsics();
+        let (ax, ay) = (0.55 * k.cx / k.fx * d.z_m, 0.55 * k.cy / k.fy * d.z_m);
         vec![
             shifted(0.0, 0.0, -0.15, 12.0, 0.0, 0.0),
-            shifted(0.03, 0.0, 0.0, 0.0, 12.0, 0.0),
+            shifted(ax - d.x_m, ay - d.y_m, 0.0, 0.0, 12.0, 0.0),
             shifted(0.0, 0.0, 0.1, -8.0, 0.0, 20.0),
-            shifted(0.0, -0.03, 0.0, 0.0, -10.0, 0.0),
+            shifted(-ax - d.x_m, -ay - d.y_m, 0.0, 0.0, -10.0, 0.0),
             d,
         ]
     }
@@ -925,12 +958,7 @@ impl Scenario {
     /// The LED model the loop's estimators use: `[calibration]`'s LEDs, else the target's.
     #[must_use]
     pub fn loop_target(&self) -> LedTarget {
-        match &self.calibration.leds_m {
-            Some(leds) => {
-                LedTarget::from_points(leds.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect())
-            }
-            None => self.target_model(),
-        }
+        self.calibration.leds_m.as_deref().map_or_else(|| self.target_model(), led_target)
     }
 
     /// The pixel noise the estimators and filters assume (px): the sensor's, or 0.5 px for an
@@ -979,6 +1007,7 @@ impl Scenario {
             ("sensor.smear_noise_per_px", s.smear_noise_per_px != 0.0),
             ("sensor.interlaced", s.interlaced),
             ("sensor.threshold_clip", s.threshold_clip != 0.0),
+            ("sensor.radial_distortion", s.radial_distortion != [0.0; 2]),
         ] {
             if set {
                 return Err(bad(
@@ -1008,8 +1037,11 @@ impl Scenario {
     #[must_use]
     pub fn build_with_plant(&self, plant: Box<dyn Plant>) -> ServoLoopDyn {
         let c = &self.calibration;
-        let plant: Box<dyn Plant> = if c.moves_commands_or_stamps() {
-            Box::new(pbvs_plants::Calibrated::new(plant, &c.hand_eye(), c.stamp_offset_ms * 1e-3))
+        let plant: Box<dyn Plant> = if c.wraps_the_plant() {
+            Box::new(
+                pbvs_plants::Calibrated::new(plant, &c.hand_eye(), c.stamp_offset_ms * 1e-3)
+                    .undistorting(self.loop_intrinsics(), c.radial_distortion),
+            )
         } else {
             plant
         };

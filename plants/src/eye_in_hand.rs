@@ -249,7 +249,7 @@ impl<R: Rng> SimulatedEyeInHand<R> {
     /// the path's length (px), or `None` if it is ever behind the camera.
     fn smeared(&self, i: usize, t0: f64, t1: f64) -> Option<(Point2<f64>, f64)> {
         let p_o: Point3<f64> = self.true_target.points_in_object()[i];
-        let at = |t: f64| self.true_intrinsics.project(&(self.w_from_c_at(t).inv_mul(&self.w_from_o) * p_o));
+        let at = |t: f64| self.true_project(&(self.w_from_c_at(t).inv_mul(&self.w_from_o) * p_o));
         if t1 - t0 <= 0.0 {
             return at(t1).map(|p| (p, 0.0));
         }
@@ -264,6 +264,21 @@ impl<R: Rng> SimulatedEyeInHand<R> {
         }
         length += (at(t1)? - previous).norm();
         Some((Point2::from(sum / EXPOSURE_SAMPLES as f64), length))
+    }
+
+    /// The image of a camera-frame point through the true camera: its intrinsics and its radial
+    /// distortion; `None` behind the camera.
+    fn true_project(&self, p: &Point3<f64>) -> Option<Point2<f64>> {
+        let [k1, k2] = self.sensor.radial_distortion;
+        if k1 == 0.0 && k2 == 0.0 {
+            return self.true_intrinsics.project(p);
+        }
+        if !(p.z > 0.0 && p.z.is_finite()) {
+            return None;
+        }
+        let (x, y) = pbvs_core::Distortion::plumb_bob(k1, k2, 0.0, 0.0, 0.0).apply(p.x / p.z, p.y / p.z);
+        let k = &self.true_intrinsics;
+        Some(Point2::new(k.fx * x + k.cx, k.fy * y + k.cy))
     }
 
     /// One image with the full sensor model: latency, jitter, exposure smear, interlace,
@@ -369,7 +384,7 @@ impl<R: Rng> Plant for SimulatedEyeInHand<R> {
             let mut points = Vec::with_capacity(self.true_target.len());
             for id in 0..self.true_target.len() {
                 let p = c_from_o * self.true_target.points_in_object()[id];
-                let Some(uv) = self.true_intrinsics.project(&p) else { continue };
+                let Some(uv) = self.true_project(&p) else { continue };
                 if !self.true_intrinsics.contains(&uv) {
                     continue;
                 }

@@ -22,6 +22,7 @@ pub enum SensorField {
     FocalScaleError,
     PrincipalPointErrorPx,
     StampDelayS,
+    RadialDistortion,
 }
 
 impl SensorField {
@@ -41,6 +42,7 @@ impl SensorField {
             Self::FocalScaleError => "focal_scale_error",
             Self::PrincipalPointErrorPx => "principal_point_error_px",
             Self::StampDelayS => "stamp_delay_s",
+            Self::RadialDistortion => "radial_distortion",
         }
     }
 }
@@ -135,6 +137,10 @@ pub struct SensorModel {
     /// camera clock behind the robot's): a time offset between the images and the commands that
     /// the loop does not know (s); 0: exact stamps.
     pub stamp_delay_s: f64,
+    /// The true lens's radial distortion `[k1, k2]`, which the model lacks: the camera maps
+    /// normalised `(x, y)` to `(x, y)·(1 + k1 r² + k2 r⁴)` before the intrinsics (the points
+    /// the loop gets are distorted by it). Each in `[−1, 1]`.
+    pub radial_distortion: [f64; 2],
 }
 
 impl Default for SensorModel {
@@ -153,6 +159,7 @@ impl Default for SensorModel {
             focal_scale_error: 0.0,
             principal_point_error_px: (0.0, 0.0),
             stamp_delay_s: 0.0,
+            radial_distortion: [0.0; 2],
         }
     }
 }
@@ -160,7 +167,7 @@ impl Default for SensorModel {
 impl SensorModel {
     /// Checks every parameter's domain: times, noises and errors finite and ≥ 0, times at most
     /// [`MAX_SENSOR_TIME_S`], the clip in [0, ½], the focal error above −½, the principal-point
-    /// error finite.
+    /// error finite, the radial distortion in [−1, 1].
     ///
     /// # Errors
     /// [`ModelError::Sensor`] naming the first field out of its domain.
@@ -203,6 +210,9 @@ impl SensorModel {
         }
         if !b.is_finite() {
             return bad(SensorField::PrincipalPointErrorPx, b, "finite");
+        }
+        if let Some(&k) = self.radial_distortion.iter().find(|k| !(k.is_finite() && k.abs() <= 1.0)) {
+            return bad(SensorField::RadialDistortion, k, "finite and in [−1, 1]");
         }
         Ok(())
     }
@@ -287,15 +297,17 @@ impl RobotModel {
 }
 
 /// A plant seen through calibrated models: the hand-eye error `E = c_from_c′` compensated (the
-/// robot is sent `Ad(E⁻¹)·U`, so the camera moves with `U`) and the images' time offset `τ`
-/// taken off their stamps (each was exposed `τ` before its stamp). What the robot was given is
-/// reported as the camera's twist, `Ad(E)·` the robot's.
+/// robot is sent `Ad(E⁻¹)·U`, so the camera moves with `U`), the images' time offset `τ`
+/// taken off their stamps (each was exposed `τ` before its stamp), and optionally a radial
+/// distortion taken out of the points ([`Calibrated::undistorting`]). What the robot was given
+/// is reported as the camera's twist, `Ad(E)·` the robot's.
 #[derive(Debug)]
 pub struct Calibrated<P> {
     inner: P,
     ad_e: pbvs_core::nalgebra::Matrix6<f64>,
     ad_e_inv: pbvs_core::nalgebra::Matrix6<f64>,
     stamp_offset_ns: i128,
+    undistort: Option<(pbvs_core::PinholeIntrinsics, pbvs_core::Distortion)>,
 }
 
 impl<P> Calibrated<P> {
@@ -307,7 +319,19 @@ impl<P> Calibrated<P> {
             ad_e: adjoint(e),
             ad_e_inv: adjoint(&e.inverse()),
             stamp_offset_ns: (stamp_offset_s * 1e9).round() as i128,
+            undistort: None,
         }
+    }
+
+    /// Also takes the radial distortion `[k1, k2]` out of every point, in the normalised
+    /// coordinates of `intrinsics` (the loop's camera model): the point `K·(x, y)·(1 + k1 r² +
+    /// k2 r⁴)` becomes `K·(x, y)`. A point the model cannot undistort (where it folds over) is
+    /// left out of its image. Zero coefficients change nothing.
+    #[must_use]
+    pub fn undistorting(mut self, intrinsics: pbvs_core::PinholeIntrinsics, radial: [f64; 2]) -> Self {
+        self.undistort = (radial != [0.0; 2])
+            .then(|| (intrinsics, pbvs_core::Distortion::plumb_bob(radial[0], radial[1], 0.0, 0.0, 0.0)));
+        self
     }
 
     /// The wrapped plant.
@@ -327,6 +351,15 @@ impl<P: pbvs_core::Plant> pbvs_core::Plant for Calibrated<P> {
         let mut obs = self.inner.observe()?;
         let stamp = (i128::from(obs.stamp.0) - self.stamp_offset_ns).clamp(0, i128::from(u64::MAX));
         obs.stamp = pbvs_core::Timestamp(stamp as u64);
+        if let Some((k, d)) = &self.undistort {
+            obs.points.retain_mut(|p| {
+                let Some((x, y)) = d.undo((p.uv.x - k.cx) / k.fx, (p.uv.y - k.cy) / k.fy) else {
+                    return false;
+                };
+                p.uv = pbvs_core::nalgebra::Point2::new(k.fx * x + k.cx, k.fy * y + k.cy);
+                true
+            });
+        }
         Ok(obs)
     }
 

@@ -29,6 +29,24 @@ fn log_of(episode: &Episode) -> (Vec<Observation>, Vec<(Timestamp, Twist)>) {
     (observations, twists)
 }
 
+/// Runs `s`, and calibrates its log with `options`.
+fn calibrated_from_run(s: &Scenario, options: &CalibrationOptions) -> pbvs_calibrate::Calibration {
+    let (observations, twists) = log_of(&s.build().unwrap().run(s.stop_rule()));
+    let log = Log { observations: &observations, twists: &twists };
+    let c = calibrate(&[log], s.intrinsics(), &s.target_model(), options).unwrap();
+    assert!(c.unexcited.is_empty(), "{:?}", c.unexcited);
+    c
+}
+
+/// k1 and k2 within 4σ of `truth`.
+fn assert_lens(c: &pbvs_calibrate::Calibration, truth: [f64; 2]) {
+    let sd = c.radial_distortion_std.unwrap();
+    for i in 0..2 {
+        let (est, sd) = (c.radial_distortion[i], sd[i]);
+        assert!((est - truth[i]).abs() < 4.0 * sd, "k{}: {est} ± {sd} against {}", i + 1, truth[i]);
+    }
+}
+
 const GOALS: [Situation; 3] = [
     Situation::new(0.0, 0.0, 1.2, 15.0, -15.0, -30.0),
     Situation::new(0.05, -0.03, 0.9, -20.0, 10.0, 15.0),
@@ -84,6 +102,7 @@ fn three_servo_runs_calibrate_the_simulated_errors() {
         hand_eye_translation_mm: [t.x, t.y, t.z],
         hand_eye_rotation_deg: [roll.to_degrees(), pitch.to_degrees(), yaw.to_degrees()],
         stamp_offset_ms: c.time_offset_s * 1e3,
+        radial_distortion: [0.0; 2],
     };
     calibrated.iterations = 300;
     let mut nominal = calibrated.clone();
@@ -97,22 +116,16 @@ fn three_servo_runs_calibrate_the_simulated_errors() {
 }
 
 /// `controller.calibration_motion` (`pbvs run --calibration-motion`): one run through the goals
-/// about the desired pose excites every parameter, and gives each injected error back.
+/// about the desired pose excites every parameter, the lens's radial distortion included, and
+/// gives each injected error back.
 #[test]
 fn the_calibration_motion_excites_every_parameter() {
     let mut s = scenario(Situation::new(0.0, 0.0, 1.0, 10.0, -10.0, -20.0), 3);
     s.iterations = 300;
     s.controller.calibration_motion = true;
-    let (observations, twists) = log_of(&s.build().unwrap().run(s.stop_rule()));
-    let options = CalibrationOptions { intrinsics: true, ..CalibrationOptions::default() };
-    let c = calibrate(
-        &[Log { observations: &observations, twists: &twists }],
-        s.intrinsics(),
-        &s.target_model(),
-        &options,
-    )
-    .unwrap();
-    assert!(c.unexcited.is_empty(), "{:?}", c.unexcited);
+    s.sensor.radial_distortion = [-0.15, 0.05];
+    let options = CalibrationOptions { intrinsics: true, distortion: true, ..CalibrationOptions::default() };
+    let c = calibrated_from_run(&s, &options);
     assert!(
         ((c.time_offset_s - 0.060) / c.time_offset_std_s).abs() < 4.0,
         "τ {} ± {}",
@@ -130,7 +143,36 @@ fn the_calibration_motion_excites_every_parameter() {
     ] {
         assert!((est - truth).abs() < 4.0 * sd, "focal {est} ± {sd} against {truth}");
     }
+    // the lens: the legs that move the target's image half-way to the corners excite k1 and k2
+    assert_lens(&c, [-0.15, 0.05]);
+    assert!(c.radial_distortion_std.unwrap()[0] < 0.03, "k1 pinned to {:?}", c.radial_distortion_std);
     // the goals were checked to keep the target in view
     assert_eq!(s.calibration_goals().len(), 5);
     assert!(s.validate().is_ok());
+}
+
+/// A lens with radial distortion and a goal that puts the target off-centre: the calibration
+/// motion pins k1 and k2, and the loop that takes them out of the points ends within 1 cm,
+/// where the one with the pinhole model ends centimetres away (the lens bends the measured pose).
+#[test]
+fn a_calibrated_lens_brings_an_off_centre_goal_back() {
+    let mut s = Scenario::experiment_1();
+    s.desired = Situation::new(0.25, 0.18, 1.0, 0.0, 0.0, 0.0);
+    s.iterations = 300;
+    s.sensor.noise_px = 0.5;
+    s.sensor.seed = 4;
+    s.sensor.radial_distortion = [-0.15, 0.05];
+    s.controller.calibration_motion = true;
+    let c =
+        calibrated_from_run(&s, &CalibrationOptions { distortion: true, ..CalibrationOptions::default() });
+    assert_lens(&c, [-0.15, 0.05]);
+    s.controller.calibration_motion = false;
+    let final_error = |radial: [f64; 2]| {
+        let mut run = s.clone();
+        run.calibration = CalibrationConfig { radial_distortion: radial, ..CalibrationConfig::default() };
+        let e = run.build().unwrap().run(run.stop_rule());
+        e.final_true_state.unwrap().x.norm()
+    };
+    let (with, without) = (final_error(c.radial_distortion), final_error([0.0; 2]));
+    assert!(with < 0.01 && without > 2.0 * with, "final error {with} m with the lens, {without} m without");
 }

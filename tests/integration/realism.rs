@@ -235,6 +235,53 @@ fn model_errors_are_seeded_and_of_the_set_size() {
     assert!((z / start().translation.z - 1.0 / 1.02).abs() < 2e-3, "depth scales with the focal error: {z}");
 }
 
+/// Radial distortion: the true lens moves each point radially by `r·(k1 r² + k2 r⁴)` (normalised),
+/// and `Calibrated::undistorting` with the same coefficients gives the pinhole points back, also
+/// under the time-varying sensor path (latency).
+#[test]
+fn radial_distortion_moves_points_radially_and_is_undone_by_the_calibrated_model() {
+    let k = PinholeIntrinsics::default();
+    let radial = [-0.2, 0.08];
+    // the target off-centre, so the distortion is a few pixels
+    let aside = Situation::new(0.2, -0.12, 0.7, 5.0, -5.0, 10.0).to_pose();
+    for latency_s in [0.0, 0.04] {
+        let build = |radial: [f64; 2]| {
+            SimulatedEyeInHand::new(k, LedTarget::default(), aside, ChaCha8Rng::seed_from_u64(1))
+                .sensor(SensorModel { radial_distortion: radial, latency_s, ..SensorModel::default() })
+                .unwrap()
+        };
+        let mut pinhole = build([0.0; 2]);
+        let mut lens = build(radial);
+        let mut undone =
+            pbvs_plants::Calibrated::new(build(radial), &Pose::identity(), 0.0).undistorting(k, radial);
+        for _ in 0..3 {
+            let (a, b, c) = (pinhole.observe().unwrap(), lens.observe().unwrap(), undone.observe().unwrap());
+            assert_eq!((a.points.len(), c.points.len()), (4, 4));
+            for ((p, d), u) in a.points.iter().zip(&b.points).zip(&c.points) {
+                let (x, y) = ((p.uv.x - k.cx) / k.fx, (p.uv.y - k.cy) / k.fy);
+                let r2 = x * x + y * y;
+                let shift = r2 * (radial[0] + r2 * radial[1]);
+                let expected = (k.fx * x * shift, k.fy * y * shift);
+                assert!(
+                    (d.uv.x - p.uv.x - expected.0).abs() < 1e-9
+                        && (d.uv.y - p.uv.y - expected.1).abs() < 1e-9,
+                    "distorted by {:?}, expected {expected:?}",
+                    d.uv - p.uv
+                );
+                assert!(expected.0.hypot(expected.1) > 1.0, "a few pixels: {expected:?}");
+                assert!((u.uv - p.uv).norm() < 1e-9, "undistorted {} against {}", u.uv, p.uv);
+            }
+            let twist = turning();
+            for plant in [&mut pinhole as &mut dyn Plant, &mut lens, &mut undone] {
+                plant.step(&twist, DT).unwrap();
+            }
+        }
+    }
+    // outside [−1, 1] the lens is refused by name
+    let e = SensorModel { radial_distortion: [0.1, 1.5], ..SensorModel::default() }.validate().unwrap_err();
+    assert!(e.to_string().contains("radial_distortion"), "{e}");
+}
+
 #[test]
 fn the_ideal_sensor_is_unchanged_and_runs_are_reproducible() {
     let full = SensorModel {

@@ -331,14 +331,10 @@ pub fn calibrated_models(job: &Job, base_seed: u64) -> Result<crate::Calibration
         episode.steps.iter().filter(|k| !k.repeated_image).map(|k| k.observation.clone()).collect();
     let twists: Vec<_> = episode.steps.iter().map(|k| (k.command_stamp, k.twist)).collect();
     let log = pbvs_calibrate::Log { observations: &observations, twists: &twists };
-    let c = pbvs_calibrate::calibrate(
-        &[log],
-        s.intrinsics(),
-        &s.target_model(),
-        &pbvs_calibrate::CalibrationOptions::default(),
-    )
-    .map_err(|e| format!("the calibration: {e}"))?;
-    Ok(crate::calibrate::compose(&s.calibration, &c, false))
+    let options = pbvs_calibrate::CalibrationOptions::default();
+    let c = pbvs_calibrate::calibrate(&[log], s.intrinsics(), &s.target_model(), &options)
+        .map_err(|e| format!("the calibration: {e}"))?;
+    Ok(crate::calibrate::compose(&s.calibration, &c, &options))
 }
 
 /// `l_from_o`: the frame the simulated world's true LEDs define, their rigid best fit to the
