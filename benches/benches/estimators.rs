@@ -96,17 +96,25 @@ fn ekf(c: &mut Criterion) {
         let t = target(n);
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let frames: Vec<_> = (0..256).map(|_| observe(&t, &FAR.to_pose(), SIGMA, &mut rng)).collect();
-        let mut ekf = FeatureEkf::new(k, t).pixel_std_px(SIGMA);
-        ekf.estimate(&frames[0]).unwrap();
-        let mut frame = 0u64;
-        g.bench_with_input(BenchmarkId::new("predict+update-1.2m-0.5px", n), &n, |b, _| {
-            b.iter(|| {
-                frame += 1;
-                let mut obs = frames[(frame % 256) as usize].clone();
-                obs.stamp = Timestamp(frame * 80_000_000);
-                ekf.estimate(black_box(&obs))
-            })
-        });
+        // the EKF and the iterated EKF (as the `iekf` estimator builds it) on the same frames
+        for (name, iterated) in
+            [("predict+update-1.2m-0.5px", false), ("iterated/predict+update-1.2m-0.5px", true)]
+        {
+            let mut ekf = FeatureEkf::new(k, t.clone()).pixel_std_px(SIGMA);
+            if iterated {
+                ekf = ekf.iterated(10);
+            }
+            ekf.estimate(&frames[0]).unwrap();
+            let mut frame = 0u64;
+            g.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
+                b.iter(|| {
+                    frame += 1;
+                    let mut obs = frames[(frame % 256) as usize].clone();
+                    obs.stamp = Timestamp(frame * 80_000_000);
+                    ekf.estimate(black_box(&obs))
+                })
+            });
+        }
     }
     g.finish();
 }

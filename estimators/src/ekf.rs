@@ -42,6 +42,28 @@
 //! 20 under a 1 mm LED error, the residuals reaching 185 px). It then restarts from the frame's LM
 //! PnP pose (a frame with 4 LEDs), with `σ_m` at half the limit.
 //!
+//! **Iterated update** ([`FeatureEkf::iterated`], estimator `iekf`; Bell & Cathey 1993). The
+//! EKF linearises the projection once, at the prediction; under a large innovation (a latency or
+//! model error, a fast start) that linearisation is far from the posterior and the update
+//! overshoots. The iterated update instead minimises the update's own cost by Gauss–Newton on the
+//! manifold, with the same state, motion model, noise adaptation and gate (each point gated at
+//! the prediction against its own `S_i`):
+//!
+//! ```text
+//! cost(δ)  = ½ δᵀ P_pp⁻¹ δ + ½ Σ_i ‖z_i − π(exp(δ)·T⁻ P_i)‖² / r,     r = σ² + σ_m²
+//! step     at δ_j: H̃_i = J_i(exp(δ_j)T⁻)·𝒥(δ_j)   (𝒥 the SE(3) left Jacobian: ∂ of exp(δ)T⁻ in δ)
+//!          A = P_pp⁻¹ + Σ H̃_iᵀH̃_i / r,   δ_{j+1} = A⁻¹ Σ H̃_iᵀ (ν_i + H̃_i δ_j) / r
+//! stop     when the step's length in the posterior metric (δ_{j+1} − δ_j)ᵀ A (δ_{j+1} − δ_j)
+//!          is below `update_tolerance`² (default 10⁻³ of a σ), or after `max` iterations
+//! velocity δw = P_vp P_pp⁻¹ δ           (the measurement sees only the pose)
+//! P⁺       = P − G (P_pp − A⁻¹) Gᵀ,  G = P_·p P_pp⁻¹, then moved to the corrected pose's tangent
+//!          by 𝒥(δ) on the pose rows (the error-state reset)
+//! ```
+//! With one iteration this is the EKF's update (the batch form; the EKF fuses points one at a
+//! time, equal for one linearisation). With an uninformative prior it is the frame's own
+//! maximum-likelihood pose (LM PnP's). The frame's NIS is `νᵀS⁻¹ν` of all fused points at the
+//! prediction, by Woodbury: `Σ‖ν_i‖²/r − gᵀA₀⁻¹g`, `g = Σ H_iᵀν_i/r`.
+//!
 //! **Start and loss.** The first frame with 4 LEDs initialises the state from LM PnP (pose and
 //! covariance). If the position uncertainty `√tr Σ_t` grows beyond `max_position_std_m` (too long
 //! without enough LEDs) the estimate is [`EstimateError::TrackLost`] and the next frame with 4 LEDs
@@ -57,6 +79,7 @@ use crate::{
     LmPnp,
     projection::project_with_jacobian,
     se3_cv::{Se3Cv, Vector12},
+    small_linalg::Cholesky6,
 };
 
 /// The default initial velocity σ with the control input (m/s, rad/s): a static target.
@@ -78,6 +101,8 @@ pub struct EkfUpdate {
     pub initialised: bool,
     /// The estimated model-error standard deviation `σ_m` added to the pixel noise (px).
     pub model_noise_px: f64,
+    /// Linearisations of the update (1 for the EKF; the iterated update's Gauss–Newton steps).
+    pub iterations: usize,
 }
 
 /// The 12-state feature EKF.
@@ -98,6 +123,10 @@ pub struct FeatureEkf {
     model_var: f64,
     residuals: Vec<f64>,
     predictions: Vec<(Vector2<f64>, Matrix2x6<f64>)>,
+    accepted: Vec<bool>,
+    /// `Some(max)`: the iterated update, at most `max` steps.
+    iterated: Option<usize>,
+    update_tolerance: f64,
     history: TwistHistory,
     correspondences: Correspondences,
     last: EkfUpdate,
@@ -124,6 +153,9 @@ impl FeatureEkf {
             model_var: 0.0,
             residuals: Vec::with_capacity(leds),
             predictions: Vec::with_capacity(leds),
+            accepted: Vec::with_capacity(leds),
+            iterated: None,
+            update_tolerance: 1e-3,
             history: TwistHistory::default(),
             correspondences: Correspondences::new(),
             last: EkfUpdate::default(),
@@ -193,6 +225,29 @@ impl FeatureEkf {
         self
     }
 
+    /// The iterated update (module docs): up to `max_iterations` Gauss–Newton steps of the
+    /// update on the manifold (10 in the `iekf` estimator; 1 is the EKF's single linearisation,
+    /// in batch form).
+    #[must_use]
+    pub fn iterated(mut self, max_iterations: usize) -> Self {
+        self.iterated = Some(max_iterations.max(1));
+        self
+    }
+
+    /// The iterated update stops when a step is shorter than this many posterior standard
+    /// deviations. Default: 1e-3.
+    #[must_use]
+    pub fn update_tolerance(mut self, sigmas: f64) -> Self {
+        self.update_tolerance = if sigmas.is_finite() { sigmas.max(0.0) } else { 1e-3 };
+        self
+    }
+
+    /// Whether the update is the iterated one.
+    #[must_use]
+    pub fn is_iterated(&self) -> bool {
+        self.iterated.is_some()
+    }
+
     /// What the last call to `estimate` did.
     #[must_use]
     pub fn last_update(&self) -> EkfUpdate {
@@ -242,6 +297,129 @@ impl FeatureEkf {
         };
         let excess = median - self.pixel_std_px * self.pixel_std_px;
         self.model_var = (self.model_var + (excess - self.model_var) / window).max(0.0);
+    }
+
+    /// Keeps the corrected state, or reports the track lost.
+    fn finish(
+        &mut self,
+        state: Se3Cv,
+        mut update: EkfUpdate,
+        rms: f64,
+    ) -> Result<PoseEstimate, EstimateError> {
+        update.model_noise_px = self.model_var.sqrt();
+        self.last = update;
+        if !state.p.iter().all(|v| v.is_finite()) || state.position_std_m() > self.max_position_std_m {
+            let position_std_m = state.position_std_m();
+            self.state = None;
+            return Err(EstimateError::TrackLost { position_std_m });
+        }
+        let mut out = self.output(&state, rms);
+        out.iterations = update.iterations as u32;
+        self.state = Some(state);
+        Ok(out)
+    }
+
+    /// The iterated update of the predicted `state` (module docs), with the frame's predictions
+    /// at `T⁻` already in `self.predictions`.
+    fn iterated_update(&mut self, mut state: Se3Cv, max: usize) -> Result<PoseEstimate, EstimateError> {
+        let r = self.pixel_std_px * self.pixel_std_px + self.model_var;
+        let p_pp: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 0).into_owned();
+        let mut update = EkfUpdate::default();
+        self.accepted.clear();
+        for (c, (uv, j)) in self.correspondences.iter().zip(&self.predictions) {
+            let nu = Vector2::new(c.uv.x - uv.x, c.uv.y - uv.y);
+            let s = j * p_pp * j.transpose() + Matrix2::identity() * r;
+            let d2 = s.try_inverse().map_or(f64::NAN, |s_inv| (nu.transpose() * s_inv * nu)[(0, 0)]);
+            let fused = d2 <= self.gate;
+            update.gated += usize::from(!fused);
+            update.used += usize::from(fused);
+            self.accepted.push(fused);
+        }
+        let Some(prior) = Cholesky6::new(&p_pp) else {
+            let position_std_m = state.position_std_m();
+            self.state = None;
+            return Err(EstimateError::TrackLost { position_std_m });
+        };
+        let prior_info = prior.inverse();
+        let t_prior = state.c_from_o;
+        // the Gauss–Newton iterate δ (prior tangent), its factor A, and the residuals there
+        let mut delta = Vector6::zeros();
+        let mut factor = prior;
+        let mut sum_sq = 0.0;
+        loop {
+            // at the prediction (δ = 0) 𝒥 = I and the linearisation is the one already made
+            let first = update.iterations == 0;
+            let (jl, t_j) = if first {
+                (Matrix6::identity(), t_prior)
+            } else {
+                let xi = pbvs_core::twist_from_vector(&delta);
+                (xi.left_jacobian(), xi.exp(1.0) * t_prior)
+            };
+            let (mut a, mut b, mut g) = (prior_info, Vector6::zeros(), Vector6::zeros());
+            let mut ss = 0.0;
+            let mut behind = false;
+            for (i, c) in self.correspondences.iter().enumerate() {
+                if !self.accepted[i] {
+                    continue;
+                }
+                let linearised = if first {
+                    Some(self.predictions[i])
+                } else {
+                    project_with_jacobian(&self.intrinsics, &(t_j * c.point_in_object))
+                };
+                let Some((uv, j)) = linearised else {
+                    behind = true;
+                    break;
+                };
+                let nu = Vector2::new(c.uv.x - uv.x, c.uv.y - uv.y);
+                let h = if first { j } else { j * jl };
+                let ht = h.transpose() / r;
+                a += ht * h;
+                g += ht * nu;
+                if !first {
+                    b += ht * (h * delta);
+                }
+                ss += nu.norm_squared();
+            }
+            // An iterate that puts a fused LED behind the camera is not taken: the previous one
+            // (and its linearisation) stands.
+            let next = if behind { None } else { Cholesky6::new(&a) };
+            let Some(next_factor) = next else { break };
+            if update.iterations == 0 {
+                // the frame's NIS at the prediction, by Woodbury
+                update.nis = ss / r - g.dot(&next_factor.solve(&g));
+            }
+            update.iterations += 1;
+            let next_delta = next_factor.solve(&(b + g));
+            let step = next_delta - delta;
+            (delta, factor, sum_sq) = (next_delta, next_factor, ss);
+            if step.dot(&(a * step)) < self.update_tolerance * self.update_tolerance
+                || update.iterations >= max
+            {
+                break;
+            }
+        }
+        // P⁺ = P − G (P_pp − A⁻¹) Gᵀ with G = [I; C], C = P_vp P_pp⁻¹, block by block; the
+        // velocity by the same regression on the pose correction
+        let c: Matrix6<f64> = state.p.fixed_view::<6, 6>(6, 0) * prior_info;
+        let posterior = factor.inverse();
+        let shrink = p_pp - posterior;
+        let sc = shrink * c.transpose();
+        let p_pv: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 6) - sc;
+        let p_vv: Matrix6<f64> = state.p.fixed_view::<6, 6>(6, 6) - c * sc;
+        // the error-state reset: the pose rows and columns into the tangent at exp(δ)·T⁻
+        let jl = pbvs_core::twist_from_vector(&delta).left_jacobian();
+        let p_pv = jl * p_pv;
+        state.p.fixed_view_mut::<6, 6>(0, 0).copy_from(&(jl * posterior * jl.transpose()));
+        state.p.fixed_view_mut::<6, 6>(0, 6).copy_from(&p_pv);
+        state.p.fixed_view_mut::<6, 6>(6, 0).copy_from(&p_pv.transpose());
+        state.p.fixed_view_mut::<6, 6>(6, 6).copy_from(&p_vv);
+        let mut correction = Vector12::zeros();
+        correction.fixed_rows_mut::<6>(0).copy_from(&delta);
+        correction.fixed_rows_mut::<6>(6).copy_from(&(c * delta));
+        state.correct(&correction);
+        let rms = if update.used > 0 { (sum_sq / update.used as f64).sqrt() } else { 0.0 };
+        self.finish(state, update, rms)
     }
 
     fn initialise(&mut self, observation: &Observation) -> Result<PoseEstimate, EstimateError> {
@@ -316,9 +494,12 @@ impl PoseEstimator for FeatureEkf {
             self.state = Some(state);
             return Err(error);
         }
+        if let Some(max) = self.iterated {
+            return self.iterated_update(state, max);
+        }
         let r = Matrix2::identity() * (self.pixel_std_px * self.pixel_std_px + self.model_var);
         let mut delta = Vector12::zeros();
-        let mut update = EkfUpdate::default();
+        let mut update = EkfUpdate { iterations: 1, ..EkfUpdate::default() };
         let mut sum_sq = 0.0;
         for (c, (uv, j)) in self.correspondences.iter().zip(&self.predictions) {
             let d_pose: Vector6<f64> = delta.fixed_rows::<6>(0).into_owned();
@@ -341,17 +522,8 @@ impl PoseEstimator for FeatureEkf {
             sum_sq += nu.norm_squared();
         }
         state.correct(&delta);
-        update.model_noise_px = self.model_var.sqrt();
-        self.last = update;
-        if !state.p.iter().all(|v| v.is_finite()) || state.position_std_m() > self.max_position_std_m {
-            let position_std_m = state.position_std_m();
-            self.state = None;
-            return Err(EstimateError::TrackLost { position_std_m });
-        }
         let rms = if update.used > 0 { (sum_sq / update.used as f64).sqrt() } else { 0.0 };
-        let out = self.output(&state, rms);
-        self.state = Some(state);
-        Ok(out)
+        self.finish(state, update, rms)
     }
 
     fn min_points(&self) -> usize {
@@ -374,6 +546,6 @@ impl PoseEstimator for FeatureEkf {
     }
 
     fn name(&self) -> &str {
-        "ekf"
+        if self.is_iterated() { "iekf" } else { "ekf" }
     }
 }

@@ -89,6 +89,8 @@ kind!(
         Lm = "lm": "Levenberg-Marquardt PnP on SE(3), POSIT start",
         /// The 12-state feature EKF.
         Ekf = "ekf": "the 12-state EKF over the LEDs' pixels",
+        /// The same filter with its update iterated by Gauss–Newton on the manifold.
+        Iekf = "iekf": "the iterated EKF: the same filter, its update iterated to the posterior mode",
         /// The plant's ground truth (ideal 3D sensor).
         Truth = "truth": "the simulator's ground truth (an ideal 3D sensor)",
     } default Posit

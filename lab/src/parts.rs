@@ -51,6 +51,10 @@ pub struct Sensing {
     pub labels: Labels,
 }
 
+/// The iterated EKF's cap on Gauss–Newton steps per update (it stops on the step size first:
+/// two or three steps on noisy frames).
+pub const IEKF_MAX_ITERATIONS: usize = 10;
+
 /// The estimator of `config` for this sensing: POSIT with the configured iteration cap and
 /// tolerance, LM with the known σ, the EKF with σ as its measurement noise, or the truth; with a
 /// matcher in front of it for identical LEDs (except the truth, which reads no points).
@@ -63,6 +67,9 @@ pub fn estimator(config: &EstimatorConfig, sensing: &Sensing) -> Box<dyn PoseEst
         }
         EstimatorKind::Lm => Box::new(LmPnp::new(k, target).pixel_noise_std_px(Some(sigma))),
         EstimatorKind::Ekf => Box::new(FeatureEkf::new(k, target).pixel_std_px(sigma)),
+        EstimatorKind::Iekf => {
+            Box::new(FeatureEkf::new(k, target).pixel_std_px(sigma).iterated(IEKF_MAX_ITERATIONS))
+        }
         EstimatorKind::Truth => return Box::new(TruthEstimator),
     };
     match sensing.labels {

@@ -91,6 +91,7 @@ fn estimators_and_filters_allocate_nothing_per_frame() {
         Box::new(LmPnp::new(k, LedTarget::default())),
         Box::new(LmPnp::new(k, LedTarget::default()).init(LmInit::Previous)),
         Box::new(FeatureEkf::new(k, LedTarget::default())),
+        Box::new(FeatureEkf::new(k, LedTarget::default()).iterated(10)),
     ];
     for e in &mut estimators {
         e.estimate(&frames[0]).unwrap(); // buffers grow on the first frame

@@ -27,8 +27,19 @@ fn estimators() -> Vec<Box<dyn PoseEstimator>> {
         Box::new(LmPnp::new(k(), target())),
         Box::new(LmPnp::new(k(), target()).init(LmInit::Previous)),
         Box::new(FeatureEkf::new(k(), target())),
+        Box::new(iekf()),
         Box::new(TruthEstimator),
     ]
+}
+
+/// The iterated EKF as the `iekf` estimator builds it.
+fn iekf() -> FeatureEkf {
+    FeatureEkf::new(k(), target()).iterated(pbvs_lab::parts::IEKF_MAX_ITERATIONS)
+}
+
+/// The EKF and the iterated EKF, built alike by `f`.
+fn feature_ekfs(f: impl Fn(FeatureEkf) -> FeatureEkf) -> [FeatureEkf; 2] {
+    [f(FeatureEkf::new(k(), target())), f(iekf())]
 }
 
 fn filters() -> Vec<Box<dyn PoseFilter>> {
@@ -242,7 +253,13 @@ fn ekf_keeps_tracking_with_three_two_one_and_no_led() {
     // The camera approaches a static target at 5 cm/s; LEDs drop out for 8 frames each.
     let start = Situation::new(0.01, -0.02, 1.0, 5.0, 10.0, -15.0).to_pose();
     let u = Twist::new(Vector3::new(0.0, 0.0, 0.05), Vector3::new(0.0, 0.02, 0.0));
-    let mut ekf = FeatureEkf::new(k(), target()).pixel_std_px(0.3);
+    for mut ekf in feature_ekfs(|f| f.pixel_std_px(0.3)) {
+        keeps_tracking(&mut ekf, start, u);
+    }
+}
+
+fn keeps_tracking(ekf: &mut FeatureEkf, start: Pose, u: Twist) {
+    let name = ekf.name().to_owned();
     let mut lm = LmPnp::new(k(), target());
     let mut rng = ChaCha8Rng::seed_from_u64(8);
     let mut c_from_o = start;
@@ -271,11 +288,11 @@ fn ekf_keeps_tracking_with_three_two_one_and_no_led() {
         c_from_o = u.scaled(-1.0).exp(0.08) * c_from_o; // the camera moved
     }
     // Per-frame LM at 1 m and 0.3 px has σ_Z ≈ 3.8 mm; the EKF stays within 5 mm throughout.
-    assert!(worst < 5e-3, "worst EKF position error {worst} m");
+    assert!(worst < 5e-3, "{name}: worst position error {worst} m");
     // Its uncertainty grows while LEDs are missing and collapses when they return.
-    assert!(stds[47] > 2.0 * stds[19], "{} vs {}", stds[47], stds[19]);
-    assert!(stds[59] < 0.5 * stds[47], "{} vs {}", stds[59], stds[47]);
-    assert_eq!(ekf.covariance_is_spd(), Some(true));
+    assert!(stds[47] > 2.0 * stds[19], "{name}: {} vs {}", stds[47], stds[19]);
+    assert!(stds[59] < 0.5 * stds[47], "{name}: {} vs {}", stds[59], stds[47]);
+    assert_eq!(ekf.covariance_is_spd(), Some(true), "{name}");
 }
 
 #[test]
@@ -311,30 +328,32 @@ fn ekf_loses_the_track_and_restarts_after_a_long_blackout() {
 fn ekf_gates_an_outlier_led() {
     let truth = Situation::new(0.0, 0.0, 0.8, 0.0, 10.0, 0.0).to_pose();
     let clean = observe(&k(), &target(), &truth);
-    let mut ekf = FeatureEkf::new(k(), target());
-    for frame in 0..10 {
-        ekf.estimate(&at(&clean, frame)).unwrap();
+    for mut ekf in feature_ekfs(|f| f) {
+        for frame in 0..10 {
+            ekf.estimate(&at(&clean, frame)).unwrap();
+        }
+        let mut bad = at(&clean, 10);
+        bad.points[2].uv.x += 40.0;
+        let e = ekf.estimate(&bad).unwrap();
+        assert_eq!(ekf.last_update().gated, 1, "{}", ekf.name());
+        assert_eq!(ekf.last_update().used, 3, "{}", ekf.name());
+        assert!(pose_error(&e.c_from_o, &truth).0 < 1e-6, "{}", ekf.name());
     }
-    let mut bad = at(&clean, 10);
-    bad.points[2].uv.x += 40.0;
-    let e = ekf.estimate(&bad).unwrap();
-    assert_eq!(ekf.last_update().gated, 1);
-    assert_eq!(ekf.last_update().used, 3);
-    assert!(pose_error(&e.c_from_o, &truth).0 < 1e-6);
 }
 
 #[test]
 fn ekf_covariance_stays_symmetric_positive_definite_in_a_noisy_loop() {
-    let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let mut ekf = FeatureEkf::new(k(), target());
-    let mut c_from_o = Situation::new(0.0, 0.0, 0.6, 0.0, 0.0, 0.0).to_pose();
-    let u = Twist::new(Vector3::new(0.01, 0.0, -0.05), Vector3::new(0.0, 0.0, 0.05));
-    for frame in 0..500 {
-        let obs = with_noise(&at(&observe(&k(), &target(), &c_from_o), frame), 1.0, &mut rng);
-        ekf.estimate(&obs).unwrap();
-        assert_eq!(ekf.covariance_is_spd(), Some(true), "frame {frame}");
-        ekf.apply_camera_motion(&u, obs.stamp, 0.08);
-        c_from_o = u.scaled(-1.0).exp(0.08) * c_from_o;
+    for mut ekf in feature_ekfs(|f| f) {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut c_from_o = Situation::new(0.0, 0.0, 0.6, 0.0, 0.0, 0.0).to_pose();
+        let u = Twist::new(Vector3::new(0.01, 0.0, -0.05), Vector3::new(0.0, 0.0, 0.05));
+        for frame in 0..500 {
+            let obs = with_noise(&at(&observe(&k(), &target(), &c_from_o), frame), 1.0, &mut rng);
+            ekf.estimate(&obs).unwrap();
+            assert_eq!(ekf.covariance_is_spd(), Some(true), "{} frame {frame}", ekf.name());
+            ekf.apply_camera_motion(&u, obs.stamp, 0.08);
+            c_from_o = u.scaled(-1.0).exp(0.08) * c_from_o;
+        }
     }
 }
 
@@ -369,6 +388,7 @@ fn every_estimator_reports_its_error_paths() {
         (Box::new(Posit::new(k(), target())), Box::new(Posit::new(k(), flat.clone()))),
         (Box::new(LmPnp::new(k(), target())), Box::new(LmPnp::new(k(), flat.clone()))),
         (Box::new(FeatureEkf::new(k(), target())), Box::new(FeatureEkf::new(k(), flat.clone()))),
+        (Box::new(iekf()), Box::new(FeatureEkf::new(k(), flat.clone()).iterated(10))),
     ];
     for (mut e, mut on_flat) in per_frame {
         let name = e.name().to_owned();
@@ -392,10 +412,15 @@ fn every_estimator_reports_its_error_paths() {
         lm.estimate_from(&clean, &Pose::translation(0.0, 0.0, -1.0)),
         Err(EstimateError::PointBehindCamera { .. })
     ));
-    let mut ekf = FeatureEkf::new(k(), target());
-    ekf.estimate(&at(&clean, 0)).unwrap();
-    ekf.apply_camera_motion(&Twist::new(Vector3::new(0.0, 0.0, 10.0), Vector3::zeros()), Timestamp(0), 0.08);
-    assert!(matches!(ekf.estimate(&at(&clean, 1)), Err(EstimateError::PointBehindCamera { .. })));
+    for mut ekf in feature_ekfs(|f| f) {
+        ekf.estimate(&at(&clean, 0)).unwrap();
+        ekf.apply_camera_motion(
+            &Twist::new(Vector3::new(0.0, 0.0, 10.0), Vector3::zeros()),
+            Timestamp(0),
+            0.08,
+        );
+        assert!(matches!(ekf.estimate(&at(&clean, 1)), Err(EstimateError::PointBehindCamera { .. })));
+    }
     // A covariance of the wrong shape never reaches the filters: NaN poses are refused.
     let mut nan_pose = PoseEstimate::from_pose(Timestamp(0), truth);
     nan_pose.c_from_o.translation.z = f64::NAN;
@@ -420,4 +445,65 @@ fn lm_not_converged_carries_its_best_pose() {
         }
         other => panic!("expected NotConverged, got {other:?}"),
     }
+}
+
+/// One Gauss–Newton step of the iterated update is the EKF's update: the same pose and velocity
+/// from the same prior (the EKF fuses the points one at a time, the iterated update in one
+/// batch), the covariance moved to the corrected pose's tangent by the left Jacobian (the EKF
+/// keeps it at the prediction's: a first-order difference, here below 1 %).
+#[test]
+fn one_iteration_of_the_iterated_update_is_the_ekf_update() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let truth = Situation::new(0.03, -0.02, 0.8, 5.0, -10.0, 10.0).to_pose();
+    let (mut ekf, mut once) = (FeatureEkf::new(k(), target()), FeatureEkf::new(k(), target()).iterated(1));
+    let u = Twist::new(Vector3::new(0.02, 0.0, -0.05), Vector3::new(0.0, 0.05, 0.0));
+    let first = with_noise(&at(&observe(&k(), &target(), &truth), 0), 0.5, &mut rng);
+    for f in [&mut ekf, &mut once] {
+        f.estimate(&first).unwrap();
+        f.apply_camera_motion(&u, first.stamp, 0.08);
+    }
+    let moved = u.scaled(-1.0).exp(0.08) * truth;
+    let second = with_noise(&at(&observe(&k(), &target(), &moved), 1), 0.5, &mut rng);
+    let (a, b) = (ekf.estimate(&second).unwrap(), once.estimate(&second).unwrap());
+    let gap = Twist::log(&(a.c_from_o * b.c_from_o.inverse())).to_vector().amax();
+    assert!(gap < 1e-12, "pose {gap}");
+    let rate_gap = (a.c_from_o_rate.unwrap().to_vector() - b.c_from_o_rate.unwrap().to_vector()).amax();
+    assert!(rate_gap < 1e-12, "velocity {rate_gap}");
+    let (ca, cb) = (a.covariance.unwrap(), b.covariance.unwrap());
+    let relative = (ca - cb).amax() / ca.amax();
+    assert!(relative > 0.0 && relative < 1e-2, "covariance {relative}");
+    assert_eq!((once.last_update().iterations, ekf.last_update().iterations), (1, 1));
+    // the frame's NIS: the sequential sum equals the batch form
+    let (na, nb) = (ekf.last_update().nis, once.last_update().nis);
+    assert!((na - nb).abs() < 1e-9 * na.max(1.0), "NIS {na} vs {nb}");
+}
+
+/// With an uninformative prior (a process noise that forgets everything between frames) the
+/// iterated update is the frame's own maximum-likelihood pose: LM started from it takes no
+/// step, and LM from cold (POSIT) ends within its own relative-cost stop of it.
+#[test]
+fn the_iterated_update_with_an_uninformative_prior_is_the_frames_ml_pose() {
+    let truth = Situation::new(0.02, 0.01, 1.0, 10.0, -10.0, 20.0).to_pose();
+    let mut f = FeatureEkf::new(k(), target())
+        .iterated(50)
+        .update_tolerance(1e-12)
+        .process_noise(pbvs_core::ProcessNoise::uniform(1e12));
+    let mut lm = LmPnp::new(k(), target()).noise_fraction(0.0).step_tolerance(1e-14).max_iterations(200);
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let (mut to_minimum, mut to_cold) = (0.0f64, 0.0f64);
+    for frame in 0..30 {
+        let obs = with_noise(&at(&observe(&k(), &target(), &truth), frame), 0.5, &mut rng);
+        let e = f.estimate(&obs).unwrap();
+        if frame == 0 {
+            continue; // the start is LM PnP's own
+        }
+        let polished = lm.estimate_from(&obs, &e.c_from_o).unwrap();
+        to_minimum =
+            to_minimum.max(Twist::log(&(e.c_from_o * polished.c_from_o.inverse())).to_vector().amax());
+        let cold = lm.estimate(&obs).unwrap();
+        to_cold = to_cold.max(Twist::log(&(e.c_from_o * cold.c_from_o.inverse())).to_vector().amax());
+        assert!(f.last_update().iterations > 1, "frame {frame}");
+    }
+    assert!(to_minimum < 1e-9, "LM moves the iterated update's pose by {to_minimum}");
+    assert!(to_cold < 5e-9, "LM from cold ends {to_cold} away");
 }
