@@ -284,7 +284,11 @@ fn evaluate_replays_recorded_logs() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = stdout(&o);
-    assert_eq!(out.lines().count(), 5, "header + 2 rows + the smoother's + its uncertainty: {out}");
+    // header + 2 rows + the smoother's; the consistency block (a blank line, its title, its
+    // header, the EKF's row: POSIT without a filter has neither NIS nor covariance); the
+    // smoother's uncertainty
+    assert_eq!(out.lines().count(), 9, "{out}");
+    assert!(out.contains("\nconsistency: "), "{out}");
     assert!(out.lines().last().unwrap().starts_with("eval.mcap: the smoother (motion prior q = "), "{out}");
     let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rows = rows.as_array().unwrap();

@@ -63,5 +63,6 @@ pub use observation::{
 pub use state::PbvsState;
 pub use target::{LedTarget, MAX_TARGET_CONDITION, TargetError};
 pub use traits::{
-    ControlOutput, ControlRegime, Controller, GroundTruth, Plant, PoseEstimate, PoseEstimator, PoseFilter,
+    ControlOutput, ControlRegime, Controller, GroundTruth, Innovation, Plant, PoseEstimate, PoseEstimator,
+    PoseFilter,
 };

@@ -7,6 +7,17 @@ use nalgebra::Matrix6;
 
 use crate::{ControlError, EstimateError, FilterError, Observation, PlantError, Pose, Timestamp, Twist};
 
+/// A filter's innovation test for one frame: the normalised innovation squared `νᵀS⁻¹ν` of the
+/// frame's measurement against the prediction, and its degrees of freedom (the measurement's
+/// dimension). For a consistent filter it is χ²(dof)-distributed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Innovation {
+    /// `νᵀS⁻¹ν`.
+    pub nis: f64,
+    /// Degrees of freedom (2 per fused LED for a filter over pixels, 6 for one over poses).
+    pub dof: usize,
+}
+
 /// A pose measurement `c_from_o` with its diagnostics.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PoseEstimate {
@@ -28,6 +39,9 @@ pub struct PoseEstimate {
     pub reprojection_rms_px: f64,
     /// Iterations the method ran.
     pub iterations: u32,
+    /// The frame's innovation test, from a filter that fused a measurement against a
+    /// prediction; `None` for per-frame estimators, a filter's first frame or a prediction alone.
+    pub innovation: Option<Innovation>,
 }
 
 impl PoseEstimate {
@@ -42,6 +56,7 @@ impl PoseEstimate {
             condition_number: None,
             reprojection_rms_px: 0.0,
             iterations: 0,
+            innovation: None,
         }
     }
 }

@@ -315,6 +315,8 @@ impl FeatureEkf {
         }
         let mut out = self.output(&state, rms);
         out.iterations = update.iterations as u32;
+        out.innovation =
+            (update.used > 0).then_some(pbvs_core::Innovation { nis: update.nis, dof: 2 * update.used });
         self.state = Some(state);
         Ok(out)
     }

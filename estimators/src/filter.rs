@@ -171,7 +171,9 @@ impl PoseFilter for CvKalman {
             return Err(FilterError::NonFinite);
         }
         let state = state.clone();
-        Ok(self.output(&state, Some(measured)))
+        let mut out = self.output(&state, Some(measured));
+        out.innovation = Some(pbvs_core::Innovation { nis: (z.transpose() * s_inv * z)[(0, 0)], dof: 6 });
+        Ok(out)
     }
 
     fn predict(&mut self, stamp: Timestamp) -> Option<PoseEstimate> {

@@ -108,6 +108,67 @@ impl Stats {
     }
 }
 
+/// A sum of χ²-distributed terms over a log: a filter's NIS per frame, or an estimate's NEES
+/// against the truth (`δᵀΣ⁻¹δ`, `δ = log(T_true·T̂⁻¹)`, 6 dof).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct ChiSquare {
+    /// The sum of the terms.
+    pub sum: f64,
+    /// Their degrees of freedom, summed.
+    pub dof: usize,
+    /// The number of terms (frames).
+    pub frames: usize,
+}
+
+/// The standard normal's 97.5 % quantile.
+const Z_975: f64 = 1.959_963_984_540_054;
+
+impl ChiSquare {
+    /// Adds one term with its degrees of freedom.
+    pub fn add(&mut self, value: f64, dof: usize) {
+        if value.is_finite() && dof > 0 {
+            self.sum += value;
+            self.dof += dof;
+            self.frames += 1;
+        }
+    }
+
+    /// The sum per degree of freedom (1 for a consistent filter or covariance).
+    #[must_use]
+    pub fn per_dof(&self) -> Option<f64> {
+        (self.dof > 0).then(|| self.sum / self.dof as f64)
+    }
+
+    /// The central 95 % interval of `χ²(dof)/dof` (Wilson & Hilferty 1931:
+    /// `χ²_p(k) ≈ k (1 − 2/(9k) + z_p √(2/(9k)))³`, within 0.5 % for k ≥ 10). It assumes
+    /// independent terms: a filter's errors are correlated in time, so its NEES over one log is a
+    /// guide, not a test (the Monte Carlo tests use independent runs).
+    #[must_use]
+    pub fn interval_95(&self) -> Option<(f64, f64)> {
+        if self.dof == 0 {
+            return None;
+        }
+        let k = self.dof as f64;
+        let c = 2.0 / (9.0 * k);
+        let q = |z: f64| (1.0 - c + z * c.sqrt()).max(0.0).powi(3);
+        Some((q(-Z_975), q(Z_975)))
+    }
+
+    /// `consistent` inside the interval; `over-confident` above it (errors larger than the
+    /// covariance says); `under-confident` below.
+    #[must_use]
+    pub fn verdict(&self) -> Option<&'static str> {
+        let (v, (lo, hi)) = (self.per_dof()?, self.interval_95()?);
+        Some(if v > hi {
+            "over-confident"
+        } else if v < lo {
+            "under-confident"
+        } else {
+            "consistent"
+        })
+    }
+}
+
 /// The smoother's own uncertainty over a log's frames.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct ReferenceStd {
@@ -169,6 +230,10 @@ pub struct EvaluationRow {
     /// frame, the RMS radius of its translation (m) and rotation (°) covariance. Differences
     /// between rows below it are not resolved by this reference.
     pub reference_std: Option<ReferenceStd>,
+    /// The filter's NIS over the log (the last stage that reports one), when it has any.
+    pub nis: Option<ChiSquare>,
+    /// The estimates' NEES against the ground truth, for those with a covariance.
+    pub nees: Option<ChiSquare>,
     /// `(time since the first frame (s), translation error (m), rotation error (°))` of every
     /// frame with a reference pose (NaN errors where the estimate failed), for `--plot`.
     #[serde(skip)]
@@ -485,6 +550,8 @@ pub fn smoother_row(
         time_us: Stats::of(vec![per_frame]),
         lag_ms: if log.has_ground_truth() { lag_ms(&stamps, &poses, &truth) } else { None },
         reference_std: reference.smoother_std(),
+        nis: None,
+        nees: None,
         errors_over_time: over_time,
     })
 }
@@ -544,7 +611,8 @@ pub fn evaluate(
     let (mut rms, mut times) = (Vec::new(), Vec::new());
     let mut failures = BTreeMap::new();
     let (mut estimated_poses, mut stamps) = (Vec::new(), Vec::new());
-    for obs in &log.observations {
+    let (mut nis, mut nees) = (ChiSquare::default(), ChiSquare::default());
+    for (frame, obs) in log.observations.iter().enumerate() {
         while let Some((stamp, u)) = commands.next_if(|(stamp, _)| *stamp <= obs.stamp) {
             // Held until the next command (the log's twists are in time order).
             let next = commands.peek().map_or(*stamp, |(t, _)| *t);
@@ -559,7 +627,19 @@ pub fn evaluate(
             .and_then(|e| filter.update(&e).map_err(|e| format!("filter.{}", e.kind())));
         times.push(start.elapsed().as_secs_f64() * 1e6);
         match &result {
-            Ok(e) => rms.push(e.reprojection_rms_px),
+            Ok(e) => {
+                rms.push(e.reprojection_rms_px);
+                if let Some(i) = e.innovation {
+                    nis.add(i.nis, i.dof);
+                }
+                let truth = reference.poses.get(frame).copied().flatten();
+                if let (ReferenceKind::Truth, Some(t), Some(c)) = (reference.kind, truth, e.covariance) {
+                    let d = Twist::log(&(t * e.c_from_o.inverse())).to_vector();
+                    if let Some(inv) = c.try_inverse() {
+                        nees.add((d.transpose() * inv * d)[(0, 0)], 6);
+                    }
+                }
+            }
             Err(kind) => *failures.entry(kind.clone()).or_insert(0) += 1,
         }
         estimated_poses.push(result.ok().map(|e| e.c_from_o));
@@ -588,6 +668,8 @@ pub fn evaluate(
         } else {
             None
         },
+        nis: (nis.frames > 0).then_some(nis),
+        nees: (nees.frames > 0).then_some(nees),
         errors_over_time: over_time,
     })
 }
@@ -676,6 +758,38 @@ pub fn table(rows: &[EvaluationRow]) -> String {
             r.frames - r.estimated
         );
     }
+    let consistency: Vec<&EvaluationRow> =
+        rows.iter().filter(|r| r.nis.is_some() || r.nees.is_some()).collect();
+    if !consistency.is_empty() {
+        let _ = writeln!(
+            out,
+            "\nconsistency: per degree of freedom, 1 when the covariances are right; the 95 % interval \
+             assumes independent frames (a filter's are not)"
+        );
+        let line = format!(
+            "{:<w$} {:<8} {:<9}  {:<34}  {}",
+            "log", "est.", "filter", "NIS/dof [95 %]", "NEES/dof vs truth [95 %]"
+        );
+        let _ = writeln!(out, "{}", line.trim_end());
+        let cell = |c: &Option<ChiSquare>| {
+            c.and_then(|c| {
+                let (v, (lo, hi), verdict) = (c.per_dof()?, c.interval_95()?, c.verdict()?);
+                Some(format!("{v:.2} [{lo:.2}, {hi:.2}] {verdict}"))
+            })
+            .unwrap_or_else(|| "-".to_owned())
+        };
+        for r in consistency {
+            let line = format!(
+                "{:<w$} {:<8} {:<9}  {:<34}  {}",
+                r.log,
+                r.estimator,
+                r.filter,
+                cell(&r.nis),
+                cell(&r.nees)
+            );
+            let _ = writeln!(out, "{}", line.trim_end());
+        }
+    }
     let mut noted = std::collections::BTreeSet::new();
     for r in rows {
         if let (Some(std), true) = (&r.reference_std, r.estimator == SMOOTHER_ROW.0) {
@@ -704,15 +818,19 @@ pub fn table(rows: &[EvaluationRow]) -> String {
 #[must_use]
 pub fn csv(rows: &[EvaluationRow]) -> String {
     let mut out = String::from(
-        "log,estimator,filter,reference,frames,estimated,t_err_median_m,t_err_p95_m,t_err_max_m,r_err_median_deg,r_err_p95_deg,r_err_max_deg,rms_median_px,time_median_us,time_p99_us,lag_ms,failures\n",
+        "log,estimator,filter,reference,frames,estimated,t_err_median_m,t_err_p95_m,t_err_max_m,r_err_median_deg,r_err_p95_deg,r_err_max_deg,rms_median_px,time_median_us,time_p99_us,lag_ms,failures,nis_per_dof,nis_lo95,nis_hi95,nees_per_dof,nees_lo95,nees_hi95\n",
     );
     let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:e}"));
     for r in rows {
         let t = r.translation_error_m;
         let a = r.rotation_error_deg;
         let failures = r.failures.iter().map(|(k, n)| format!("{k}:{n}")).collect::<Vec<_>>().join(";");
+        let chi = |c: &Option<ChiSquare>| {
+            let i = c.and_then(|c| c.interval_95());
+            format!("{},{},{}", f(c.and_then(|c| c.per_dof())), f(i.map(|i| i.0)), f(i.map(|i| i.1)))
+        };
         out += &format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.log.replace(',', "_"),
             r.estimator,
             r.filter,
@@ -729,7 +847,9 @@ pub fn csv(rows: &[EvaluationRow]) -> String {
             f(r.time_us.map(|s| s.median)),
             f(r.time_us.map(|s| s.p99)),
             f(r.lag_ms),
-            failures
+            failures,
+            chi(&r.nis),
+            chi(&r.nees)
         );
     }
     out

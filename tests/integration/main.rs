@@ -3,6 +3,7 @@
 mod calibrate;
 mod closed_loop;
 mod conformance;
+mod consistency;
 mod controllers;
 mod coplanar;
 mod correspondence;

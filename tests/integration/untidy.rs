@@ -225,6 +225,6 @@ fn stamps_that_go_backwards_are_failures_of_one_kind_in_a_rectangular_csv() {
     assert_eq!(*count, 49);
     let text = evaluate::csv(&rows);
     let columns: Vec<usize> = text.lines().map(|l| l.split(',').count()).collect();
-    assert_eq!(columns, vec![17; 3], "{text}");
+    assert_eq!(columns, vec![23; 3], "{text}");
     let _: &Observation = &log.observations[0];
 }
