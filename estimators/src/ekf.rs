@@ -31,12 +31,14 @@
 //! smoothed over `noise_window` frames, before the frame's gate:
 //!
 //! ```text
-//! e_i = (‖z_i − π(T⁻P_i)‖² − tr(H_i P⁻ H_iᵀ))/2,   σ_m² ← max(0, σ_m² + (median_i e_i − σ² − σ_m²)/N)
+//! e_i = (‖z_i − π(T⁻P_i)‖² − tr(H_i P⁻ H_iᵀ))/2,   s ← s + (median_i e_i − σ² − s)/N,   σ_m² = max(0, s)
 //! R = (σ² + σ_m²) I
 //! ```
-//! With a correct model `σ_m²` stays near zero (the median of the points' innovations is below
-//! their mean, so it errs low); with a model error the filter trusts the pixels as much as they
-//! deserve and ends where the per-frame estimators do instead of diverging. When `σ_m` passes
+//! With a correct model `s` settles below zero (the median of the points' innovations is below
+//! their mean) and `σ_m²` stays at zero: `s` itself is not clipped, or it would follow the noise's
+//! positive excursions. With a model error the filter trusts the pixels as much as they deserve
+//! and ends where the per-frame estimators do instead of diverging. The first frame's LM residual
+//! sets `σ_m²` only when the pixel noise does not explain it (above χ²(2n − 6)'s 99 % quantile). When `σ_m` passes
 //! `max_model_noise_px` (3 px), the innovations are beyond any model error the filter can carry:
 //! its velocity states took the systematic error for motion and it is diverging (seen in 3 runs of
 //! 20 under a 1 mm LED error, the residuals reaching 185 px). It then restarts from the frame's LM
@@ -121,6 +123,10 @@ pub struct FeatureEkf {
     use_control_input: bool,
     noise_window: Option<f64>,
     model_var: f64,
+    /// The running estimate behind `model_var`, not clipped at zero: under a correct model it
+    /// averages the (negative) excess of the innovations' median, so `model_var` stays at zero
+    /// instead of following the noise's positive excursions.
+    model_var_raw: f64,
     residuals: Vec<f64>,
     predictions: Vec<(Vector2<f64>, Matrix2x6<f64>)>,
     accepted: Vec<bool>,
@@ -151,6 +157,7 @@ impl FeatureEkf {
             use_control_input: true,
             noise_window: Some(5.0),
             model_var: 0.0,
+            model_var_raw: 0.0,
             residuals: Vec::with_capacity(leds),
             predictions: Vec::with_capacity(leds),
             accepted: Vec::with_capacity(leds),
@@ -296,7 +303,8 @@ impl FeatureEkf {
             0.5 * (self.residuals[n / 2 - 1] + self.residuals[n / 2])
         };
         let excess = median - self.pixel_std_px * self.pixel_std_px;
-        self.model_var = (self.model_var + (excess - self.model_var) / window).max(0.0);
+        self.model_var_raw += (excess - self.model_var_raw) / window;
+        self.model_var = self.model_var_raw.max(0.0);
     }
 
     /// Keeps the corrected state, or reports the track lost.
@@ -432,10 +440,17 @@ impl FeatureEkf {
         let sigma2 = self.pixel_std_px * self.pixel_std_px;
         let n = 2 * self.correspondences.len();
         if self.noise_window.is_some() && n > 6 {
-            let residual_var =
-                first.reprojection_rms_px * first.reprojection_rms_px * n as f64 / (n - 6) as f64;
-            let cap = self.max_model_noise_px * self.max_model_noise_px;
-            self.model_var = self.model_var.max((residual_var - sigma2).clamp(0.0, 0.25 * cap));
+            // Only a residual the pixel noise does not explain (χ²(2n − 6) above its 99 %
+            // quantile): with a correct model the excess of a 2-dof residual is positive in a
+            // third of the frames and would inflate the start by 37 % of σ² on average.
+            let dof = (n - 6) as f64;
+            let chi2 = first.reprojection_rms_px * first.reprojection_rms_px * n as f64 / sigma2;
+            if chi2 > chi_square_99(dof) {
+                let cap = self.max_model_noise_px * self.max_model_noise_px;
+                let excess = (chi2 / dof - 1.0) * sigma2;
+                self.model_var = self.model_var.max(excess.clamp(0.0, 0.25 * cap));
+                self.model_var_raw = self.model_var_raw.max(self.model_var);
+            }
         }
         let scale = (sigma2 + self.model_var) / sigma2;
         let cov = first.covariance.map_or_else(|| Matrix6::identity() * 1e-4, |c| c * scale);
@@ -450,6 +465,12 @@ impl FeatureEkf {
         self.last = EkfUpdate { used: self.correspondences.len(), initialised: true, ..EkfUpdate::default() };
         Ok(out)
     }
+}
+
+/// The 99 % quantile of χ²(k) (Wilson & Hilferty 1931; 9.22 for k = 2, the exact 9.21).
+fn chi_square_99(k: f64) -> f64 {
+    let c = 2.0 / (9.0 * k);
+    k * (1.0 - c + 2.326_347_874 * c.sqrt()).powi(3)
 }
 
 impl PoseEstimator for FeatureEkf {
@@ -489,6 +510,7 @@ impl PoseEstimator for FeatureEkf {
             && self.correspondences.len() >= 4
         {
             self.model_var = 0.25 * self.max_model_noise_px * self.max_model_noise_px;
+            self.model_var_raw = self.model_var;
             return self.initialise(observation);
         }
 
@@ -543,6 +565,7 @@ impl PoseEstimator for FeatureEkf {
     fn reset(&mut self) {
         self.state = None;
         self.model_var = 0.0;
+        self.model_var_raw = 0.0;
         self.history.clear();
         self.init.reset();
     }

@@ -507,3 +507,61 @@ fn the_iterated_update_with_an_uninformative_prior_is_the_frames_ml_pose() {
     assert!(to_minimum < 1e-9, "LM moves the iterated update's pose by {to_minimum}");
     assert!(to_cold < 5e-9, "LM from cold ends {to_cold} away");
 }
+
+/// The NEES of the EKF and the iterated EKF at their default tuning, over 400 seeds, in a world
+/// that moves as their model says: the target's own velocity drawn from the filters' prior
+/// (0.01 m/s, 0.01 rad/s per axis), white accelerations at the default process noise, 0.5 px.
+/// Once the noise estimate has settled (frame 40) the mean NEES lies in χ²(6·400)/400's 95 %
+/// interval. At a static target the same default is conservative (it allows a motion the
+/// target does not have).
+#[test]
+fn feature_filters_are_consistent_where_the_world_follows_their_model() {
+    use rand_distr::{Distribution, StandardNormal};
+    let seeds = 400u32;
+    // χ²(6·400)/400 has mean 6 and standard deviation √(12/400)
+    let half = 1.96 * (12.0f64 / f64::from(seeds)).sqrt();
+    let (lo, hi) = (6.0 - half, 6.0 + half);
+    for make in [|| FeatureEkf::new(k(), target()), iekf as fn() -> FeatureEkf] {
+        let name = make().name().to_owned();
+        for moving in [true, false] {
+            let (mut start, mut settled) = (0.0, 0.0);
+            for seed in 0..seeds {
+                let mut f = make();
+                let mut rng = ChaCha8Rng::seed_from_u64(5000 + u64::from(seed));
+                let mut normal = || -> f64 { StandardNormal.sample(&mut rng) };
+                let q = pbvs_core::ProcessNoise::default();
+                let mut w = if moving { Vector6::from_fn(|_, _| 0.01 * normal()) } else { Vector6::zeros() };
+                let mut c_from_o = Situation::new(0.0, 0.0, 0.8, 5.0, 0.0, 10.0).to_pose();
+                for frame in 0..41u64 {
+                    let mut noise_rng = ChaCha8Rng::seed_from_u64(u64::from(seed) * 1000 + frame);
+                    let obs =
+                        with_noise(&at(&observe(&k(), &target(), &c_from_o), frame), 0.5, &mut noise_rng);
+                    let e = f.estimate(&obs).unwrap();
+                    let d = Twist::log(&(c_from_o * e.c_from_o.inverse())).to_vector();
+                    let nees = (d.transpose() * e.covariance.unwrap().try_inverse().unwrap() * d)[(0, 0)];
+                    match frame {
+                        0 => start += nees / f64::from(seeds),
+                        40 => settled += nees / f64::from(seeds),
+                        _ => {}
+                    }
+                    c_from_o = pbvs_core::twist_from_vector(&w).exp(0.08) * c_from_o;
+                    if moving {
+                        for i in 0..6 {
+                            let psd = if i < 3 { q.linear_psd } else { q.angular_psd };
+                            w[i] += (psd * 0.08).sqrt() * normal();
+                        }
+                    }
+                }
+            }
+            if moving {
+                // The start is LM PnP's covariance (5.65 here), not inflated by the noise estimate:
+                // it was 4.4 when the first frame's 2-dof residual set the model noise whenever
+                // it exceeded σ², noise or not.
+                assert!((0.9 * lo..hi).contains(&start), "{name}: NEES {start} at the start");
+                assert!((lo..hi).contains(&settled), "{name}: NEES {settled} at frame 40, [{lo}, {hi}]");
+            } else {
+                assert!(settled < lo, "{name}: NEES {settled} at a static target: conservative");
+            }
+        }
+    }
+}
