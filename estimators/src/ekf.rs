@@ -354,7 +354,8 @@ impl FeatureEkf {
         let t_prior = state.c_from_o;
         // the Gauss–Newton iterate δ (prior tangent), its factor A, and the residuals there
         let mut delta = Vector6::zeros();
-        let mut factor = prior;
+        // the factor of the information A at the last linearisation (none before the first)
+        let mut factor: Option<Cholesky6> = None;
         let mut sum_sq = 0.0;
         loop {
             // at the prediction (δ = 0) 𝒥 = I and the linearisation is the one already made
@@ -402,7 +403,7 @@ impl FeatureEkf {
             update.iterations += 1;
             let next_delta = next_factor.solve(&(b + g));
             let step = next_delta - delta;
-            (delta, factor, sum_sq) = (next_delta, next_factor, ss);
+            (delta, factor, sum_sq) = (next_delta, Some(next_factor), ss);
             if step.dot(&(a * step)) < self.update_tolerance * self.update_tolerance
                 || update.iterations >= max
             {
@@ -412,7 +413,9 @@ impl FeatureEkf {
         // P⁺ = P − G (P_pp − A⁻¹) Gᵀ with G = [I; C], C = P_vp P_pp⁻¹, block by block; the
         // velocity by the same regression on the pose correction
         let c: Matrix6<f64> = state.p.fixed_view::<6, 6>(6, 0) * prior_info;
-        let posterior = factor.inverse();
+        // no linearisation taken (an information matrix that is not positive definite): the
+        // prior stands
+        let posterior = factor.map_or(p_pp, |f| f.inverse());
         let shrink = p_pp - posterior;
         let sc = shrink * c.transpose();
         let p_pv: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 6) - sc;
