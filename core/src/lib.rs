@@ -56,7 +56,7 @@ pub use geometry::{
     twist_from_vector, vee,
 };
 pub use history::TwistHistory;
-pub use motion::{Matrix12, ProcessNoise};
+pub use motion::{Matrix12, ProcessNoise, chi_square_quantile};
 pub use observation::{
     Correspondence, Correspondences, LedPoint, Observation, Timestamp, collect_correspondences,
 };

@@ -90,6 +90,15 @@ impl ProcessNoise {
     }
 }
 
+/// The quantile of χ²(k) at the standard normal quantile `z` (Wilson & Hilferty 1931:
+/// `k (1 − 2/(9k) + z √(2/(9k)))³`, within 0.5 % for k ≥ 10; 9.22 for the exact 9.21 at k = 2,
+/// z = 2.326). The consistency checks of the filters and of `pbvs evaluate` share it.
+#[must_use]
+pub fn chi_square_quantile(k: f64, z: f64) -> f64 {
+    let c = 2.0 / (9.0 * k);
+    k * (1.0 - c + z * c.sqrt()).max(0.0).powi(3)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -366,7 +366,8 @@ impl FeatureEkf {
                 let xi = pbvs_core::twist_from_vector(&delta);
                 (xi.left_jacobian(), xi.exp(1.0) * t_prior)
             };
-            let (mut a, mut b, mut g) = (prior_info, Vector6::zeros(), Vector6::zeros());
+            // A and Σ H̃ᵀ(ν + H̃δ)/r (at the prediction δ = 0: g = Σ Hᵀν/r, the NIS's)
+            let (mut a, mut rhs) = (prior_info, Vector6::zeros());
             let mut ss = 0.0;
             let mut behind = false;
             for (i, c) in self.correspondences.iter().enumerate() {
@@ -386,10 +387,7 @@ impl FeatureEkf {
                 let h = if first { j } else { j * jl };
                 let ht = h.transpose() / r;
                 a += ht * h;
-                g += ht * nu;
-                if !first {
-                    b += ht * (h * delta);
-                }
+                rhs += ht * if first { nu } else { nu + h * delta };
                 ss += nu.norm_squared();
             }
             // An iterate that puts a fused LED behind the camera is not taken: the previous one
@@ -398,10 +396,10 @@ impl FeatureEkf {
             let Some(next_factor) = next else { break };
             if update.iterations == 0 {
                 // the frame's NIS at the prediction, by Woodbury
-                update.nis = ss / r - g.dot(&next_factor.solve(&g));
+                update.nis = ss / r - rhs.dot(&next_factor.solve(&rhs));
             }
             update.iterations += 1;
-            let next_delta = next_factor.solve(&(b + g));
+            let next_delta = next_factor.solve(&rhs);
             let step = next_delta - delta;
             (delta, factor, sum_sq) = (next_delta, Some(next_factor), ss);
             if step.dot(&(a * step)) < self.update_tolerance * self.update_tolerance
@@ -448,7 +446,7 @@ impl FeatureEkf {
             // third of the frames and would inflate the start by 37 % of σ² on average.
             let dof = (n - 6) as f64;
             let chi2 = first.reprojection_rms_px * first.reprojection_rms_px * n as f64 / sigma2;
-            if chi2 > chi_square_99(dof) {
+            if chi2 > pbvs_core::chi_square_quantile(dof, 2.326_347_874) {
                 let cap = self.max_model_noise_px * self.max_model_noise_px;
                 let excess = (chi2 / dof - 1.0) * sigma2;
                 self.model_var = self.model_var.max(excess.clamp(0.0, 0.25 * cap));
@@ -468,12 +466,6 @@ impl FeatureEkf {
         self.last = EkfUpdate { used: self.correspondences.len(), initialised: true, ..EkfUpdate::default() };
         Ok(out)
     }
-}
-
-/// The 99 % quantile of χ²(k) (Wilson & Hilferty 1931; 9.22 for k = 2, the exact 9.21).
-fn chi_square_99(k: f64) -> f64 {
-    let c = 2.0 / (9.0 * k);
-    k * (1.0 - c + 2.326_347_874 * c.sqrt()).powi(3)
 }
 
 impl PoseEstimator for FeatureEkf {

@@ -149,8 +149,7 @@ impl ChiSquare {
             return None;
         }
         let k = self.dof as f64;
-        let c = 2.0 / (9.0 * k);
-        let q = |z: f64| (1.0 - c + z * c.sqrt()).max(0.0).powi(3);
+        let q = |z: f64| pbvs_core::chi_square_quantile(k, z) / k;
         Some((q(-Z_975), q(Z_975)))
     }
 
