@@ -10,7 +10,7 @@ use pbvs_benches::{FAR, NEAR, observe, random_poses, target};
 use pbvs_core::{
     LedTarget, Observation, PinholeIntrinsics, PoseEstimator, Situation, Timestamp, nalgebra::Point3,
 };
-use pbvs_estimators::{CoplanarPosit, FeatureEkf, LedMatcher, LmInit, LmPnp, Posit};
+use pbvs_estimators::{CoplanarPosit, FeatureEkf, LedMatcher, LmInit, LmPnp, Posit, UnscentedParams};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -96,13 +96,18 @@ fn ekf(c: &mut Criterion) {
         let t = target(n);
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let frames: Vec<_> = (0..256).map(|_| observe(&t, &FAR.to_pose(), SIGMA, &mut rng)).collect();
-        // the EKF and the iterated EKF (as the `iekf` estimator builds it) on the same frames
-        for (name, iterated) in
-            [("predict+update-1.2m-0.5px", false), ("iterated/predict+update-1.2m-0.5px", true)]
-        {
+        // the EKF, the iterated EKF and the unscented filter (as the `iekf` and `ukf` estimators
+        // build them) on the same frames
+        for (name, variant) in [
+            ("predict+update-1.2m-0.5px", "ekf"),
+            ("iterated/predict+update-1.2m-0.5px", "iekf"),
+            ("unscented/predict+update-1.2m-0.5px", "ukf"),
+        ] {
             let mut ekf = FeatureEkf::new(k, t.clone()).pixel_std_px(SIGMA);
-            if iterated {
-                ekf = ekf.iterated(10);
+            match variant {
+                "iekf" => ekf = ekf.iterated(10),
+                "ukf" => ekf = ekf.unscented(UnscentedParams::default()),
+                _ => {}
             }
             ekf.estimate(&frames[0]).unwrap();
             let mut frame = 0u64;

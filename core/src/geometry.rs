@@ -202,7 +202,11 @@ impl Twist {
     #[must_use]
     pub fn log(pose: &Pose) -> Self {
         let phi = theta_u(&pose.rotation);
-        Self::new(so3_left_jacobian_inverse(&phi) * pose.translation.vector, phi)
+        // cos(θ/2) and sin(θ/2) are the quaternion's own parts: J⁻¹ needs no trigonometry
+        let q = pose.rotation.quaternion();
+        let (half_cos, half_sin) = (q.w.abs(), q.imag().norm());
+        let j_inv = so3_left_jacobian_inverse_from_half_angle(&phi, half_cos, half_sin);
+        Self::new(j_inv * pose.translation.vector, phi)
     }
 
     /// The left Jacobian `𝒥(ξ)` of SE(3) at this twist taken as `ξ = [ρ; φ]` (see the module
@@ -243,23 +247,61 @@ impl Twist {
     pub fn exp(&self, dt_secs: f64) -> Pose {
         let phi = self.angular * dt_secs;
         let rho = self.linear * dt_secs;
-        let jacobian = so3_left_jacobian(&phi);
-        Isometry3::from_parts(Translation3::from(jacobian * rho), UnitQuaternion::from_scaled_axis(phi))
+        let theta = phi.norm();
+        if theta == 0.0 {
+            return Isometry3::from_parts(Translation3::from(rho), UnitQuaternion::identity());
+        }
+        // one sin_cos of the half angle serves the quaternion (as nalgebra's `from_scaled_axis`
+        // builds it) and the Jacobian: sin θ = 2 s c, 1 − cos θ = 2 s²
+        let (s, c) = (0.5 * theta).sin_cos();
+        let rotation = UnitQuaternion::new_unchecked(Quaternion::from_parts(c, phi.unscale(theta) * s));
+        let jacobian = so3_left_jacobian_from_half_angle(&phi, theta, s, c);
+        Isometry3::from_parts(Translation3::from(jacobian * rho), rotation)
     }
 }
 
 /// SO(3)'s left Jacobian `J(φ) = I + (1 − cos θ)/θ² [φ]× + (θ − sin θ)/θ³ [φ]×²`.
 fn so3_left_jacobian(phi: &Vector3<f64>) -> Matrix3<f64> {
-    let theta2 = phi.norm_squared();
-    let theta = theta2.sqrt();
+    let theta = phi.norm();
+    let (s, c) = (0.5 * theta).sin_cos();
+    so3_left_jacobian_from_half_angle(phi, theta, s, c)
+}
+
+/// `J(φ)` from `θ = ‖φ‖` and `sin(θ/2)`, `cos(θ/2)`.
+fn so3_left_jacobian_from_half_angle(
+    phi: &Vector3<f64>,
+    theta: f64,
+    half_sin: f64,
+    half_cos: f64,
+) -> Matrix3<f64> {
+    let theta2 = theta * theta;
     let (a, b) = if theta < 1e-4 {
         // Taylor series; truncation error below 1e-20 at θ = 1e-4.
         (0.5 - theta2 / 24.0, 1.0 / 6.0 - theta2 / 120.0)
     } else {
-        ((1.0 - theta.cos()) / theta2, (theta - theta.sin()) / (theta2 * theta))
+        let sin = 2.0 * half_sin * half_cos;
+        (2.0 * half_sin * half_sin / theta2, (theta - sin) / (theta2 * theta))
     };
     let k = skew(phi);
     Matrix3::identity() + k * a + k * k * b
+}
+
+/// `J(φ)⁻¹` from `cos(θ/2) ≥ 0` and `sin(θ/2)` (a unit quaternion's parts):
+/// `(1 + cos θ)/(2θ sin θ) = cos(θ/2)/(2θ sin(θ/2))`.
+fn so3_left_jacobian_inverse_from_half_angle(
+    phi: &Vector3<f64>,
+    half_cos: f64,
+    half_sin: f64,
+) -> Matrix3<f64> {
+    let theta2 = phi.norm_squared();
+    let theta = theta2.sqrt();
+    let c = if theta < 1e-4 {
+        1.0 / 12.0 + theta2 / 720.0
+    } else {
+        1.0 / theta2 - half_cos / (2.0 * theta * half_sin)
+    };
+    let k = skew(phi);
+    Matrix3::identity() - k * 0.5 + k * k * c
 }
 
 /// The inverse of SO(3)'s left Jacobian, `J(φ)⁻¹ = I − ½[φ]× + (1/θ² − (1 + cos θ)/(2θ sin θ)) [φ]×²`:

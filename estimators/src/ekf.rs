@@ -66,6 +66,20 @@
 //! maximum-likelihood pose (LM PnP's). The frame's NIS is `νᵀS⁻¹ν` of all fused points at the
 //! prediction, by Woodbury: `Σ‖ν_i‖²/r − gᵀA₀⁻¹g`, `g = Σ H_iᵀν_i/r`.
 //!
+//! **Unscented filter** ([`FeatureEkf::unscented`], estimator `ukf`; Julier & Uhlmann 1997, the
+//! scaled transform of Julier 2002). The same state, model, noise adaptation, gate, start and
+//! loss; the prediction moves 25 σ-points of `P` (12 states, retracted by `exp` on the pose)
+//! through the motion model and takes their mean on the group by iterated averaging; the update
+//! draws 13 σ-points on the pose, projects every LED through each, and fuses the points in one
+//! batch whose `2m × 2m` innovation covariance is inverted through a 13 × 13 matrix (the matrix
+//! inversion lemma; parameters and derivation in [`UnscentedParams`] and `docs/ekf.md`):
+//!
+//! ```text
+//! Yᵢ = [√Wc_k (π(T_k Pᵢ) − ẑᵢ)],  M = rI + Σ YᵢᵀYᵢ,  δ = Ξ' M⁻¹ Σ Yᵢᵀνᵢ,  P⁺_pp = r Ξ' M⁻¹ Ξ'ᵀ
+//! ```
+//! with `Ξ' = [√Wc_k δ_k]` the weighted pose deviations; the velocity by the iterated update's
+//! regression and reset.
+//!
 //! **Start and loss.** The first frame with 4 LEDs initialises the state from LM PnP (pose and
 //! covariance). If the position uncertainty `√tr Σ_t` grows beyond `max_position_std_m` (too long
 //! without enough LEDs) the estimate is [`EstimateError::TrackLost`] and the next frame with 4 LEDs
@@ -81,7 +95,8 @@ use crate::{
     LmPnp,
     projection::project_with_jacobian,
     se3_cv::{Se3Cv, Vector12},
-    small_linalg::Cholesky6,
+    small_linalg::{Cholesky, Cholesky6},
+    unscented::{self, Matrix13, UPDATE_POINTS, UnscentedParams, Vector13},
 };
 
 /// The default initial velocity σ with the control input (m/s, rad/s): a static target.
@@ -103,8 +118,11 @@ pub struct EkfUpdate {
     pub initialised: bool,
     /// The estimated model-error standard deviation `σ_m` added to the pixel noise (px).
     pub model_noise_px: f64,
-    /// Linearisations of the update (1 for the EKF; the iterated update's Gauss–Newton steps).
+    /// Linearisations of the update (1 for the EKF and the unscented filter; the iterated
+    /// update's Gauss–Newton steps).
     pub iterations: usize,
+    /// The unscented prediction's group-mean iterations (0 for the other variants).
+    pub mean_iterations: usize,
 }
 
 /// The 12-state feature EKF.
@@ -130,8 +148,7 @@ pub struct FeatureEkf {
     residuals: Vec<f64>,
     predictions: Vec<(Vector2<f64>, Matrix2x6<f64>)>,
     accepted: Vec<bool>,
-    /// `Some(max)`: the iterated update, at most `max` steps.
-    iterated: Option<usize>,
+    update: UpdateKind,
     update_tolerance: f64,
     history: TwistHistory,
     correspondences: Correspondences,
@@ -161,7 +178,7 @@ impl FeatureEkf {
             residuals: Vec::with_capacity(leds),
             predictions: Vec::with_capacity(leds),
             accepted: Vec::with_capacity(leds),
-            iterated: None,
+            update: UpdateKind::Linear,
             update_tolerance: 1e-3,
             history: TwistHistory::default(),
             correspondences: Correspondences::new(),
@@ -237,7 +254,16 @@ impl FeatureEkf {
     /// in batch form).
     #[must_use]
     pub fn iterated(mut self, max_iterations: usize) -> Self {
-        self.iterated = Some(max_iterations.max(1));
+        self.update = UpdateKind::Iterated(max_iterations.max(1));
+        self
+    }
+
+    /// The unscented filter (module docs): σ-points on SE(3) × ℝ⁶ for the prediction and on the
+    /// pose for the update, with the scaled transform's parameters `params` (the `ukf` estimator
+    /// uses the default).
+    #[must_use]
+    pub fn unscented(mut self, params: UnscentedParams) -> Self {
+        self.update = UpdateKind::Unscented(params);
         self
     }
 
@@ -252,7 +278,16 @@ impl FeatureEkf {
     /// Whether the update is the iterated one.
     #[must_use]
     pub fn is_iterated(&self) -> bool {
-        self.iterated.is_some()
+        matches!(self.update, UpdateKind::Iterated(_))
+    }
+
+    /// The unscented transform's parameters, when the filter is the unscented one.
+    #[must_use]
+    pub fn unscented_params(&self) -> Option<UnscentedParams> {
+        match self.update {
+            UpdateKind::Unscented(params) => Some(params),
+            _ => None,
+        }
     }
 
     /// What the last call to `estimate` did.
@@ -408,27 +443,86 @@ impl FeatureEkf {
                 break;
             }
         }
-        // P⁺ = P − G (P_pp − A⁻¹) Gᵀ with G = [I; C], C = P_vp P_pp⁻¹, block by block; the
-        // velocity by the same regression on the pose correction
-        let c: Matrix6<f64> = state.p.fixed_view::<6, 6>(6, 0) * prior_info;
         // no linearisation taken (an information matrix that is not positive definite): the
         // prior stands
         let posterior = factor.map_or(p_pp, |f| f.inverse());
-        let shrink = p_pp - posterior;
-        let sc = shrink * c.transpose();
-        let p_pv: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 6) - sc;
-        let p_vv: Matrix6<f64> = state.p.fixed_view::<6, 6>(6, 6) - c * sc;
-        // the error-state reset: the pose rows and columns into the tangent at exp(δ)·T⁻
-        let jl = pbvs_core::twist_from_vector(&delta).left_jacobian();
-        let p_pv = jl * p_pv;
-        state.p.fixed_view_mut::<6, 6>(0, 0).copy_from(&(jl * posterior * jl.transpose()));
-        state.p.fixed_view_mut::<6, 6>(0, 6).copy_from(&p_pv);
-        state.p.fixed_view_mut::<6, 6>(6, 0).copy_from(&p_pv.transpose());
-        state.p.fixed_view_mut::<6, 6>(6, 6).copy_from(&p_vv);
-        let mut correction = Vector12::zeros();
-        correction.fixed_rows_mut::<6>(0).copy_from(&delta);
-        correction.fixed_rows_mut::<6>(6).copy_from(&(c * delta));
-        state.correct(&correction);
+        correct_pose(&mut state, &delta, &posterior, &prior_info);
+        let rms = if update.used > 0 { (sum_sq / update.used as f64).sqrt() } else { 0.0 };
+        self.finish(state, update, rms)
+    }
+
+    /// The unscented update of the predicted `state` (module docs): 13 σ-points on the pose, each
+    /// visible LED projected through all of them, gated at its own unscented `S_i`, then fused in
+    /// one batch whose `2m × 2m` innovation covariance is inverted through a 13 × 13 matrix.
+    fn unscented_update(
+        &mut self,
+        mut state: Se3Cv,
+        params: &UnscentedParams,
+    ) -> Result<PoseEstimate, EstimateError> {
+        let r = self.pixel_std_px * self.pixel_std_px + self.model_var;
+        let p_pp: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 0).into_owned();
+        let Some(prior) = Cholesky6::new(&p_pp) else {
+            let position_std_m = state.position_std_m();
+            self.state = None;
+            return Err(EstimateError::TrackLost { position_std_m });
+        };
+        let w = params.weights(6);
+        // the points T_k = exp(δ_k)·T⁻ and the weighted deviations Ξ' = [√W_c,k δ_k] (the centre's
+        // δ is zero)
+        let mut poses = [state.c_from_o; UPDATE_POINTS];
+        let mut xi = SMatrix::<f64, 6, UPDATE_POINTS>::zeros();
+        for j in 0..6 {
+            let column: Vector6<f64> = prior.l().column(j) * w.spread;
+            for (k, sign) in [(1 + j, 1.0), (7 + j, -1.0)] {
+                let d = column * sign;
+                poses[k] = pbvs_core::twist_from_vector(&d).exp(1.0) * state.c_from_o;
+                xi.set_column(k, &(d * w.cov(k).sqrt()));
+            }
+        }
+        let sqrt_cov: [f64; UPDATE_POINTS] = std::array::from_fn(|k| w.cov(k).sqrt());
+        // G = Σ_i Y_iᵀY_i and b = Σ_i Y_iᵀν_i over the fused LEDs, Y_i = [√W_c,k (z_ik − ẑ_i)]
+        let (mut g, mut b) = (Matrix13::zeros(), Vector13::zeros());
+        let mut update = EkfUpdate { iterations: 1, ..EkfUpdate::default() };
+        let mut sum_sq = 0.0;
+        'points: for c in &self.correspondences {
+            let mut z = [Vector2::zeros(); UPDATE_POINTS];
+            for (zk, pose) in z.iter_mut().zip(&poses) {
+                // a σ-point that puts the LED behind the camera leaves it out of this frame
+                let Some(uv) = self.intrinsics.project(&(pose * c.point_in_object)) else {
+                    update.gated += 1;
+                    continue 'points;
+                };
+                *zk = uv.coords;
+            }
+            let z_hat: Vector2<f64> = z.iter().enumerate().map(|(k, zk)| zk * w.mean(k)).sum();
+            let y =
+                SMatrix::<f64, 2, UPDATE_POINTS>::from_fn(|row, k| sqrt_cov[k] * (z[k][row] - z_hat[row]));
+            let nu = c.uv.coords - z_hat;
+            let s = y * y.transpose() + Matrix2::identity() * r;
+            let d2 = s.try_inverse().map_or(f64::NAN, |s_inv| (nu.transpose() * s_inv * nu)[(0, 0)]);
+            if d2.is_nan() || d2 > self.gate {
+                update.gated += 1;
+                continue;
+            }
+            let yt = y.transpose();
+            g += yt * y;
+            b += yt * nu;
+            sum_sq += nu.norm_squared();
+            update.used += 1;
+        }
+        // S = YYᵀ + rI  ⇒  with M = rI + G:  S⁻¹ν = (ν − Y M⁻¹ b)/r,  P_pz S⁻¹ν = Ξ' M⁻¹ b,
+        // P_pz S⁻¹ P_zp = Ξ'(I − r M⁻¹)Ξ'ᵀ = P_pp − r Ξ' M⁻¹ Ξ'ᵀ
+        let Some(m) = Cholesky::new(&(g + Matrix13::identity() * r)) else {
+            self.state = Some(state);
+            return Err(EstimateError::TrackLost { position_std_m: f64::NAN });
+        };
+        let m_inv_b = m.solve(&b);
+        update.nis = (sum_sq - b.dot(&m_inv_b)) / r;
+        let delta = xi * m_inv_b;
+        // r Ξ' M⁻¹ Ξ'ᵀ = r XᵀX with X = L⁻¹Ξ'ᵀ (M = LLᵀ): symmetric positive semi-definite
+        let x = m.solve_lower(&xi.transpose());
+        let posterior = x.transpose() * x * r;
+        correct_pose(&mut state, &delta, &posterior, &prior.inverse());
         let rms = if update.used > 0 { (sum_sq / update.used as f64).sqrt() } else { 0.0 };
         self.finish(state, update, rms)
     }
@@ -468,6 +562,45 @@ impl FeatureEkf {
     }
 }
 
+/// Applies an update that sees only the pose: its correction `delta` (in the prior's tangent) and
+/// posterior pose covariance `posterior`, with the velocity moved by the regression
+/// `C = P_vp P_pp⁻¹` on the pose correction (`prior_info = P_pp⁻¹`): `P⁺ = P − G (P_pp − P⁺_pp) Gᵀ`
+/// with `G = [I; C]`, block by block, then the pose rows and columns moved into the tangent at the
+/// corrected pose by `𝒥(δ)` (the error-state reset).
+fn correct_pose(
+    state: &mut Se3Cv,
+    delta: &Vector6<f64>,
+    posterior: &Matrix6<f64>,
+    prior_info: &Matrix6<f64>,
+) {
+    let c: Matrix6<f64> = state.p.fixed_view::<6, 6>(6, 0) * prior_info;
+    let shrink = state.p.fixed_view::<6, 6>(0, 0) - posterior;
+    let sc = shrink * c.transpose();
+    let p_pv: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 6) - sc;
+    let p_vv: Matrix6<f64> = state.p.fixed_view::<6, 6>(6, 6) - c * sc;
+    let jl = pbvs_core::twist_from_vector(delta).left_jacobian();
+    let p_pv = jl * p_pv;
+    state.p.fixed_view_mut::<6, 6>(0, 0).copy_from(&(jl * posterior * jl.transpose()));
+    state.p.fixed_view_mut::<6, 6>(0, 6).copy_from(&p_pv);
+    state.p.fixed_view_mut::<6, 6>(6, 0).copy_from(&p_pv.transpose());
+    state.p.fixed_view_mut::<6, 6>(6, 6).copy_from(&p_vv);
+    let mut correction = Vector12::zeros();
+    correction.fixed_rows_mut::<6>(0).copy_from(delta);
+    correction.fixed_rows_mut::<6>(6).copy_from(&(c * delta));
+    state.correct(&correction);
+}
+
+/// Which update (and prediction) the filter runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum UpdateKind {
+    /// The EKF: one linearisation at the prediction, points fused one at a time.
+    Linear,
+    /// Gauss–Newton on the update's cost, at most this many steps.
+    Iterated(usize),
+    /// σ-points for the prediction and the update.
+    Unscented(UnscentedParams),
+}
+
 impl PoseEstimator for FeatureEkf {
     /// # Errors
     /// * input errors (`NonFinitePixel`, `UnknownLed`, `DuplicateLed`);
@@ -480,7 +613,18 @@ impl PoseEstimator for FeatureEkf {
         let Some(mut state) = self.state.take() else {
             return self.initialise(observation);
         };
-        state.predict(observation.stamp, &self.history, &self.process);
+        let mut mean_iterations = 0;
+        if let UpdateKind::Unscented(params) = &self.update {
+            let Some(steps) =
+                unscented::predict(&mut state, observation.stamp, &self.history, &self.process, params)
+            else {
+                let position_std_m = state.position_std_m();
+                return Err(EstimateError::TrackLost { position_std_m });
+            };
+            mean_iterations = steps;
+        } else {
+            state.predict(observation.stamp, &self.history, &self.process);
+        }
         // Every visible LED's prediction and Jacobian at T⁻, once: the noise estimate and the
         // update both use them. A LED behind the predicted camera ends the frame (below).
         self.predictions.clear();
@@ -513,8 +657,14 @@ impl PoseEstimator for FeatureEkf {
             self.state = Some(state);
             return Err(error);
         }
-        if let Some(max) = self.iterated {
-            return self.iterated_update(state, max);
+        match self.update {
+            UpdateKind::Linear => {}
+            UpdateKind::Iterated(max) => return self.iterated_update(state, max),
+            UpdateKind::Unscented(params) => {
+                let out = self.unscented_update(state, &params);
+                self.last.mean_iterations = mean_iterations;
+                return out;
+            }
         }
         let r = Matrix2::identity() * (self.pixel_std_px * self.pixel_std_px + self.model_var);
         let mut delta = Vector12::zeros();
@@ -566,6 +716,10 @@ impl PoseEstimator for FeatureEkf {
     }
 
     fn name(&self) -> &str {
-        if self.is_iterated() { "iekf" } else { "ekf" }
+        match self.update {
+            UpdateKind::Linear => "ekf",
+            UpdateKind::Iterated(_) => "iekf",
+            UpdateKind::Unscented(_) => "ukf",
+        }
     }
 }

@@ -42,6 +42,7 @@ pub use projection::project_with_jacobian;
 mod se3_cv;
 mod small_linalg;
 mod truth;
+mod unscented;
 
 pub use ekf::{EkfUpdate, FeatureEkf};
 pub use filter::{CvKalman, Passthrough};
@@ -52,3 +53,4 @@ pub use pbvs_core::ProcessNoise;
 pub use posit::Posit;
 pub use posit_coplanar::{CoplanarPosit, CoplanarSolutions};
 pub use truth::TruthEstimator;
+pub use unscented::UnscentedParams;

@@ -91,6 +91,8 @@ kind!(
         Ekf = "ekf": "the 12-state EKF over the LEDs' pixels",
         /// The same filter with its update iterated by Gauss–Newton on the manifold.
         Iekf = "iekf": "the iterated EKF: the same filter, its update iterated to the posterior mode",
+        /// The same state and model with σ-points on SE(3) × R⁶ for the prediction and update.
+        Ukf = "ukf": "the unscented filter: the same state and model, sigma points on SE(3) x R^6",
         /// The plant's ground truth (ideal 3D sensor).
         Truth = "truth": "the simulator's ground truth (an ideal 3D sensor)",
     } default Posit

@@ -4,7 +4,9 @@
 
 use pbvs_control::{NonlinearPbvs, PdBaseline, SingularityPolicy, ThetaUPbvs, VelocityLimits};
 use pbvs_core::{Controller, LedTarget, PinholeIntrinsics, Pose, PoseEstimator, PoseFilter};
-use pbvs_estimators::{CvKalman, FeatureEkf, LedMatcher, LmPnp, Matched, Passthrough, Posit, TruthEstimator};
+use pbvs_estimators::{
+    CvKalman, FeatureEkf, LedMatcher, LmPnp, Matched, Passthrough, Posit, TruthEstimator, UnscentedParams,
+};
 use pbvs_plants::SimulatedEyeInHand;
 use rand_chacha::{ChaCha8Rng, rand_core::SeedableRng};
 
@@ -69,6 +71,9 @@ pub fn estimator(config: &EstimatorConfig, sensing: &Sensing) -> Box<dyn PoseEst
         EstimatorKind::Ekf => Box::new(FeatureEkf::new(k, target).pixel_std_px(sigma)),
         EstimatorKind::Iekf => {
             Box::new(FeatureEkf::new(k, target).pixel_std_px(sigma).iterated(IEKF_MAX_ITERATIONS))
+        }
+        EstimatorKind::Ukf => {
+            Box::new(FeatureEkf::new(k, target).pixel_std_px(sigma).unscented(UnscentedParams::default()))
         }
         EstimatorKind::Truth => return Box::new(TruthEstimator),
     };

@@ -7,7 +7,9 @@ use pbvs_core::{
     Situation, Timestamp, Twist,
     nalgebra::{Matrix6, Vector3, Vector6},
 };
-use pbvs_estimators::{CvKalman, FeatureEkf, LmInit, LmPnp, Passthrough, Posit, TruthEstimator};
+use pbvs_estimators::{
+    CvKalman, FeatureEkf, LmInit, LmPnp, Passthrough, Posit, TruthEstimator, UnscentedParams,
+};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -28,6 +30,10 @@ fn estimators() -> Vec<Box<dyn PoseEstimator>> {
         Box::new(LmPnp::new(k(), target()).init(LmInit::Previous)),
         Box::new(FeatureEkf::new(k(), target())),
         Box::new(iekf()),
+        // The unscented estimate is the posterior mean of a statistically linearised model, off
+        // the noise-free pose by a term second order in the prior's spread (the next test): here
+        // the spread is scaled by 10⁻⁴, which takes that term to 10⁻¹³ m.
+        Box::new(scaled_ukf(1e-4)),
         Box::new(TruthEstimator),
     ]
 }
@@ -37,9 +43,23 @@ fn iekf() -> FeatureEkf {
     FeatureEkf::new(k(), target()).iterated(pbvs_lab::parts::IEKF_MAX_ITERATIONS)
 }
 
-/// The EKF and the iterated EKF, built alike by `f`.
-fn feature_ekfs(f: impl Fn(FeatureEkf) -> FeatureEkf) -> [FeatureEkf; 2] {
-    [f(FeatureEkf::new(k(), target())), f(iekf())]
+/// The unscented filter as the `ukf` estimator builds it.
+fn ukf() -> FeatureEkf {
+    FeatureEkf::new(k(), target()).unscented(UnscentedParams::default())
+}
+
+/// The unscented filter with every source of prior spread scaled by `s`: the pixel σ, the
+/// initial velocity σ and the process noise's σ.
+fn scaled_ukf(s: f64) -> FeatureEkf {
+    ukf()
+        .pixel_std_px(0.5 * s)
+        .initial_velocity_std(0.01 * s, 0.01 * s)
+        .process_noise(pbvs_core::ProcessNoise::uniform(1e-4 * s * s))
+}
+
+/// The EKF, the iterated EKF and the unscented filter, built alike by `f`.
+fn feature_ekfs(f: impl Fn(FeatureEkf) -> FeatureEkf) -> [FeatureEkf; 3] {
+    [f(FeatureEkf::new(k(), target())), f(iekf()), f(ukf())]
 }
 
 fn filters() -> Vec<Box<dyn PoseFilter>> {
@@ -81,6 +101,32 @@ fn every_combination_is_exact_on_noise_free_pixels() {
                 }
             }
         }
+    }
+}
+
+/// On noise-free pixels the unscented filter is not exact: its innovation is taken about the
+/// σ-points' mean prediction `E[π(T·P)]`, not `π(T⁻·P)`, and the regression it fuses with does
+/// not pass through the prior's mean. The offset is second order in the prior's spread: halving
+/// every σ the filter assumes quarters it (measured 0.2500 and 0.2502), and at the default
+/// tuning it is below 0.2 % of the filter's own position σ (20 µm against 15 mm at 1.2 m).
+#[test]
+fn the_unscented_offset_on_noise_free_pixels_is_second_order_in_the_prior_spread() {
+    for truth in [
+        Situation::new(0.0, 0.0, 0.5, 0.0, 0.0, 0.0).to_pose(),
+        Situation::new(0.0, 0.0, 1.2, 15.0, -15.0, -30.0).to_pose(),
+    ] {
+        let obs = observe(&k(), &target(), &truth);
+        let second_frame = |s: f64| {
+            let mut f = scaled_ukf(s);
+            f.estimate(&at(&obs, 0)).unwrap();
+            let e = f.estimate(&at(&obs, 1)).unwrap();
+            let c = e.covariance.unwrap();
+            (pose_error(&e.c_from_o, &truth).0, (c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).sqrt())
+        };
+        let ((full, sigma), (half, _)) = (second_frame(1.0), second_frame(0.5));
+        assert!(full > 1e-8 && full < 2e-3 * sigma, "offset {full:e} m, σ {sigma:e} m");
+        let ratio = half / full;
+        assert!((ratio - 0.25).abs() < 0.01, "halving the spread scales the offset by {ratio}");
     }
 }
 
@@ -389,6 +435,7 @@ fn every_estimator_reports_its_error_paths() {
         (Box::new(LmPnp::new(k(), target())), Box::new(LmPnp::new(k(), flat.clone()))),
         (Box::new(FeatureEkf::new(k(), target())), Box::new(FeatureEkf::new(k(), flat.clone()))),
         (Box::new(iekf()), Box::new(FeatureEkf::new(k(), flat.clone()).iterated(10))),
+        (Box::new(ukf()), Box::new(FeatureEkf::new(k(), flat.clone()).unscented(UnscentedParams::default()))),
     ];
     for (mut e, mut on_flat) in per_frame {
         let name = e.name().to_owned();
@@ -508,7 +555,8 @@ fn the_iterated_update_with_an_uninformative_prior_is_the_frames_ml_pose() {
     assert!(to_cold < 5e-9, "LM from cold ends {to_cold} away");
 }
 
-/// The NEES of the EKF and the iterated EKF at their default tuning, over 400 seeds, in a world
+/// The NEES of the EKF, the iterated EKF and the unscented filter at their default tuning, over
+/// 400 seeds, in a world
 /// that moves as their model says: the target's own velocity drawn from the filters' prior
 /// (0.01 m/s, 0.01 rad/s per axis), white accelerations at the default process noise, 0.5 px.
 /// Once the noise estimate has settled (frame 40) the mean NEES lies in χ²(6·400)/400's 95 %
@@ -521,7 +569,7 @@ fn feature_filters_are_consistent_where_the_world_follows_their_model() {
     // χ²(6·400)/400 has mean 6 and standard deviation √(12/400)
     let half = 1.96 * (12.0f64 / f64::from(seeds)).sqrt();
     let (lo, hi) = (6.0 - half, 6.0 + half);
-    for make in [|| FeatureEkf::new(k(), target()), iekf as fn() -> FeatureEkf] {
+    for make in [|| FeatureEkf::new(k(), target()), iekf as fn() -> FeatureEkf, ukf] {
         let name = make().name().to_owned();
         for moving in [true, false] {
             let (mut start, mut settled) = (0.0, 0.0);

@@ -31,7 +31,13 @@ fn the_interval_matches_tabulated_chi_square_quantiles() {
 fn rows() -> Vec<EvaluationRow> {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../datasets/data/exp1-0.5px.mcap");
     let options = Options {
-        estimators: vec![EstimatorKind::Posit, EstimatorKind::Lm, EstimatorKind::Ekf, EstimatorKind::Iekf],
+        estimators: vec![
+            EstimatorKind::Posit,
+            EstimatorKind::Lm,
+            EstimatorKind::Ekf,
+            EstimatorKind::Iekf,
+            EstimatorKind::Ukf,
+        ],
         filters: vec![FilterKind::None, FilterKind::CvKalman],
         reference: ReferenceChoice::Truth,
         ..Options::default()
@@ -55,10 +61,10 @@ fn evaluate_reports_nis_and_nees_against_the_chi_square_bounds() {
     let posit_kf = row("posit", "cv-kalman");
     assert!(posit_kf.nis.unwrap().per_dof().unwrap() > 5.0, "{:?}", posit_kf.nis);
     assert_eq!(posit_kf.nees.unwrap().verdict(), Some("over-confident"));
-    // The EKF and the iterated EKF report their NIS (2 dof per fused LED) on every frame after
+    // The EKF, the iterated EKF and the unscented filter report their NIS (2 dof per fused LED) on every frame after
     // the first; a pose filter behind them takes their correlated outputs for independent
     // measurements and is over-confident.
-    for e in ["ekf", "iekf"] {
+    for e in ["ekf", "iekf", "ukf"] {
         let nis = row(e, "none").nis.unwrap();
         assert_eq!((nis.frames, nis.dof), (199, 199 * 8), "{e}");
         assert_eq!(row(e, "cv-kalman").nees.unwrap().verdict(), Some("over-confident"), "{e}");
