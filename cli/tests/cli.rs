@@ -82,7 +82,7 @@ fn flags_change_the_run() {
 
 #[test]
 fn every_estimator_and_filter_runs_from_the_cli() {
-    for estimator in ["posit", "lm", "ekf", "truth"] {
+    for estimator in ["posit", "lm", "ekf", "iekf", "ukf", "truth"] {
         for filter in ["none", "cv-kalman"] {
             let o = pbvs(&[
                 "run",

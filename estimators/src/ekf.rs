@@ -7,10 +7,13 @@
 //! ```text
 //! state, model    see `se3_cv` (pose on SE(3) with a left error state, velocity w, control input U)
 //! measurement     z_i = π(T⁻·P_i) + n_i,   n_i ~ N(0, σ² I₂),   H_i = [∂π/∂δ (2×6)  0 (2×6)]
+//! gate            every LED at the prediction: ν_i⁰ᵀ (H_i P⁻ H_iᵀ + σ²I)⁻¹ ν_i⁰ > χ²₂(0.999) = 13.8,
+//!                 ν_i⁰ = z_i − π(T⁻P_i) ⇒ the point is an outlier, not fused (a test against the
+//!                 covariance earlier points left is tighter and, under a model error, drops good
+//!                 LEDs: docs/ekf.md)
 //! update          all H_i and predictions at T⁻; points fused one at a time (equivalent to the
 //!                 batch update for a fixed linearisation, with no 2n×12 matrices):
 //!                 ν_i = z_i − π(T⁻P_i) − H_i δ̂,  S_i = H_i P H_iᵀ + σ²I,
-//!                 gate: ν_iᵀ S_i⁻¹ ν_i > χ²₂(0.999) = 13.8 ⇒ the point is an outlier, skipped
 //!                 K_i = P H_iᵀ S_i⁻¹,  δ̂ ← δ̂ + K_i ν_i,  P ← P − K_i S_i K_iᵀ
 //!                 then T = exp(δ̂_pose)·T⁻,  w = ŵ + δ̂_vel,  P symmetrised
 //! ```
@@ -48,8 +51,7 @@
 //! EKF linearises the projection once, at the prediction; under a large innovation (a latency or
 //! model error, a fast start) that linearisation is far from the posterior and the update
 //! overshoots. The iterated update instead minimises the update's own cost by Gauss–Newton on the
-//! manifold, with the same state, motion model, noise adaptation and gate (each point gated at
-//! the prediction against its own `S_i`):
+//! manifold, with the same state, motion model, noise adaptation and gate:
 //!
 //! ```text
 //! cost(δ)  = ½ δᵀ P_pp⁻¹ δ + ½ Σ_i ‖z_i − π(exp(δ)·T⁻ P_i)‖² / r,     r = σ² + σ_m²
@@ -364,11 +366,9 @@ impl FeatureEkf {
         Ok(out)
     }
 
-    /// The iterated update of the predicted `state` (module docs), with the frame's predictions
-    /// at `T⁻` already in `self.predictions`.
-    fn iterated_update(&mut self, mut state: Se3Cv, max: usize) -> Result<PoseEstimate, EstimateError> {
-        let r = self.pixel_std_px * self.pixel_std_px + self.model_var;
-        let p_pp: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 0).into_owned();
+    /// Gates every visible LED at the prediction, against its own `S_i = J_i P_pp J_iᵀ + rI`
+    /// (module docs), into `self.accepted`: the update's counts of fused and gated points.
+    fn gate_at_prediction(&mut self, p_pp: &Matrix6<f64>, r: f64) -> EkfUpdate {
         let mut update = EkfUpdate::default();
         self.accepted.clear();
         for (c, (uv, j)) in self.correspondences.iter().zip(&self.predictions) {
@@ -380,6 +380,15 @@ impl FeatureEkf {
             update.used += usize::from(fused);
             self.accepted.push(fused);
         }
+        update
+    }
+
+    /// The iterated update of the predicted `state` (module docs), with the frame's predictions
+    /// at `T⁻` already in `self.predictions`.
+    fn iterated_update(&mut self, mut state: Se3Cv, max: usize) -> Result<PoseEstimate, EstimateError> {
+        let r = self.pixel_std_px * self.pixel_std_px + self.model_var;
+        let p_pp: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 0).into_owned();
+        let mut update = self.gate_at_prediction(&p_pp, r);
         let Some(prior) = Cholesky6::new(&p_pp) else {
             let position_std_m = state.position_std_m();
             self.state = None;
@@ -666,28 +675,29 @@ impl PoseEstimator for FeatureEkf {
                 return out;
             }
         }
-        let r = Matrix2::identity() * (self.pixel_std_px * self.pixel_std_px + self.model_var);
+        let r_var = self.pixel_std_px * self.pixel_std_px + self.model_var;
+        let r = Matrix2::identity() * r_var;
+        let p_prior: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 0).into_owned();
+        let mut update = EkfUpdate { iterations: 1, ..self.gate_at_prediction(&p_prior, r_var) };
         let mut delta = Vector12::zeros();
-        let mut update = EkfUpdate { iterations: 1, ..EkfUpdate::default() };
         let mut sum_sq = 0.0;
-        for (c, (uv, j)) in self.correspondences.iter().zip(&self.predictions) {
+        for (i, (c, (uv, j))) in self.correspondences.iter().zip(&self.predictions).enumerate() {
+            if !self.accepted[i] {
+                continue;
+            }
             let d_pose: Vector6<f64> = delta.fixed_rows::<6>(0).into_owned();
             let nu = Vector2::new(c.uv.x - uv.x, c.uv.y - uv.y) - j * d_pose;
             let p_pp = state.p.fixed_view::<6, 6>(0, 0);
             let s = j * p_pp * j.transpose() + r;
+            // S ≥ rI (P stays positive semi-definite): invertible
             let Some(s_inv) = s.try_inverse() else { continue };
-            let d2 = (nu.transpose() * s_inv * nu)[(0, 0)];
-            if d2.is_nan() || d2 > self.gate {
-                update.gated += 1;
-                continue;
-            }
             // P Hᵀ = P[:, 0..6] Jᵀ  (12×2)
             let pht: SMatrix<f64, 12, 2> = state.p.fixed_view::<12, 6>(0, 0) * j.transpose();
             let gain = pht * s_inv;
             delta += gain * nu;
             state.p -= gain * s * gain.transpose();
-            update.used += 1;
-            update.nis += d2;
+            // the sequential NIS: its sum over the points is the batch NIS at the prediction
+            update.nis += (nu.transpose() * s_inv * nu)[(0, 0)];
             sum_sq += nu.norm_squared();
         }
         state.correct(&delta);

@@ -297,7 +297,7 @@ fn num(v: f64) -> String {
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimatorConfig {
-    /// `posit`, `lm`, `ekf` or `truth`. Default: `posit`.
+    /// `posit`, `lm`, `ekf`, `iekf`, `ukf` or `truth`. Default: `posit`.
     pub kind: EstimatorKind,
     /// POSIT iteration cap, 1–1000. Default: 100.
     pub max_iterations: u32,

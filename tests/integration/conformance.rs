@@ -555,13 +555,14 @@ fn the_iterated_update_with_an_uninformative_prior_is_the_frames_ml_pose() {
     assert!(to_cold < 5e-9, "LM from cold ends {to_cold} away");
 }
 
-/// The NEES of the EKF, the iterated EKF and the unscented filter at their default tuning, over
-/// 400 seeds, in a world
-/// that moves as their model says: the target's own velocity drawn from the filters' prior
-/// (0.01 m/s, 0.01 rad/s per axis), white accelerations at the default process noise, 0.5 px.
-/// Once the noise estimate has settled (frame 40) the mean NEES lies in χ²(6·400)/400's 95 %
-/// interval. At a static target the same default is conservative (it allows a motion the
-/// target does not have).
+/// The NEES of the EKF, the iterated EKF and the unscented filter over 400 seeds. At their
+/// default tuning, in a world that moves as their model says (the target's own velocity drawn
+/// from the filters' prior, 0.01 m/s and 0.01 rad/s per axis, white accelerations at the default
+/// process noise, 0.5 px): once the noise estimate has settled (frame 40) the mean NEES lies in
+/// χ²(6·400)/400's 95 % interval. At a static target the same default is conservative (it allows
+/// a motion the target does not have), and a process noise that says the target is static makes
+/// them consistent there: one density cannot be both, since any that lets the velocity wander
+/// over-states the error of a target that does not move.
 #[test]
 fn feature_filters_are_consistent_where_the_world_follows_their_model() {
     use rand_distr::{Distribution, StandardNormal};
@@ -611,5 +612,25 @@ fn feature_filters_are_consistent_where_the_world_follows_their_model() {
                 assert!(settled < lo, "{name}: NEES {settled} at a static target: conservative");
             }
         }
+        // At a static target the filters are consistent once their model says it is static: a
+        // process noise of 10⁻¹⁴ (any density that lets the velocity wander makes them
+        // conservative there: 5.4 at 10⁻⁶, 5.6 at 10⁻⁸), the default velocity prior (its
+        // 0.01 m/s allows a motion the data rule out by frame 40)
+        let mut settled = 0.0;
+        for seed in 0..seeds {
+            let mut f = make().process_noise(pbvs_core::ProcessNoise::uniform(1e-14));
+            let c_from_o = Situation::new(0.0, 0.0, 0.8, 5.0, 0.0, 10.0).to_pose();
+            for frame in 0..41u64 {
+                let mut noise_rng = ChaCha8Rng::seed_from_u64(u64::from(seed) * 1000 + frame);
+                let obs = with_noise(&at(&observe(&k(), &target(), &c_from_o), frame), 0.5, &mut noise_rng);
+                let e = f.estimate(&obs).unwrap();
+                if frame == 40 {
+                    let d = Twist::log(&(c_from_o * e.c_from_o.inverse())).to_vector();
+                    settled += (d.transpose() * e.covariance.unwrap().try_inverse().unwrap() * d)[(0, 0)]
+                        / f64::from(seeds);
+                }
+            }
+        }
+        assert!((lo..hi).contains(&settled), "{name}: NEES {settled} at a static target, q = 1e-14");
     }
 }

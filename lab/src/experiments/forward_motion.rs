@@ -130,6 +130,10 @@ pub enum Mechanism {
     Lm,
     /// The feature EKF instead of POSIT.
     Ekf,
+    /// The iterated EKF instead of POSIT.
+    Iekf,
+    /// The unscented filter instead of POSIT.
+    Ukf,
     /// POSIT with the CV Kalman filter.
     CvKalman,
     /// Every sensor mechanism together.
@@ -203,7 +207,7 @@ impl Mechanism {
     ];
 
     /// Every configuration of the point level, in report order.
-    pub const ALL: [Mechanism; 11] = [
+    pub const ALL: [Mechanism; 13] = [
         Mechanism::PixelNoise,
         Mechanism::Latency,
         Mechanism::Jitter,
@@ -213,9 +217,29 @@ impl Mechanism {
         Mechanism::Clipping,
         Mechanism::Lm,
         Mechanism::Ekf,
+        Mechanism::Iekf,
+        Mechanism::Ukf,
         Mechanism::CvKalman,
         Mechanism::All,
     ];
+
+    /// The index of its random streams ([`seed_of`]'s `config`): its position in its level's
+    /// list when the list was first shipped, a configuration added later after them, so adding
+    /// one does not redraw the others.
+    #[must_use]
+    pub fn stream(self) -> usize {
+        match self {
+            Self::Iekf => 11,
+            Self::Ukf => 12,
+            Self::CvKalman => 9,
+            Self::All => 10,
+            other => Mechanism::ALL
+                .iter()
+                .chain(&Mechanism::IMAGE)
+                .position(|m| *m == other)
+                .map_or(0, |i| if i >= Mechanism::ALL.len() { i - Mechanism::ALL.len() } else { i }),
+        }
+    }
 
     /// Its label in tables.
     #[must_use]
@@ -230,6 +254,8 @@ impl Mechanism {
             Self::Clipping => "+ threshold clipping 30 %, 40 ms",
             Self::Lm => "estimator lm",
             Self::Ekf => "estimator ekf",
+            Self::Iekf => "estimator iekf",
+            Self::Ukf => "estimator ukf",
             Self::CvKalman => "posit + cv-kalman",
             Self::All => "all: latency, jitter, smear noise, interlace, clipping",
             Self::ImageFloor => "images: 1 ms, in focus, constant budget (alone)",
@@ -356,6 +382,8 @@ impl Mechanism {
             | Self::Saturation
             | Self::ImageAll => posit(SensorConfig::default()),
             Self::Ekf => (floor, EstimatorKind::Ekf, FilterKind::None),
+            Self::Iekf => (floor, EstimatorKind::Iekf, FilterKind::None),
+            Self::Ukf => (floor, EstimatorKind::Ukf, FilterKind::None),
             Self::CvKalman => (floor, EstimatorKind::Posit, FilterKind::CvKalman),
             Self::All => posit(SensorConfig {
                 latency_ms: 40.0,
@@ -789,7 +817,10 @@ pub fn run(options: &Options, progress: impl Fn(usize, usize) + Sync) -> Study {
     let residual_runs = parallel_map(
         &jobs,
         options.threads,
-        |&(c, e, i)| one_run(e, configs[c], seed_of(options.base_seed, c, e, i), options.iterations),
+        |&(c, e, i)| {
+            let stream = configs[c].stream();
+            one_run(e, configs[c], seed_of(options.base_seed, stream, e, i), options.iterations)
+        },
         |done| progress(done, total),
     );
     let noises = random_part_noise(&jobs, &residual_runs);
@@ -828,7 +859,8 @@ pub fn run(options: &Options, progress: impl Fn(usize, usize) + Sync) -> Study {
         image_speed_px_s: [(0.0, 0.0); 2],
     };
     for e in [1u8, 2] {
-        let (s, run) = episode(e, configs[all], seed_of(options.base_seed, all, e, 0), options.iterations);
+        let stream = configs[all].stream();
+        let (s, run) = episode(e, configs[all], seed_of(options.base_seed, stream, e, 0), options.iterations);
         let r = residuals(&run, &s.desired.to_pose());
         example.push((
             e,

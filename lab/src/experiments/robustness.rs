@@ -215,18 +215,19 @@ impl Default for Options {
     }
 }
 
-const ESTIMATORS: [EstimatorKind; 3] = [EstimatorKind::Posit, EstimatorKind::Lm, EstimatorKind::Ekf];
+const ESTIMATORS: [EstimatorKind; 5] =
+    [EstimatorKind::Posit, EstimatorKind::Lm, EstimatorKind::Ekf, EstimatorKind::Iekf, EstimatorKind::Ukf];
 const FILTERS: [FilterKind; 2] = [FilterKind::None, FilterKind::CvKalman];
 const CONTROLLERS: [ControllerKind; 3] =
     [ControllerKind::Nonlinear, ControllerKind::ThetaU, ControllerKind::Pd];
 
 /// Combinations of estimator × filter × controller.
-const COMBINATIONS: usize = 3 * 2 * 3;
+const COMBINATIONS: usize = ESTIMATORS.len() * FILTERS.len() * CONTROLLERS.len();
 
 /// Levels over all axes: 4 each for noise, LED model and hand-eye, 5 for each latency axis.
 const LEVELS: usize = 4 + 4 + 4 + 5 + 5;
 
-/// Cells of the sweep: every axis level × 3 estimators × 2 filters × 3 controllers.
+/// Cells of the sweep: every axis level × 5 estimators × 2 filters × 3 controllers.
 pub const CELLS: usize = LEVELS * COMBINATIONS;
 
 /// The most runs one process keeps (about 130 bytes each): beyond, shard the sweep.
@@ -253,8 +254,8 @@ impl Job {
         cell /= 3;
         let filter = FILTERS[cell % 2];
         cell /= 2;
-        let estimator = ESTIMATORS[cell % 3];
-        cell /= 3;
+        let estimator = ESTIMATORS[cell % ESTIMATORS.len()];
+        cell /= ESTIMATORS.len();
         // `cell` now counts axis levels, the axes one after the other.
         for axis in Axis::ALL {
             let levels = axis.levels();
