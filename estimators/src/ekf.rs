@@ -521,9 +521,12 @@ impl FeatureEkf {
         }
         // S = YYᵀ + rI  ⇒  with M = rI + G:  S⁻¹ν = (ν − Y M⁻¹ b)/r,  P_pz S⁻¹ν = Ξ' M⁻¹ b,
         // P_pz S⁻¹ P_zp = Ξ'(I − r M⁻¹)Ξ'ᵀ = P_pp − r Ξ' M⁻¹ Ξ'ᵀ
+        // M ≥ rI is positive definite unless a pixel or the noise is not finite: then, as for a
+        // prior with no σ-points, the track is lost and the next frame with 4 LEDs restarts it
         let Some(m) = Cholesky::new(&(g + Matrix13::identity() * r)) else {
-            self.state = Some(state);
-            return Err(EstimateError::TrackLost { position_std_m: f64::NAN });
+            let position_std_m = state.position_std_m();
+            self.state = None;
+            return Err(EstimateError::TrackLost { position_std_m });
         };
         let m_inv_b = m.solve(&b);
         update.nis = (sum_sq - b.dot(&m_inv_b)) / r;
