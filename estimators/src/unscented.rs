@@ -6,8 +6,8 @@
 //!               (T, w) ⊞ δ = (exp(δ_pose)·T, w + δ_vel)                  (retraction by exp)
 //! weights       W_m0 = λ/(n+λ),  W_c0 = W_m0 + 1 − α² + β,  W_mj = W_cj = 1/(2(n+λ))
 //! group mean    T̄ ← exp(Σ W_m log(T_i T̄⁻¹))·T̄, from the centre point, until the step is below
-//!               `MEAN_TOLERANCE` (iterated averaging: the weighted Karcher mean, to first order in
-//!               the spread)
+//!               `MEAN_TOLERANCE` (iterated averaging; its fixed point is the mean whose weighted
+//!               tangent deviations sum to zero)
 //! covariance    Σ W_c ξ_i ξ_iᵀ,  ξ_i = [log(T_i T̄⁻¹); w_i − w̄]
 //! ```
 //! The prediction moves the 2·12 + 1 points through the motion model; the update draws 2·6 + 1

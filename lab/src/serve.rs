@@ -65,11 +65,7 @@ impl ServeOutcome {
     /// The report `pbvs serve` prints.
     #[must_use]
     pub fn report(&self) -> String {
-        let mut ages = self.counts.latency_ms.clone();
-        ages.sort_by(f64::total_cmp);
-        let age = |q: f64| {
-            ages.get(((ages.len().max(1) - 1) as f64 * q).round() as usize).copied().unwrap_or(f64::NAN)
-        };
+        let age = |q: f64| self.counts.latency_ms.quantile(q);
         let error =
             self.last_error.map_or("none".to_owned(), |(t, r)| format!("{t:.3e} m, {:.3e}°", r.to_degrees()));
         format!(

@@ -49,36 +49,136 @@ pub struct TimingStats {
     pub misses: u64,
     /// Deadlines skipped after overruns.
     pub skipped: u64,
-    /// Compute time of each period (µs).
-    pub compute_us: Vec<f64>,
-    /// Wake-up lateness of each period after its deadline (µs).
-    pub lateness_us: Vec<f64>,
+    /// Compute time of the periods (µs).
+    pub compute_us: Quantiles,
+    /// Wake-up lateness of the periods after their deadlines (µs).
+    pub lateness_us: Quantiles,
 }
 
-fn quantile(v: &[f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
+/// The distribution of a non-negative quantity in bounded memory, for a served run of any
+/// length: a histogram on a log scale, buckets 1 % wide from 10⁻³ to 10⁹ (in the quantity's
+/// own unit: µs, ms), with the exact count, minimum and maximum. A quantile is its bucket's
+/// geometric centre clamped to `[min, max]`, within 0.5 % of the sample quantile above 10⁻³;
+/// values below (zero lateness, say) count in a bucket of their own, reported as the minimum.
+/// 2779 counters, 22 KB, whatever the number of values (a `Vec` of every period's value
+/// grew by 16 bytes a period: 70 MB a day at 50 Hz).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Quantiles {
+    /// `counts[0]`: values below `LOWEST`; `counts[i]`: `[LOWEST·RATIOⁱ⁻¹, LOWEST·RATIOⁱ)`.
+    counts: Vec<u64>,
+    n: u64,
+    min: f64,
+    max: f64,
+}
+
+impl Quantiles {
+    const LOWEST: f64 = 1e-3;
+    const HIGHEST: f64 = 1e9;
+    const RATIO: f64 = 1.01;
+
+    fn buckets() -> usize {
+        ((Self::HIGHEST / Self::LOWEST).ln() / Self::RATIO.ln()).ceil() as usize + 1
     }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    s[((s.len() - 1) as f64 * q).round() as usize]
+
+    /// Counts `value` (a NaN is not counted; beyond 10⁹ it is counted in the top bucket, and the
+    /// maximum stays exact).
+    pub fn record(&mut self, value: f64) {
+        if value.is_nan() {
+            return;
+        }
+        if self.counts.is_empty() {
+            self.counts = vec![0; Self::buckets()];
+        }
+        let bucket = if value < Self::LOWEST {
+            0
+        } else {
+            let i = ((value / Self::LOWEST).ln() / Self::RATIO.ln()).floor() as usize + 1;
+            i.min(self.counts.len() - 1)
+        };
+        self.counts[bucket] += 1;
+        self.min = if self.n == 0 { value } else { self.min.min(value) };
+        self.max = if self.n == 0 { value } else { self.max.max(value) };
+        self.n += 1;
+    }
+
+    /// How many values were counted.
+    #[must_use]
+    pub fn len(&self) -> u64 {
+        self.n
+    }
+
+    /// Whether none was.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// The smallest value (NaN when empty).
+    #[must_use]
+    pub fn min(&self) -> f64 {
+        if self.n == 0 { f64::NAN } else { self.min }
+    }
+
+    /// The largest value (NaN when empty).
+    #[must_use]
+    pub fn max(&self) -> f64 {
+        if self.n == 0 { f64::NAN } else { self.max }
+    }
+
+    /// The `q` quantile (`q` in [0, 1]: the value of rank `round((n − 1)·q)` in sorted order, to
+    /// its bucket's width); `q = 0` and `q = 1` are the exact minimum and maximum. NaN when
+    /// empty.
+    #[must_use]
+    pub fn quantile(&self, q: f64) -> f64 {
+        if self.n == 0 {
+            return f64::NAN;
+        }
+        let q = q.clamp(0.0, 1.0);
+        if q == 0.0 {
+            return self.min;
+        }
+        if q == 1.0 {
+            return self.max;
+        }
+        let rank = ((self.n - 1) as f64 * q).round() as u64;
+        let mut below = 0;
+        for (i, &c) in self.counts.iter().enumerate() {
+            below += c;
+            if below > rank {
+                if i == 0 {
+                    return self.min;
+                }
+                let centre = Self::LOWEST * Self::RATIO.powf(i as f64 - 0.5);
+                return centre.clamp(self.min, self.max);
+            }
+        }
+        self.max
+    }
+
+    /// `(median, p99, max)`.
+    #[must_use]
+    pub fn summary(&self) -> (f64, f64, f64) {
+        (self.quantile(0.5), self.quantile(0.99), self.max())
+    }
+}
+
+impl Default for Quantiles {
+    fn default() -> Self {
+        Self { counts: Vec::new(), n: 0, min: f64::NAN, max: f64::NAN }
+    }
 }
 
 impl TimingStats {
     /// `(median, p99, max)` of the compute times (µs).
     #[must_use]
     pub fn compute(&self) -> (f64, f64, f64) {
-        (quantile(&self.compute_us, 0.5), quantile(&self.compute_us, 0.99), quantile(&self.compute_us, 1.0))
+        self.compute_us.summary()
     }
 
     /// `(median, p99, max)` of the wake-up lateness, the schedule's jitter (µs).
     #[must_use]
     pub fn jitter(&self) -> (f64, f64, f64) {
-        (
-            quantile(&self.lateness_us, 0.5),
-            quantile(&self.lateness_us, 0.99),
-            quantile(&self.lateness_us, 1.0),
-        )
+        self.lateness_us.summary()
     }
 
     /// One line for a report.
@@ -135,7 +235,7 @@ impl Schedule {
     pub fn end_period(&mut self) -> Instant {
         let done = Instant::now();
         self.stats.periods += 1;
-        self.stats.compute_us.push((done - self.started).as_secs_f64() * 1e6);
+        self.stats.compute_us.record((done - self.started).as_secs_f64() * 1e6);
         let mut next = self.k + 1;
         if done > self.period_start(next) {
             self.stats.misses += 1;
@@ -151,7 +251,7 @@ impl Schedule {
     /// Records that the period due at `wake_at` starts now.
     pub fn begin_period(&mut self, wake_at: Instant) {
         let woke = Instant::now();
-        self.stats.lateness_us.push(woke.saturating_duration_since(wake_at).as_secs_f64() * 1e6);
+        self.stats.lateness_us.record(woke.saturating_duration_since(wake_at).as_secs_f64() * 1e6);
         self.started = woke;
     }
 }
@@ -159,6 +259,40 @@ impl Schedule {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Against the exact sample quantiles of a spread of values (log-uniform over six decades, a
+    /// few zeros): within the bucket's half-width, the ends exact, and the memory fixed by the
+    /// range, not the number of values.
+    #[test]
+    fn quantiles_are_within_half_a_percent_in_bounded_memory() {
+        let mut q = Quantiles::default();
+        assert!(q.is_empty() && q.quantile(0.5).is_nan() && q.max().is_nan());
+        // a deterministic spread: x_k = 10^(6·frac(k·φ) − 2), and five zeros
+        let mut values: Vec<f64> = (0..20_000)
+            .map(|k| 10f64.powf(6.0 * (f64::from(k) * 0.618_033_988_749_895).fract() - 2.0))
+            .collect();
+        values.extend([0.0; 5]);
+        for &v in &values {
+            q.record(v);
+        }
+        q.record(f64::NAN);
+        let buckets = q.counts.len();
+        values.sort_by(f64::total_cmp);
+        assert_eq!(q.len(), values.len() as u64);
+        for p in [0.001, 0.01, 0.1, 0.5, 0.9, 0.99, 0.999] {
+            let exact = values[((values.len() - 1) as f64 * p).round() as usize];
+            let got = q.quantile(p);
+            assert!((got / exact - 1.0).abs() < 0.005, "q{p}: {got} vs {exact}");
+        }
+        assert_eq!((q.quantile(0.0), q.min()), (0.0, 0.0), "the zeros are the minimum");
+        assert_eq!(q.quantile(1.0), values[values.len() - 1]);
+        // a million more values, one beyond the range: no more memory, the maximum exact
+        for k in 0..1_000_000 {
+            q.record(f64::from(k % 1000));
+        }
+        q.record(5e12);
+        assert_eq!((q.counts.len(), q.max()), (buckets, 5e12));
+    }
 
     /// The schedule does not drift: ten short periods end ten periods after the start, whatever
     /// each one's work took.

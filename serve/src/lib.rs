@@ -14,7 +14,7 @@ pub mod sim;
 pub mod transport;
 pub mod wire;
 
-pub use clock::{Clock, Schedule, TimingStats};
+pub use clock::{Clock, Quantiles, Schedule, TimingStats};
 pub use node::{NodeCounts, ServeConfig, ServePlant};
 pub use sim::{NetworkModel, SimConfig, SimError, SimReport};
 pub use transport::{Received, Transport, TransportError, UdpTransport};

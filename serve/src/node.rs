@@ -34,7 +34,7 @@ use std::time::Duration;
 use pbvs_control::VelocityLimits;
 use pbvs_core::{Observation, Plant, PlantError, Timestamp, Twist};
 
-use crate::clock::{Clock, Schedule, TimingStats};
+use crate::clock::{Clock, Quantiles, Schedule, TimingStats};
 use crate::transport::{Received, Transport};
 use crate::wire::{Datagram, Message};
 
@@ -95,8 +95,8 @@ pub struct NodeCounts {
     pub limited: u64,
     /// Camera restarts: a new sender address, or images again after the robot was held.
     pub camera_restarts: u64,
-    /// The last image's age when fused: command instant − exposure (ms).
-    pub latency_ms: Vec<f64>,
+    /// The fused images' ages: command instant − exposure (ms).
+    pub latency_ms: Quantiles,
 }
 
 /// The clock offset of one sender, from the minimum of `receive − sent`.
@@ -370,7 +370,7 @@ impl<T: Transport> Plant for ServePlant<T> {
                 self.holding = false;
                 self.told_hold = false;
                 self.counts.images += 1;
-                self.counts.latency_ms.push(self.clock.now().0.saturating_sub(o.stamp.0) as f64 * 1e-6);
+                self.counts.latency_ms.record(self.clock.now().0.saturating_sub(o.stamp.0) as f64 * 1e-6);
                 self.last_image = Some(o.clone());
                 return Ok(o);
             }

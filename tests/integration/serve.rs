@@ -103,12 +103,12 @@ fn the_served_loop_converges_through_a_real_network() {
     assert_eq!(timing.misses, 0, "{}", timing.summary());
     // The 0.3 s clock offset is estimated away: an image's age at the command instant is the
     // network's 4–10 ms plus its wait for the servo's period (0–20 ms).
-    let mut ages = counts.latency_ms.clone();
-    ages.sort_by(f64::total_cmp);
-    let median = ages[ages.len() / 2];
+    let ages = &counts.latency_ms;
+    let median = ages.quantile(0.5);
     assert!(
-        (4.0..30.0).contains(&median) && ages[0] > 3.0 && ages[ages.len() - 1] < 40.0,
-        "image ages {ages:?} ms"
+        (4.0..30.0).contains(&median) && ages.min() > 3.0 && ages.max() < 40.0,
+        "image ages {:?} ms (median/p99/max)",
+        ages.summary()
     );
     // The images reached the node: fused, or superseded by a newer one in the same period (the two
     // free-running 20 ms clocks beat, so some periods see two images and the next none).
