@@ -47,6 +47,10 @@ pub struct TimingStats {
     pub periods: u64,
     /// Periods whose command left after the period's deadline.
     pub misses: u64,
+    /// Of those, the periods that began after their own deadline: the host woke the servo late,
+    /// so the period was missed before its work started (a shared machine's scheduling, not the
+    /// loop's compute).
+    pub wakeup_misses: u64,
     /// Deadlines skipped after overruns.
     pub skipped: u64,
     /// Compute time of the periods (µs).
@@ -187,9 +191,10 @@ impl TimingStats {
         let (c50, c99, cmax) = self.compute();
         let (j50, j99, jmax) = self.jitter();
         format!(
-            "{} periods, {} deadline misses ({} skipped); compute {c50:.0}/{c99:.0}/{cmax:.0} µs, \
-             wake-up lateness {j50:.0}/{j99:.0}/{jmax:.0} µs (median/p99/max)",
-            self.periods, self.misses, self.skipped
+            "{} periods, {} deadline misses ({} after a late wake-up, {} skipped); compute \
+             {c50:.0}/{c99:.0}/{cmax:.0} µs, wake-up lateness {j50:.0}/{j99:.0}/{jmax:.0} µs \
+             (median/p99/max)",
+            self.periods, self.misses, self.wakeup_misses, self.skipped
         )
     }
 }
@@ -239,6 +244,9 @@ impl Schedule {
         let mut next = self.k + 1;
         if done > self.period_start(next) {
             self.stats.misses += 1;
+            if self.started >= self.period_start(next) {
+                self.stats.wakeup_misses += 1;
+            }
             while self.period_start(next) < done {
                 next += 1;
             }
@@ -311,8 +319,16 @@ mod tests {
         // An overrun is a miss, and the schedule skips to the next deadline ahead.
         std::thread::sleep(Duration::from_millis(25));
         s.finish_period();
-        assert_eq!(s.stats.misses, 1);
+        assert_eq!((s.stats.misses, s.stats.wakeup_misses), (1, 0), "the work overran: the loop's miss");
         assert!(s.stats.skipped >= 1, "{:?}", s.stats.skipped);
         assert!(s.started >= t0 + period * 13);
+        // A period that begins after its own deadline (the host woke the servo 25 ms late) is
+        // missed before its work starts: counted apart.
+        let wake_at = s.end_period();
+        std::thread::sleep(wake_at.saturating_duration_since(Instant::now()) + Duration::from_millis(25));
+        s.begin_period(wake_at);
+        s.end_period();
+        assert_eq!((s.stats.misses, s.stats.wakeup_misses), (2, 1), "{}", s.stats.summary());
+        assert!(s.stats.summary().contains("2 deadline misses (1 after a late wake-up,"));
     }
 }

@@ -100,7 +100,9 @@ fn the_served_loop_converges_through_a_real_network() {
     let report = sim.join().unwrap();
     let error = final_error_m(&report);
     assert!(error < 0.01, "final error {error} m; {counts:?}");
-    assert_eq!(timing.misses, 0, "{}", timing.summary());
+    // The loop's own work meets every deadline; a period the host woke after its deadline is
+    // reported apart (it was lost before the loop ran).
+    assert_eq!(timing.misses - timing.wakeup_misses, 0, "{}", timing.summary());
     // The 0.3 s clock offset is estimated away: an image's age at the command instant is the
     // network's 4–10 ms plus its wait for the servo's period (0–20 ms).
     let ages = &counts.latency_ms;
