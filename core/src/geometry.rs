@@ -308,15 +308,8 @@ fn so3_left_jacobian_inverse_from_half_angle(
 /// `θu(exp(δ)·R) ≈ θu(R) + J(θu(R))⁻¹ δ` for a small left perturbation `δ` (θ below π).
 #[must_use]
 pub fn so3_left_jacobian_inverse(phi: &Vector3<f64>) -> Matrix3<f64> {
-    let theta2 = phi.norm_squared();
-    let theta = theta2.sqrt();
-    let c = if theta < 1e-4 {
-        1.0 / 12.0 + theta2 / 720.0
-    } else {
-        1.0 / theta2 - (1.0 + theta.cos()) / (2.0 * theta * theta.sin())
-    };
-    let k = skew(phi);
-    Matrix3::identity() - k * 0.5 + k * k * c
+    let (half_sin, half_cos) = (0.5 * phi.norm()).sin_cos();
+    so3_left_jacobian_inverse_from_half_angle(phi, half_cos, half_sin)
 }
 
 /// The rigid transform `T` that minimises `Σ‖T·fromᵢ − toᵢ‖²`: the centroids matched, the rotation

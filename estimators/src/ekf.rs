@@ -344,6 +344,13 @@ impl FeatureEkf {
         self.model_var = self.model_var_raw.max(0.0);
     }
 
+    /// Drops the state (the next frame with 4 LEDs restarts the filter) and reports the track
+    /// lost at `state`'s position uncertainty.
+    fn lose_track(&mut self, state: &Se3Cv) -> EstimateError {
+        self.state = None;
+        EstimateError::TrackLost { position_std_m: state.position_std_m() }
+    }
+
     /// Keeps the corrected state, or reports the track lost.
     fn finish(
         &mut self,
@@ -354,9 +361,7 @@ impl FeatureEkf {
         update.model_noise_px = self.model_var.sqrt();
         self.last = update;
         if !state.p.iter().all(|v| v.is_finite()) || state.position_std_m() > self.max_position_std_m {
-            let position_std_m = state.position_std_m();
-            self.state = None;
-            return Err(EstimateError::TrackLost { position_std_m });
+            return Err(self.lose_track(&state));
         }
         let mut out = self.output(&state, rms);
         out.iterations = update.iterations as u32;
@@ -389,11 +394,7 @@ impl FeatureEkf {
         let r = self.pixel_std_px * self.pixel_std_px + self.model_var;
         let p_pp: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 0).into_owned();
         let mut update = self.gate_at_prediction(&p_pp, r);
-        let Some(prior) = Cholesky6::new(&p_pp) else {
-            let position_std_m = state.position_std_m();
-            self.state = None;
-            return Err(EstimateError::TrackLost { position_std_m });
-        };
+        let Some(prior) = Cholesky6::new(&p_pp) else { return Err(self.lose_track(&state)) };
         let prior_info = prior.inverse();
         let t_prior = state.c_from_o;
         // the Gauss–Newton iterate δ (prior tangent), its factor A, and the residuals there
@@ -467,15 +468,13 @@ impl FeatureEkf {
         &mut self,
         mut state: Se3Cv,
         params: &UnscentedParams,
+        mean_iterations: usize,
     ) -> Result<PoseEstimate, EstimateError> {
         let r = self.pixel_std_px * self.pixel_std_px + self.model_var;
         let p_pp: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 0).into_owned();
-        let Some(prior) = Cholesky6::new(&p_pp) else {
-            let position_std_m = state.position_std_m();
-            self.state = None;
-            return Err(EstimateError::TrackLost { position_std_m });
-        };
+        let Some(prior) = Cholesky6::new(&p_pp) else { return Err(self.lose_track(&state)) };
         let w = params.weights(6);
+        let sqrt_cov: [f64; UPDATE_POINTS] = std::array::from_fn(|k| w.cov(k).sqrt());
         // the points T_k = exp(δ_k)·T⁻ and the weighted deviations Ξ' = [√W_c,k δ_k] (the centre's
         // δ is zero)
         let mut poses = [state.c_from_o; UPDATE_POINTS];
@@ -485,13 +484,12 @@ impl FeatureEkf {
             for (k, sign) in [(1 + j, 1.0), (7 + j, -1.0)] {
                 let d = column * sign;
                 poses[k] = pbvs_core::twist_from_vector(&d).exp(1.0) * state.c_from_o;
-                xi.set_column(k, &(d * w.cov(k).sqrt()));
+                xi.set_column(k, &(d * sqrt_cov[k]));
             }
         }
-        let sqrt_cov: [f64; UPDATE_POINTS] = std::array::from_fn(|k| w.cov(k).sqrt());
         // G = Σ_i Y_iᵀY_i and b = Σ_i Y_iᵀν_i over the fused LEDs, Y_i = [√W_c,k (z_ik − ẑ_i)]
         let (mut g, mut b) = (Matrix13::zeros(), Vector13::zeros());
-        let mut update = EkfUpdate { iterations: 1, ..EkfUpdate::default() };
+        let mut update = EkfUpdate { iterations: 1, mean_iterations, ..EkfUpdate::default() };
         let mut sum_sq = 0.0;
         'points: for c in &self.correspondences {
             let mut z = [Vector2::zeros(); UPDATE_POINTS];
@@ -524,9 +522,7 @@ impl FeatureEkf {
         // M ≥ rI is positive definite unless a pixel or the noise is not finite: then, as for a
         // prior with no σ-points, the track is lost and the next frame with 4 LEDs restarts it
         let Some(m) = Cholesky::new(&(g + Matrix13::identity() * r)) else {
-            let position_std_m = state.position_std_m();
-            self.state = None;
-            return Err(EstimateError::TrackLost { position_std_m });
+            return Err(self.lose_track(&state));
         };
         let m_inv_b = m.solve(&b);
         update.nis = (sum_sq - b.dot(&m_inv_b)) / r;
@@ -630,8 +626,7 @@ impl PoseEstimator for FeatureEkf {
             let Some(steps) =
                 unscented::predict(&mut state, observation.stamp, &self.history, &self.process, params)
             else {
-                let position_std_m = state.position_std_m();
-                return Err(EstimateError::TrackLost { position_std_m });
+                return Err(self.lose_track(&state));
             };
             mean_iterations = steps;
         } else {
@@ -672,11 +667,7 @@ impl PoseEstimator for FeatureEkf {
         match self.update {
             UpdateKind::Linear => {}
             UpdateKind::Iterated(max) => return self.iterated_update(state, max),
-            UpdateKind::Unscented(params) => {
-                let out = self.unscented_update(state, &params);
-                self.last.mean_iterations = mean_iterations;
-                return out;
-            }
+            UpdateKind::Unscented(params) => return self.unscented_update(state, &params, mean_iterations),
         }
         let r_var = self.pixel_std_px * self.pixel_std_px + self.model_var;
         let r = Matrix2::identity() * r_var;

@@ -107,7 +107,7 @@ fn every_combination_is_exact_on_noise_free_pixels() {
 /// On noise-free pixels the unscented filter is not exact: its innovation is taken about the
 /// σ-points' mean prediction `E[π(T·P)]`, not `π(T⁻·P)`, and the regression it fuses with does
 /// not pass through the prior's mean. The offset is second order in the prior's spread: halving
-/// every σ the filter assumes quarters it (measured 0.2500 and 0.2502), and at the default
+/// every σ the filter assumes quarters it (measured 0.2501 and 0.2502), and at the default
 /// tuning it is below 0.2 % of the filter's own position σ (20 µm against 15 mm at 1.2 m).
 #[test]
 fn the_unscented_offset_on_noise_free_pixels_is_second_order_in_the_prior_spread() {
@@ -572,10 +572,18 @@ fn feature_filters_are_consistent_where_the_world_follows_their_model() {
     let (lo, hi) = (6.0 - half, 6.0 + half);
     for make in [|| FeatureEkf::new(k(), target()), iekf as fn() -> FeatureEkf, ukf] {
         let name = make().name().to_owned();
-        for moving in [true, false] {
+        // (whether the world moves, the filters' process-noise density: `None` is the default).
+        // At a static target the filters are consistent once their model says it is static: a
+        // density of 10⁻¹⁴ (any that lets the velocity wander makes them conservative there: 5.4
+        // at 10⁻⁶, 5.6 at 10⁻⁸), the default velocity prior (its 0.01 m/s allows a motion the data
+        // rule out by frame 40).
+        for (moving, density) in [(true, None), (false, None), (false, Some(1e-14))] {
             let (mut start, mut settled) = (0.0, 0.0);
             for seed in 0..seeds {
                 let mut f = make();
+                if let Some(density) = density {
+                    f = f.process_noise(pbvs_core::ProcessNoise::uniform(density));
+                }
                 let mut rng = ChaCha8Rng::seed_from_u64(5000 + u64::from(seed));
                 let mut normal = || -> f64 { StandardNormal.sample(&mut rng) };
                 let q = pbvs_core::ProcessNoise::default();
@@ -602,35 +610,24 @@ fn feature_filters_are_consistent_where_the_world_follows_their_model() {
                     }
                 }
             }
-            if moving {
-                // The start is LM PnP's covariance (5.65 here), not inflated by the noise estimate:
-                // it was 4.4 when the first frame's 2-dof residual set the model noise whenever
-                // it exceeded σ², noise or not.
-                assert!((0.9 * lo..hi).contains(&start), "{name}: NEES {start} at the start");
-                assert!((lo..hi).contains(&settled), "{name}: NEES {settled} at frame 40, [{lo}, {hi}]");
-            } else {
-                assert!(settled < lo, "{name}: NEES {settled} at a static target: conservative");
-            }
-        }
-        // At a static target the filters are consistent once their model says it is static: a
-        // process noise of 10⁻¹⁴ (any density that lets the velocity wander makes them
-        // conservative there: 5.4 at 10⁻⁶, 5.6 at 10⁻⁸), the default velocity prior (its
-        // 0.01 m/s allows a motion the data rule out by frame 40)
-        let mut settled = 0.0;
-        for seed in 0..seeds {
-            let mut f = make().process_noise(pbvs_core::ProcessNoise::uniform(1e-14));
-            let c_from_o = Situation::new(0.0, 0.0, 0.8, 5.0, 0.0, 10.0).to_pose();
-            for frame in 0..41u64 {
-                let mut noise_rng = ChaCha8Rng::seed_from_u64(u64::from(seed) * 1000 + frame);
-                let obs = with_noise(&at(&observe(&k(), &target(), &c_from_o), frame), 0.5, &mut noise_rng);
-                let e = f.estimate(&obs).unwrap();
-                if frame == 40 {
-                    let d = Twist::log(&(c_from_o * e.c_from_o.inverse())).to_vector();
-                    settled += (d.transpose() * e.covariance.unwrap().try_inverse().unwrap() * d)[(0, 0)]
-                        / f64::from(seeds);
+            match (moving, density) {
+                (true, _) => {
+                    // The start is LM PnP's covariance (5.65 here), not inflated by the noise
+                    // estimate: it was 4.4 when the first frame's 2-dof residual set the model
+                    // noise whenever it exceeded σ², noise or not.
+                    assert!((0.9 * lo..hi).contains(&start), "{name}: NEES {start} at the start");
+                    assert!((lo..hi).contains(&settled), "{name}: NEES {settled} at frame 40, [{lo}, {hi}]");
+                }
+                (false, None) => {
+                    assert!(settled < lo, "{name}: NEES {settled} at a static target: conservative");
+                }
+                (false, Some(q)) => {
+                    assert!(
+                        (lo..hi).contains(&settled),
+                        "{name}: NEES {settled} at a static target, q = {q}"
+                    );
                 }
             }
         }
-        assert!((lo..hi).contains(&settled), "{name}: NEES {settled} at a static target, q = 1e-14");
     }
 }

@@ -224,20 +224,18 @@ impl Mechanism {
     ];
 
     /// The index of its random streams ([`seed_of`]'s `config`): its position in its level's
-    /// list when the list was first shipped, a configuration added later after them, so adding
-    /// one does not redraw the others.
+    /// list as first shipped, the configurations added since (the iterated and unscented
+    /// filters) after all of those, so that adding one redraws no other.
     #[must_use]
     pub fn stream(self) -> usize {
+        let added = |m: &Mechanism| matches!(m, Self::Iekf | Self::Ukf);
+        let list: &[Mechanism] = if Self::IMAGE.contains(&self) { &Self::IMAGE } else { &Self::ALL };
+        let position = list.iter().position(|m| *m == self).unwrap_or(0);
+        let shipped = list.iter().filter(|m| !added(m)).count();
         match self {
-            Self::Iekf => 11,
-            Self::Ukf => 12,
-            Self::CvKalman => 9,
-            Self::All => 10,
-            other => Mechanism::ALL
-                .iter()
-                .chain(&Mechanism::IMAGE)
-                .position(|m| *m == other)
-                .map_or(0, |i| if i >= Mechanism::ALL.len() { i - Mechanism::ALL.len() } else { i }),
+            Self::Iekf => shipped,
+            Self::Ukf => shipped + 1,
+            _ => position - list[..position].iter().filter(|m| added(m)).count(),
         }
     }
 

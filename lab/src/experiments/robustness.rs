@@ -250,10 +250,10 @@ impl Job {
         let run = index % seeds;
         let draw = index / (seeds * COMBINATIONS) * seeds + run;
         let mut cell = index / seeds;
-        let controller = CONTROLLERS[cell % 3];
-        cell /= 3;
-        let filter = FILTERS[cell % 2];
-        cell /= 2;
+        let controller = CONTROLLERS[cell % CONTROLLERS.len()];
+        cell /= CONTROLLERS.len();
+        let filter = FILTERS[cell % FILTERS.len()];
+        cell /= FILTERS.len();
         let estimator = ESTIMATORS[cell % ESTIMATORS.len()];
         cell /= ESTIMATORS.len();
         // `cell` now counts axis levels, the axes one after the other.
