@@ -144,6 +144,13 @@ struct ServeArgs {
     /// The longest wait for the next image (periods) before the robot is held.
     #[arg(long, default_value_t = 1.5)]
     max_image_gap_periods: f64,
+    /// The camera's address: only its datagrams are taken. Default: the first sender (another
+    /// address only after the camera was silent for 1 s: a restarted camera).
+    #[arg(long, value_name = "ADDR")]
+    camera: Option<std::net::SocketAddr>,
+    /// The oldest image fused (ms from exposure to arrival); older ones are refused and counted.
+    #[arg(long, default_value_t = 1000.0)]
+    max_image_age_ms: f64,
     /// Record the served run as an MCAP log (`pbvs evaluate` reads it).
     #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
@@ -784,6 +791,16 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
                 args.max_image_gap_periods
             )));
         },
+        camera: args.camera,
+        max_image_age: match seconds("--max-image-age-ms", args.max_image_age_ms * 1e-3) {
+            Ok(d) if !d.is_zero() => d,
+            _ => {
+                return Err(usage(anyhow::anyhow!(
+                    "--max-image-age-ms: a positive number of ms, got {}",
+                    args.max_image_age_ms
+                )));
+            }
+        },
         record: args.record.clone(),
         record_format: pbvs_lab::logs::LogFormat::Json,
     };
@@ -793,7 +810,12 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
         "pbvs serve: listening on {} for the camera, commanding the robot at {}",
         args.listen, args.robot
     );
-    let outcome = pbvs_lab::serve::serve(&scenario, &options, &cancel).map_err(|e| Failure(1, e.into()))?;
+    let outcome = pbvs_lab::serve::serve(&scenario, &options, &cancel).map_err(|e| {
+        // Bad input (an address in use, a log that cannot be created) is a usage error; a camera
+        // that never sent is a run that did not happen.
+        let code = if matches!(e, pbvs_lab::serve::ServeError::Camera(_)) { 1 } else { 2 };
+        Failure(code, e.into())
+    })?;
     print!("{}", outcome.report());
     if let Some(f) = &outcome.written {
         eprintln!("pbvs: wrote {}", f.display());

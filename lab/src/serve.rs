@@ -32,6 +32,10 @@ pub struct ServeOptions {
     pub camera_timeout: Duration,
     /// The longest wait for the next image (periods) before the robot is held.
     pub max_image_gap_periods: f64,
+    /// The camera's address (`None`: the first sender).
+    pub camera: Option<SocketAddr>,
+    /// The oldest image fused (exposure to arrival).
+    pub max_image_age: Duration,
     /// The served run as an MCAP log.
     pub record: Option<PathBuf>,
     /// The log's format.
@@ -71,6 +75,7 @@ impl ServeOutcome {
         format!(
             "{}\nperiods            {}\nstopped by         {}\nlast estimated error {error}\ntiming             {}\n\
              images             {} fused, {} used again, {} dropped (late or superseded), {} refused datagrams, {} camera restarts\n\
+             refused images     {} implausible stamps, {} from another sender\n\
              image age          {:.1}/{:.1}/{:.1} ms at the command instant (median/p99/max)\n\
              held periods       {} (no fresh image)\nlimited commands   {}\nestimator failures {}\n",
             self.table,
@@ -82,6 +87,8 @@ impl ServeOutcome {
             self.counts.dropped_images,
             self.counts.refused,
             self.counts.camera_restarts,
+            self.counts.implausible,
+            self.counts.foreign,
             age(0.5),
             age(0.99),
             age(1.0),
@@ -146,6 +153,8 @@ pub fn serve(
     let config = ServeConfig {
         max_image_gap_periods: options.max_image_gap_periods,
         camera_timeout: options.camera_timeout,
+        camera: options.camera,
+        max_image_age: options.max_image_age,
         limits: pbvs_control::VelocityLimits {
             max_linear_m_per_s: scenario.controller.max_linear_m_per_s,
             max_angular_rad_per_s: scenario.controller.max_angular_deg_per_s.to_radians(),

@@ -18,4 +18,4 @@ pub use clock::{Clock, Quantiles, Schedule, TimingStats};
 pub use node::{NodeCounts, ServeConfig, ServePlant};
 pub use sim::{NetworkModel, SimConfig, SimError, SimReport};
 pub use transport::{Received, Transport, TransportError, UdpTransport};
-pub use wire::{Datagram, Message, WireError};
+pub use wire::{Datagram, MAX_LEDS, Message, WireError};

@@ -9,9 +9,26 @@
 //! **Clocks.** The camera stamps on its own clock. Each datagram carries the sender's clock at
 //! sending; `receive − sent` is the clock offset plus the transit time, and its minimum over the
 //! last 64 datagrams estimates the offset (to within the shortest transit: tens of µs on the
-//! loopback, well under a millisecond on a LAN). A camera whose address changes, or whose images
-//! return after the robot was held for their absence (a restarted process, maybe with another
-//! clock), starts a new estimate.
+//! loopback, well under a millisecond on a LAN). A camera whose images return after the robot was
+//! held for their absence (a restarted process, maybe with another clock) starts a new estimate.
+//!
+//! **Plausibility.** An image is fused only when its stamps are physically possible; any other is
+//! refused, counted (`implausible`) and changes nothing — not the offset estimate, not the stamp
+//! order — so the robot is held by the watchdog, never driven, by such images:
+//! * it was exposed before it was sent (`stamp ≤ sent` on the camera's clock);
+//! * on the servo's clock it was exposed before it arrived, and at most `max_image_age` before
+//!   (1 s by default: the longest latency a sensor model accepts, inside the loop's 2 s twist
+//!   history, so every fused image's latency can be compensated);
+//! * its `receive − sent` does not lower the established offset by more than
+//!   [`MAX_OFFSET_STEP`] (100 ms): transit times vary by milliseconds, a clock does not jump. A
+//!   camera whose clock did step is refused until the watchdog holds the robot, then re-acquired
+//!   with a new estimate.
+//!
+//! **One camera.** The camera is one source: the address the user names
+//! ([`ServeConfig::camera`]), or else the first sender. Datagrams from any other address are
+//! refused and counted (`foreign`); without a named camera, another address is taken as a
+//! restarted camera process (a new port) only after the camera has been silent for
+//! `camera_restart_silence` (1 s by default), never while it is live.
 //!
 //! **Safety.** When no new image arrived in a period, the last one is given again (the loop
 //! moves its estimate on without fusing it twice) while it arrived within
@@ -59,7 +76,22 @@ pub struct ServeConfig {
     /// The node gives up (a typed error ends the run) when the camera stays silent this long.
     /// Default: 30 s.
     pub camera_timeout: Duration,
+    /// The camera's address: only its datagrams are taken. `None` (the default): the first sender
+    /// is the camera (see the module's documentation on restarts).
+    pub camera: Option<SocketAddr>,
+    /// The oldest image fused, from its exposure to its arrival on the servo's clock. Default: 1 s.
+    pub max_image_age: Duration,
+    /// Without a named camera, how long the camera must have been silent before another address
+    /// is taken as the camera restarted. Default: 1 s.
+    pub camera_restart_silence: Duration,
 }
+
+/// The largest drop of the clock-offset estimate one datagram may cause (ns): transit times vary
+/// by milliseconds; a larger drop is a clock step or a forged `sent`, and the datagram is refused.
+pub const MAX_OFFSET_STEP_NS: i64 = 100_000_000;
+
+/// [`MAX_OFFSET_STEP_NS`] as a duration.
+pub const MAX_OFFSET_STEP: Duration = Duration::from_millis(100);
 
 impl ServeConfig {
     /// The defaults for a robot at `robot` and a period.
@@ -73,6 +105,9 @@ impl ServeConfig {
             max_linear_accel_m_s2: 5.0,
             max_angular_accel_rad_s2: 10.0,
             camera_timeout: Duration::from_secs(30),
+            camera: None,
+            max_image_age: Duration::from_secs(1),
+            camera_restart_silence: Duration::from_secs(1),
         }
     }
 }
@@ -87,13 +122,19 @@ pub struct NodeCounts {
     pub dropped_images: u64,
     /// Periods that used the last image again (none newer had arrived).
     pub repeated: u64,
-    /// Datagrams that were not valid pbvs messages.
+    /// Datagrams that were not valid pbvs messages (or not an observation).
     pub refused: u64,
+    /// Observations from the camera whose stamps are not physically possible (exposed after
+    /// being sent, after arriving, longer ago than `max_image_age`, or a clock step): refused.
+    pub implausible: u64,
+    /// Datagrams from a sender that is not the camera: refused.
+    pub foreign: u64,
     /// Periods in which the robot was held for lack of images.
     pub held_periods: u64,
     /// Commands scaled by the velocity or acceleration limit.
     pub limited: u64,
-    /// Camera restarts: a new sender address, or images again after the robot was held.
+    /// Camera restarts: images again after the robot was held, or (no camera named) a new sender
+    /// after the camera was silent for `camera_restart_silence`.
     pub camera_restarts: u64,
     /// The fused images' ages: command instant − exposure (ms).
     pub latency_ms: Quantiles,
@@ -106,16 +147,23 @@ struct OffsetEstimate {
 }
 
 impl OffsetEstimate {
-    fn push(&mut self, receive: Timestamp, sent: Timestamp) {
+    fn push(&mut self, sample_ns: i64) {
         if self.samples.len() == 64 {
             self.samples.pop_front();
         }
-        self.samples.push_back(receive.0 as i64 - sent.0 as i64);
+        self.samples.push_back(sample_ns);
     }
 
-    fn offset_ns(&self) -> i64 {
-        self.samples.iter().copied().min().unwrap_or(0)
+    /// The estimate, `None` before the first sample.
+    fn offset_ns(&self) -> Option<i64> {
+        self.samples.iter().copied().min()
     }
+}
+
+/// `a − b` in ns, saturating (stamps are u64 ns since the epoch; a forged one may be anything).
+fn signed_diff_ns(a: Timestamp, b: Timestamp) -> i64 {
+    let d = i128::from(a.0) - i128::from(b.0);
+    d.clamp(i128::from(i64::MIN), i128::from(i64::MAX)) as i64
 }
 
 /// The camera and the robot, over a transport.
@@ -125,6 +173,7 @@ pub struct ServePlant<T: Transport> {
     clock: Clock,
     schedule: Option<Schedule>,
     camera: Option<SocketAddr>,
+    camera_heard: Option<std::time::Instant>,
     offsets: OffsetEstimate,
     last_stamp: Option<Timestamp>,
     last_image: Option<Observation>,
@@ -145,10 +194,10 @@ impl<T: Transport> ServePlant<T> {
     pub fn new(transport: T, config: ServeConfig) -> Self {
         Self {
             transport,
-            config,
             clock: Clock::system(),
             schedule: None,
-            camera: None,
+            camera: config.camera,
+            camera_heard: None,
             offsets: OffsetEstimate::default(),
             last_stamp: None,
             last_image: None,
@@ -161,6 +210,7 @@ impl<T: Transport> ServePlant<T> {
             stopped: false,
             camera_lost: false,
             counts: NodeCounts::default(),
+            config,
         }
     }
 
@@ -280,16 +330,54 @@ impl<T: Transport> ServePlant<T> {
             .map_err(|e| PlantError::Sensor { message: format!("robot: {e}") })
     }
 
-    /// An observation on the servo's clock, if it is newer than the last one taken.
+    /// An observation on the servo's clock, if it is from the camera, physically possible, and
+    /// newer than the last one taken (see the module's documentation).
     fn accept(&mut self, from: SocketAddr, d: Datagram) -> Option<Observation> {
         let Message::Leds(mut o) = d.message else {
             self.counts.refused += 1;
             return None;
         };
-        // A new sender, or the first image after the camera went silent (a restarted process
-        // may reuse the address, with another clock): a new clock offset and a new stamp order.
-        if self.camera != Some(from) || self.camera_lost {
-            if self.camera.is_some() {
+        let arrival = self.clock.now();
+        let now = std::time::Instant::now();
+        let restart = match self.camera {
+            None => true,
+            Some(camera) if camera == from => self.camera_lost,
+            // Another address: a restarted camera process only when none is named and the camera
+            // has been silent long enough; otherwise a foreign sender.
+            Some(_) => {
+                let silent = self
+                    .camera_heard
+                    .is_none_or(|t| now.duration_since(t) >= self.config.camera_restart_silence);
+                if self.config.camera.is_some() || !silent {
+                    self.counts.foreign += 1;
+                    return None;
+                }
+                true
+            }
+        };
+        if self.camera == Some(from) {
+            // The camera is live, whatever its stamps say: no other sender takes its place.
+            self.camera_heard = Some(now);
+        }
+        // Exposed before it was sent, on the camera's own clock.
+        if o.stamp > d.sent {
+            self.counts.implausible += 1;
+            return None;
+        }
+        let sample = signed_diff_ns(arrival, d.sent);
+        let established = if restart { None } else { self.offsets.offset_ns() };
+        let offset = established.map_or(sample, |e| e.min(sample));
+        let local = i128::from(o.stamp.0) + i128::from(offset);
+        let age_ns = i128::from(arrival.0) - local;
+        let plausible = established.is_none_or(|e| e - offset <= MAX_OFFSET_STEP_NS)
+            && (0..=self.config.max_image_age.as_nanos() as i128).contains(&age_ns);
+        if !plausible {
+            self.counts.implausible += 1;
+            return None;
+        }
+        // Taken: the camera is this sender, on a new estimate when it restarted.
+        if restart {
+            if self.offsets.offset_ns().is_some() {
                 self.counts.camera_restarts += 1;
             }
             self.camera = Some(from);
@@ -297,8 +385,8 @@ impl<T: Transport> ServePlant<T> {
             self.offsets = OffsetEstimate::default();
             self.last_stamp = None;
         }
-        self.offsets.push(self.clock.now(), d.sent);
-        let local = o.stamp.0 as i64 + self.offsets.offset_ns();
+        self.camera_heard = Some(now);
+        self.offsets.push(sample);
         o.stamp = Timestamp(local.max(0) as u64);
         if self.last_stamp.is_some_and(|last| o.stamp <= last) {
             self.counts.dropped_images += 1;
@@ -411,5 +499,135 @@ impl<T: Transport> Drop for ServePlant<T> {
         if !self.stopped {
             let _ = self.stop();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::VecDeque;
+
+    use pbvs_core::{LedPoint, nalgebra::Point2};
+
+    use super::*;
+    use crate::transport::TransportError;
+
+    /// A transport that receives nothing and keeps what it sends.
+    #[derive(Default)]
+    struct Loopback {
+        sent: VecDeque<Datagram>,
+    }
+
+    impl Transport for Loopback {
+        fn send(&mut self, d: &Datagram, _to: SocketAddr) -> Result<(), TransportError> {
+            self.sent.push_back(d.clone());
+            Ok(())
+        }
+        fn recv(&mut self, _timeout: Duration) -> Result<Option<Received>, TransportError> {
+            Ok(None)
+        }
+        fn local_addr(&self) -> Result<SocketAddr, TransportError> {
+            Ok("127.0.0.1:1".parse().expect("an address"))
+        }
+    }
+
+    const CAMERA: &str = "127.0.0.1:4000";
+    const OTHER: &str = "127.0.0.1:4001";
+
+    fn node(config: impl FnOnce(ServeConfig) -> ServeConfig) -> ServePlant<Loopback> {
+        let robot = "127.0.0.1:2".parse().expect("an address");
+        ServePlant::new(Loopback::default(), config(ServeConfig::new(robot, Duration::from_millis(20))))
+    }
+
+    /// An image exposed at `stamp`, sent at `sent` (the camera's clock).
+    fn image(stamp: Timestamp, sent: Timestamp) -> Datagram {
+        let points = vec![LedPoint { id: Some(0), uv: Point2::new(100.0, 200.0) }];
+        Datagram { seq: 0, sent, message: Message::Leds(Observation::new(stamp, points)) }
+    }
+
+    fn camera_now(offset_s: f64) -> Timestamp {
+        Clock { offset_ns: (offset_s * 1e9) as i64 }.now()
+    }
+
+    fn ms(t: Timestamp, ms: i64) -> Timestamp {
+        Timestamp(t.0.saturating_add_signed(ms * 1_000_000))
+    }
+
+    /// A stamp after the datagram was sent, after its arrival, or older than the oldest image
+    /// the loop can compensate, and a forged clock that would move the offset by years: each
+    /// refused and counted, and none of them moves the offset or the stamp order, so the next
+    /// good image is placed exactly.
+    #[test]
+    fn implausible_stamps_are_refused_and_leave_the_clock_estimate_alone() {
+        let mut n = node(|c| c);
+        let from = CAMERA.parse().expect("an address");
+        let offset = 57.0 * 365.25 * 86_400.0; // a camera clock 57 years ahead
+        let t = camera_now(offset);
+        let first = n.accept(from, image(ms(t, -5), t)).expect("a good image");
+        let servo = n.clock;
+        let error_ms = |o: &Observation| (o.stamp.0 as f64 - servo.now().0 as f64) * 1e-6 + 5.0;
+        assert!(error_ms(&first).abs() < 2.0, "{} ms", error_ms(&first));
+        let t = camera_now(offset);
+        let forged = [
+            // sent 0: the header's clock 57 years behind its own stamp
+            image(ms(t, -5), Timestamp(0)),
+            // exposed at sec = 2³¹ − 1
+            image(Timestamp(((1u64 << 31) - 1) * 1_000_000_000), t),
+            // stamp and sent both a year ahead: consistent, but the offset would step by a year
+            image(ms(t, 365 * 86_400_000 - 5), ms(t, 365 * 86_400_000)),
+            // exposed 2 s before it was sent: older than any latency the loop compensates
+            image(ms(t, -2000), t),
+            // 150 ms ahead in both: a clock step, not transit jitter
+            image(ms(t, 145), ms(t, 150)),
+        ];
+        for d in forged {
+            assert!(n.accept(from, d).is_none());
+        }
+        assert_eq!(
+            (n.counts.implausible, n.counts.images, n.counts.dropped_images),
+            (5, 0, 0),
+            "{:?}",
+            n.counts
+        );
+        // The next good image is placed on the servo's clock as the first was.
+        let t = camera_now(offset);
+        let next = n.accept(from, image(ms(t, -5), t)).expect("a good image after the forged ones");
+        assert!(error_ms(&next).abs() < 2.0, "{} ms", error_ms(&next));
+        // Within the transit's spread (a datagram that took 40 ms longer) the offset holds.
+        std::thread::sleep(Duration::from_millis(50));
+        let t = camera_now(offset);
+        assert!(n.accept(from, image(ms(t, -45), ms(t, -40))).is_some());
+        assert_eq!(n.counts.implausible, 5);
+    }
+
+    /// While the camera is live, another sender on its port is refused, not fused; after the
+    /// camera has been silent for `camera_restart_silence` a new address is its restart; a
+    /// named camera is the only source, whatever the silence.
+    #[test]
+    fn a_camera_is_one_source() {
+        let (camera, other) = (CAMERA.parse().expect("an address"), OTHER.parse().expect("an address"));
+        let silence = Duration::from_millis(30);
+        let mut n = node(|c| ServeConfig { camera_restart_silence: silence, ..c });
+        let good = || {
+            let t = camera_now(0.0);
+            image(ms(t, -3), t)
+        };
+        assert!(n.accept(camera, good()).is_some());
+        for _ in 0..20 {
+            assert!(n.accept(other, good()).is_none(), "a second sender taken while the camera is live");
+        }
+        assert_eq!((n.counts.foreign, n.counts.camera_restarts), (20, 0));
+        std::thread::sleep(silence + Duration::from_millis(5));
+        assert!(n.accept(other, good()).is_some(), "the camera restarted on another port");
+        assert_eq!(n.counts.camera_restarts, 1);
+        // and now the old address is the foreign one
+        assert!(n.accept(camera, good()).is_none());
+        assert_eq!(n.counts.foreign, 21);
+
+        let mut named = node(|c| ServeConfig { camera: Some(camera), camera_restart_silence: silence, ..c });
+        assert!(named.accept(other, good()).is_none(), "not the named camera");
+        std::thread::sleep(silence + Duration::from_millis(5));
+        assert!(named.accept(other, good()).is_none(), "not the named camera, however long it was silent");
+        assert!(named.accept(camera, good()).is_some());
+        assert_eq!((named.counts.foreign, named.counts.camera_restarts), (2, 0));
     }
 }

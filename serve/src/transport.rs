@@ -13,6 +13,13 @@ pub enum TransportError {
     /// The socket failed.
     #[error("socket: {0}")]
     Io(#[from] std::io::Error),
+    /// A message larger than one datagram (an observation of more than
+    /// [`crate::wire::MAX_LEDS`] LEDs).
+    #[error("a {bytes}-byte message does not fit one datagram ({max} bytes at most: {leds} LEDs)", max = MAX_DATAGRAM, leds = crate::wire::MAX_LEDS)]
+    TooLarge {
+        /// The encoded message's size.
+        bytes: usize,
+    },
 }
 
 /// What a receive gave.
@@ -72,7 +79,11 @@ impl UdpTransport {
 
 impl Transport for UdpTransport {
     fn send(&mut self, d: &Datagram, to: SocketAddr) -> Result<(), TransportError> {
-        self.socket.send_to(&encode_datagram(d), to)?;
+        let bytes = encode_datagram(d);
+        if bytes.len() > MAX_DATAGRAM {
+            return Err(TransportError::TooLarge { bytes: bytes.len() });
+        }
+        self.socket.send_to(&bytes, to)?;
         Ok(())
     }
 

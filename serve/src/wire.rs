@@ -26,8 +26,13 @@ use pbvs_datasets::ros2::{CdrReader, encode};
 
 /// The header's length (bytes).
 pub const HEADER_LEN: usize = 20;
-/// The largest datagram pbvs sends or accepts (bytes): 4096 LEDs fit.
+/// The largest datagram pbvs sends or accepts (bytes): UDP's largest payload over IPv4.
 pub const MAX_DATAGRAM: usize = 65_507;
+
+/// The most LEDs one observation datagram carries: its header, CDR encapsulation, stamp and
+/// `frame_id` "camera" take 48 bytes, each point 24 (an `int32` id, 4 bytes of padding, two
+/// `float64`), so `(65,507 − 48) / 24` = 2,727. A larger observation is refused when sent.
+pub const MAX_LEDS: usize = 2727;
 const MAGIC: &[u8; 4] = b"PBVS";
 const VERSION: u8 = 1;
 
@@ -251,5 +256,17 @@ mod tests {
             o.points[0].uv.x = f64::NAN;
         }
         assert!(matches!(decode_datagram(&encode_datagram(&nan)), Err(WireError::Payload { .. })));
+    }
+
+    /// [`MAX_LEDS`] points fit the largest datagram, one more does not.
+    #[test]
+    fn max_leds_is_what_fits() {
+        let size = |n: usize| {
+            let points = (0..n).map(|i| LedPoint { id: Some(i as u32), uv: Point2::new(1.0, 2.0) }).collect();
+            let o = Observation { stamp: Timestamp(1), points, ground_truth_c_from_o: None };
+            encode_datagram(&Datagram { seq: 0, sent: Timestamp(2), message: Message::Leds(o) }).len()
+        };
+        assert_eq!(size(1) - size(0), 24);
+        assert!(size(MAX_LEDS) <= MAX_DATAGRAM && size(MAX_LEDS + 1) > MAX_DATAGRAM);
     }
 }

@@ -199,3 +199,99 @@ fn leaving_sends_the_zero_twist() {
     assert!((twists[0].linear.z - 0.1).abs() < 1e-12);
     assert!(twists[1..].iter().all(|t| *t == Twist::zero()), "{twists:?}");
 }
+
+/// The LED observation of the target at `c_from_o`, stamped `stamp`, sent at `sent`.
+fn exact_image(c_from_o: &Pose, stamp: Timestamp, sent: Timestamp) -> Datagram {
+    let k = PinholeIntrinsics::default();
+    let target = LedTarget::default();
+    let points = target
+        .points_in_object()
+        .iter()
+        .enumerate()
+        .map(|(i, p)| pbvs_core::LedPoint { id: Some(i as u32), uv: k.project(&(c_from_o * p)).unwrap() })
+        .collect::<Vec<_>>();
+    Datagram { seq: 0, sent, message: Message::Leds(pbvs_core::Observation::new(stamp, points)) }
+}
+
+/// The camera sits exactly at its goal, so every correct command is zero. Among its images come
+/// datagrams whose header `sent` is 0 (57 years behind their stamps), one exposed at
+/// sec = 2³¹ − 1, and one whose stamp and `sent` are both a year ahead; a second local sender
+/// on the camera's port sends images of another pose at 200 Hz. The node refuses and counts every
+/// one of them, and the robot is never driven: no command it receives exceeds 1 mm/s (a forged
+/// image 0.4 m away commands 0.1 m/s within a period).
+#[test]
+fn implausible_or_foreign_images_never_drive_the_robot() {
+    let camera_side = UdpTransport::bind(loopback()).unwrap();
+    let servo_addr = camera_side.local_addr().unwrap();
+    let mut robot = UdpTransport::bind(loopback()).unwrap();
+    let robot_addr = robot.local_addr().unwrap();
+    let done = std::sync::Arc::new(AtomicBool::new(false));
+    let clock = pbvs_serve::Clock::system();
+    let camera = {
+        let done = std::sync::Arc::clone(&done);
+        thread::spawn(move || {
+            let mut tx = UdpTransport::bind(loopback()).unwrap();
+            let year = 365 * 86_400 * 1_000_000_000u64;
+            for k in 0u64.. {
+                if done.load(std::sync::atomic::Ordering::Relaxed) || k > 1000 {
+                    break;
+                }
+                let now = clock.now();
+                let stamp = Timestamp(now.0 - 3_000_000);
+                let d = match k % 10 {
+                    3 => exact_image(&desired(), stamp, Timestamp(0)),
+                    6 => exact_image(&desired(), Timestamp(((1 << 31) - 1) * 1_000_000_000), now),
+                    8 => exact_image(&desired(), Timestamp(stamp.0 + year), Timestamp(now.0 + year)),
+                    _ => exact_image(&desired(), stamp, now),
+                };
+                tx.send(&d, servo_addr).unwrap();
+                thread::sleep(PERIOD / 2);
+            }
+        })
+    };
+    let forger = {
+        let done = std::sync::Arc::clone(&done);
+        thread::spawn(move || {
+            let mut tx = UdpTransport::bind(loopback()).unwrap();
+            let elsewhere = Situation::new(0.05, -0.03, 0.9, 10.0, 0.0, -20.0).to_pose();
+            let mut sent = 0u64;
+            while !done.load(std::sync::atomic::Ordering::Relaxed) && sent < 2000 {
+                let now = clock.now();
+                tx.send(&exact_image(&elsewhere, Timestamp(now.0 - 3_000_000), now), servo_addr).unwrap();
+                sent += 1;
+                thread::sleep(Duration::from_millis(5));
+            }
+            sent
+        })
+    };
+    let mut plant = ServePlant::new(camera_side, ServeConfig::new(robot_addr, PERIOD));
+    plant.wait_for_camera(Duration::from_secs(2)).unwrap();
+    let mut lp = servo(plant);
+    let episode = lp.run(StopRule::iterations(60));
+    let counts = lp.plant.counts().clone();
+    drop(lp);
+    done.store(true, std::sync::atomic::Ordering::Relaxed);
+    camera.join().unwrap();
+    let forged = forger.join().unwrap();
+    assert!(matches!(episode.stop, StopReason::MaxIterations), "{:?}", episode.stop);
+    let mut fastest: f64 = 0.0;
+    let mut commands = 0;
+    while let Some(r) = robot.recv(Duration::from_millis(100)).unwrap() {
+        if let pbvs_serve::Received::Datagram {
+            datagram: Datagram { message: Message::Twist { twist, .. }, .. },
+            ..
+        } = r
+        {
+            fastest = fastest.max(twist.linear.norm()).max(twist.angular.norm());
+            commands += 1;
+        }
+    }
+    assert!(commands >= 60, "{commands} commands");
+    eprintln!("fastest command {fastest:e}");
+    assert!(fastest < 1e-3, "the robot was driven at {fastest} m/s (rad/s); {counts:?}");
+    // Three implausible images in every ten the camera sent, and every forged one refused.
+    assert!(counts.implausible >= 30, "{counts:?}");
+    assert!(counts.foreign > 0 && counts.foreign <= forged, "{counts:?}, {forged} forged");
+    assert_eq!(counts.camera_restarts, 0, "{counts:?}");
+    assert!(counts.images >= 40, "{counts:?}");
+}
