@@ -1,12 +1,16 @@
 //! The sub-pixel LED detector.
 //!
 //! ```text
-//! background   B, σ_B: median and 1.4826·MAD of a 1-in-16 sample of the pixels
+//! background   B, σ_B: median and 1.4826·MAD of a 1-in-16 sample of the pixels, each integer
+//!              grey level taken as the interval of width 1 it was rounded from (integer
+//!              medians and MADs make "6σ" anything from 4σ to 9σ at σ of 1–3 DN)
 //! threshold    T = B + max(k·σ_B, min_contrast)            (or a fixed T)
 //! blobs        8-connected components of pixels above T, found from a scan that skips runs
 //!              of dark pixels 32 at a time; gated on area, elongation and peak
 //! centroid     Σ(I − B)·x / Σ(I − B) over the blob's box grown by 2 px (no threshold in the
-//!              weights: thresholded weights pull the centroid to the pixel grid)
+//!              weights: thresholded weights pull the centroid to the pixel grid); when the
+//!              noise's negative weights put it outside the blob's box (a faint blob), the
+//!              blob's own weighted mean, which cannot leave it
 //! refinement   a pixel-integrated Gaussian fit, I = B + A·g_x(u, σ)·g_y(v, σ), by weighted
 //!              Levenberg–Marquardt with var = σ_B² + gain·(model − B) when the gain is known;
 //!              saturated pixels are left out of the fit; elongated (smeared) blobs keep the
@@ -181,8 +185,6 @@ pub struct LedDetector {
     stack: Vec<u32>,
     pixels: Vec<u32>,
     histogram: Vec<u32>,
-    /// The histogram of distances from the median (the MAD's), kept between images.
-    distances: Vec<u32>,
     /// The last full frame's background and noise, for tracking windows.
     last_background: Option<(f64, f64)>,
 }
@@ -340,6 +342,9 @@ struct Moments {
     box_: (u32, u32, u32, u32),
     elongation: f64,
     sigma: f64,
+    /// The weighted mean of the blob's pixels (weights `I − B` above the threshold: inside the
+    /// box).
+    centre: Point2<f64>,
 }
 
 impl LedDetector {
@@ -391,41 +396,21 @@ impl LedDetector {
         &self.config
     }
 
-    /// Background and noise from a 1-in-16 sample: median and 1.4826·MAD.
+    /// Background and noise from a 1-in-16 sample: median and 1.4826·MAD, of the grey levels
+    /// taken as the unit intervals they were rounded from (see [`grouped_median_and_mad`]).
     fn background(&mut self, image: &GrayImage) -> (f64, f64) {
         let levels = usize::from(image.max_value()) + 1;
         self.histogram.clear();
         self.histogram.resize(levels, 0);
         let (w, h) = (image.width() as usize, image.height() as usize);
         let step = if w * h >= 4096 { 4 } else { 1 };
-        let mut n = 0u64;
         for y in (0..h).step_by(step) {
             for &v in image.pixels()[y * w..(y + 1) * w].iter().step_by(step) {
                 self.histogram[usize::from(v)] += 1;
-                n += 1;
             }
         }
-        let quantile = |hist: &[u32], target: u64| {
-            let mut acc = 0u64;
-            for (level, &c) in hist.iter().enumerate() {
-                acc += u64::from(c);
-                if acc * 2 > target {
-                    return level;
-                }
-            }
-            hist.len() - 1
-        };
-        let median = quantile(&self.histogram, n);
-        // The MAD from the same histogram: counts at each distance from the median.
-        let mut distance = std::mem::take(&mut self.distances);
-        distance.clear();
-        distance.resize(levels, 0);
-        for (level, &c) in self.histogram.iter().enumerate() {
-            distance[level.abs_diff(median)] += c;
-        }
-        let mad = quantile(&distance, n);
-        self.distances = distance;
-        (median as f64, 1.4826 * mad as f64)
+        let (median, mad) = grouped_median_and_mad(&self.histogram);
+        (median, 1.4826 * mad)
     }
 
     fn threshold(&self, background: f64, noise: f64) -> f64 {
@@ -613,7 +598,16 @@ impl LedDetector {
         if m.area < c.min_area_px || m.area > c.max_area_px || m.elongation > c.max_elongation {
             return None;
         }
-        let (uv, flux) = self.centroid(image, m.box_, background)?;
+        let (mut uv, flux) = self.centroid(image, m.box_, background)?;
+        let (bx0, by0, bx1, by1) = m.box_;
+        if !(uv.x >= f64::from(bx0)
+            && uv.x <= f64::from(bx1)
+            && uv.y >= f64::from(by0)
+            && uv.y <= f64::from(by1))
+        {
+            // The noise around a faint blob outweighed it: its own pixels' weighted mean.
+            uv = m.centre;
+        }
         let mut blob = Blob {
             uv_px: uv,
             area_px: m.area,
@@ -676,6 +670,11 @@ impl LedDetector {
             box_,
             elongation,
             sigma: (0.5 * tr).max(0.0).sqrt(),
+            centre: if sw > 0.0 {
+                Point2::new(mx, my)
+            } else {
+                Point2::new(0.5 * f64::from(box_.0 + box_.2), 0.5 * f64::from(box_.1 + box_.3))
+            },
         }
     }
 
@@ -715,13 +714,16 @@ impl LedDetector {
         let (w, h) = (i64::from(image.width()), i64::from(image.height()));
         let sigma0 = sigma0.clamp(0.4, 5.0);
         let r = ((3.0 * sigma0).ceil() as i64 + 1).clamp(2, 16);
+        if !(start.x >= 0.0 && start.y >= 0.0 && start.x <= w as f64 && start.y <= h as f64) {
+            return None;
+        }
         let (cx, cy) = (start.x.floor() as i64, start.y.floor() as i64);
         let (x0, x1) = ((cx - r).max(0), (cx + r + 1).min(w));
         let (y0, y1) = ((cy - r).max(0), (cy + r + 1).min(h));
-        let (nx, ny) = ((x1 - x0) as usize, (y1 - y0) as usize);
-        if nx < 3 || ny < 3 {
+        if x1 - x0 < 3 || y1 - y0 < 3 {
             return None;
         }
+        let (nx, ny) = ((x1 - x0) as usize, (y1 - y0) as usize);
         let sat = self.saturation(image);
         let gain = self.config.gain_dn_per_e;
         let var_floor = (noise * noise).max(1.0 / 12.0);
@@ -785,8 +787,10 @@ impl LedDetector {
             }
         }
         let uv = Point2::new(theta[0], theta[1]);
-        // The fit must stay near the centroid (within the window's core) to be believed.
-        if !((uv - start).norm() < 1.5 && uv.x.is_finite() && uv.y.is_finite()) {
+        // The fit must stay near the centroid (within the window's core) and in the image to be
+        // believed.
+        let inside = uv.x >= 0.0 && uv.y >= 0.0 && uv.x <= w as f64 && uv.y <= h as f64;
+        if !((uv - start).norm() < 1.5 && inside) {
             return None;
         }
         let std = jtj.try_inverse().map(|inv| {
@@ -797,9 +801,97 @@ impl LedDetector {
     }
 }
 
+/// The median and the median absolute deviation of integer grey levels, each level `k` of the
+/// histogram taken as the interval `[k − ½, k + ½)` it was rounded from, spread evenly (the
+/// grouped-data median). Integer medians and MADs are off by up to half a level: at a noise of
+/// 1.5–2.2 DN the integer MAD is 1 whatever σ, so a threshold of 6·1.4826·MAD was 4σ at
+/// 2.2 DN. With the levels spread, `1.4826·MAD` is the pixels' standard deviation including
+/// the rounding's, √(σ² + 1/12) for Gaussian noise: within 4 % from σ = 1.5 DN, 7 % from 1 DN;
+/// below, where the automatic threshold's `min_contrast_dn` governs, within 35 %.
+#[must_use]
+pub fn grouped_median_and_mad(histogram: &[u32]) -> (f64, f64) {
+    let n: u64 = histogram.iter().map(|&c| u64::from(c)).sum();
+    if n == 0 {
+        return (0.0, 0.0);
+    }
+    let half = n as f64 / 2.0;
+    // The median: the level whose interval holds the middle count, interpolated in it.
+    let mut below = 0.0;
+    let mut median = histogram.len() as f64 - 0.5;
+    for (k, &c) in histogram.iter().enumerate() {
+        let c = f64::from(c);
+        if c > 0.0 && below + c >= half {
+            median = k as f64 - 0.5 + (half - below) / c;
+            break;
+        }
+        below += c;
+    }
+    // The MAD: the d at which the intervals' mass within [median − d, median + d] reaches half,
+    // by bisection on that monotone, piecewise linear function; it is at most the largest
+    // distance to an occupied level.
+    let mass_within = |d: f64| {
+        let (lo, hi) = (median - d, median + d);
+        let first = (lo - 0.5).floor().max(0.0) as usize;
+        let last = ((hi + 0.5).ceil().max(0.0) as usize).min(histogram.len() - 1);
+        (first..=last)
+            .map(|k| {
+                let (a, b) = (k as f64 - 0.5, k as f64 + 0.5);
+                f64::from(histogram[k]) * (b.min(hi) - a.max(lo)).max(0.0)
+            })
+            .sum::<f64>()
+    };
+    let (mut lo, mut hi) = (0.0, histogram.len() as f64);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if mass_within(mid) >= half {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+        if hi - lo < 1e-6 {
+            break;
+        }
+    }
+    (median, hi)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Gaussian noise rounded to integers: the grouped median and MAD give the background to
+    /// 0.03 DN and √(σ² + 1/12) to 4 % from σ = 1.5 DN (7 % from 1 DN) at any sub-level offset of
+    /// the background, where the integer MAD was 1 from σ = 1.5 to 2.2 (a third low at 2.2).
+    #[test]
+    fn the_grouped_mad_measures_quantised_noise() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for &sigma in &[1.0, 1.2, 1.5, 1.8, 2.0, 2.2, 2.5, 3.0, 4.0] {
+            for &mean in &[10.0, 10.3, 10.5, 37.8] {
+                let normal = Normal::new(mean, sigma).unwrap();
+                let mut hist = vec![0u32; 256];
+                for _ in 0..200_000 {
+                    let v: f64 = normal.sample(&mut rng);
+                    hist[v.round().clamp(0.0, 255.0) as usize] += 1;
+                }
+                let (median, mad) = grouped_median_and_mad(&hist);
+                let expected = (sigma * sigma + 1.0 / 12.0_f64).sqrt();
+                let got = 1.4826 * mad;
+                // The spread-level model is exact in the limit of wide noise; at 1–1.5 DN the
+                // rounded Gaussian is not yet uniform within a level (measured: up to 6 % high).
+                let tolerance = if sigma >= 1.5 { 0.04 } else { 0.07 };
+                assert!(
+                    (got / expected - 1.0).abs() < tolerance,
+                    "σ {sigma}, mean {mean}: {got} vs {expected}"
+                );
+                assert!((median - mean).abs() < 0.03, "σ {sigma}: median {median} vs {mean}");
+            }
+        }
+        assert_eq!(grouped_median_and_mad(&[0, 0, 7, 0]), (2.0, 0.25), "one level: half its interval");
+        assert_eq!(grouped_median_and_mad(&[]), (0.0, 0.0));
+        assert_eq!(grouped_median_and_mad(&[0; 4]), (0.0, 0.0));
+    }
 
     /// The separable normal equations are the per-pixel sums over the unsaturated pixels.
     #[test]

@@ -390,3 +390,110 @@ fn windowed_rendering_keeps_what_tracking_sees() {
         assert!((b.uv_px - t).norm() < 0.15, "{} px", (b.uv_px - t).norm());
     }
 }
+
+/// Gaussian noise of `sigma` DN on a background of `mean`, rounded to an 8-bit image.
+fn noise_frame(w: u32, h: u32, mean: f64, sigma: f64, rng: &mut ChaCha8Rng) -> Vec<u16> {
+    use rand_distr::{Distribution, Normal};
+    let normal = Normal::new(mean, sigma).unwrap();
+    (0..w * h).map(|_| normal.sample(rng).round().clamp(0.0, 255.0) as u16).collect()
+}
+
+/// Frames with no LED, at noise levels from 1 to 3 DN: the noise estimate is the pixels' standard
+/// deviation (rounding included) to 4 % (7 % below 1.5 DN), so the 6σ threshold is 6σ and no frame has a false blob
+/// (the rate at 6σ over these 2.2 M pixels is 2e-3). With the integer MAD the threshold was 4σ
+/// at 2.2 DN and every such frame had about 20 false blobs.
+#[test]
+fn the_false_alarm_rate_is_the_threshold_s_at_every_noise_level() {
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let mut detector = LedDetector::new(DetectorConfig::default()).unwrap();
+    let (w, h) = (768, 576);
+    for &sigma in &[1.0, 1.5, 1.8, 2.0, 2.2, 2.5, 3.0] {
+        let mut false_blobs = 0;
+        for frame in 0..5 {
+            let mean = 10.0 + 0.25 * f64::from(frame);
+            let image = GrayImage::from_pixels(w, h, 8, noise_frame(w, h, mean, sigma, &mut rng)).unwrap();
+            let d = detector.detect(&image).unwrap();
+            let expected = (sigma * sigma + 1.0 / 12.0_f64).sqrt();
+            let tolerance = if sigma >= 1.5 { 0.04 } else { 0.07 };
+            assert!(
+                (d.noise_dn / expected - 1.0).abs() < tolerance,
+                "σ {sigma}: noise {} vs {expected}",
+                d.noise_dn
+            );
+            assert!(
+                (d.background_dn - mean).abs() < 0.05,
+                "σ {sigma}: background {} vs {mean}",
+                d.background_dn
+            );
+            false_blobs += d.blobs.len();
+        }
+        assert_eq!(false_blobs, 0, "σ {sigma} DN: false blobs in 5 frames without an LED");
+    }
+}
+
+/// Random images — noise, faint patches, single hot pixels, bright spots, most of them at the
+/// borders, of every size from 1 × 1 — through `detect` and `track`, with and without the fit:
+/// never a panic, every blob inside the image, every centre finite. (A faint patch beside a bright
+/// pixel at the right edge put the centroid outside the image and the fit's window at a negative
+/// size: a panic.)
+#[test]
+fn random_images_give_blobs_inside_the_image_and_never_panic() {
+    use rand::RngExt;
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let (mut images, mut blobs) = (0, 0);
+    for case in 0..3000 {
+        let w = if case % 7 == 0 { rng.random_range(1..6) } else { rng.random_range(6..80) };
+        let h = if case % 11 == 0 { rng.random_range(1..6) } else { rng.random_range(6..60) };
+        let mean: f64 = rng.random_range(0.0..40.0);
+        let sigma: f64 = rng.random_range(0.0..6.0);
+        let mut px = noise_frame(w, h, mean, sigma.max(1e-9), &mut rng);
+        for _ in 0..rng.random_range(0..6) {
+            // a spot, a faint patch or a hot pixel, near a border half the time
+            let edge = rng.random_bool(0.5);
+            let cx = if edge { [0, w - 1][rng.random_range(0..2)] } else { rng.random_range(0..w) };
+            let cy = if edge && rng.random_bool(0.5) {
+                [0, h - 1][rng.random_range(0..2)]
+            } else {
+                rng.random_range(0..h)
+            };
+            let (peak, radius) = match rng.random_range(0..3) {
+                0 => (rng.random_range(50.0..255.0), rng.random_range(0.5..3.0)),
+                1 => (rng.random_range(3.0..20.0), rng.random_range(1.0..4.0)),
+                _ => (255.0, 0.1),
+            };
+            for y in 0..h {
+                for x in 0..w {
+                    let d2 = (f64::from(x) - f64::from(cx)).powi(2) + (f64::from(y) - f64::from(cy)).powi(2);
+                    let i = (y * w + x) as usize;
+                    let v = f64::from(px[i]) + peak * (-0.5 * d2 / (radius * radius)).exp();
+                    px[i] = v.round().clamp(0.0, 255.0) as u16;
+                }
+            }
+        }
+        let image = GrayImage::from_pixels(w, h, 8, px).unwrap();
+        for refine in [true, false] {
+            let mut detector =
+                LedDetector::new(DetectorConfig { refine, ..DetectorConfig::default() }).unwrap();
+            let full = detector.detect(&image).unwrap();
+            let predicted: Vec<Point2<f64>> = (0..3)
+                .map(|_| {
+                    Point2::new(
+                        rng.random_range(-5.0..f64::from(w) + 5.0),
+                        rng.random_range(-5.0..f64::from(h) + 5.0),
+                    )
+                })
+                .collect();
+            let tracked = detector.track(&image, &predicted).unwrap();
+            for b in full.blobs.iter().chain(&tracked.blobs) {
+                let (u, v) = (b.uv_px.x, b.uv_px.y);
+                assert!(
+                    (0.0..=f64::from(w)).contains(&u) && (0.0..=f64::from(h)).contains(&v),
+                    "case {case}: a blob at ({u}, {v}) in a {w} × {h} image (refine {refine})"
+                );
+                blobs += 1;
+            }
+            images += 1;
+        }
+    }
+    assert!(images == 6000 && blobs > 3000, "{images} images, {blobs} blobs");
+}
