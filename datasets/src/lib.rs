@@ -56,7 +56,10 @@ pub use csv::{CSV_COLUMNS, parse_led_tracks};
 pub use episode::{Calibration, Episode, Frames, ReadWarning, TopicInfo, TopicMap, Truncation, TwistAction};
 pub use error::DatasetError;
 pub use ingest::Role;
-pub use reader::{MAX_CHUNK_EXPANSION, read_episode, read_episode_with};
+pub use reader::{
+    MAX_CHUNK_BYTES, MAX_LZ4_EXPANSION, MAX_ZSTD_EXPANSION, max_chunk_expansion, read_episode,
+    read_episode_with,
+};
 pub use writer::{EpisodeWriter, EpisodeWriterOptions, LogFormat};
 
 /// The MCAP metadata record that says a log's LED points are already undistorted and rectified

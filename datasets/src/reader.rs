@@ -3,8 +3,9 @@
 //! It never reads the summary section (whose lengths the mcap crate trusts: a 919-byte file can
 //! make it reserve 3.4 GB). Instead it walks the top-level records
 //! itself, checking every declared length against the bytes that remain and every chunk's
-//! uncompressed size against [`MAX_CHUNK_EXPANSION`] × its compressed size, then hands the checked
-//! prefix to mcap's linear reader with `IgnoreEndMagic`.
+//! uncompressed size against what its compression can physically produce from its compressed
+//! size ([`max_chunk_expansion`]) and [`MAX_CHUNK_BYTES`], then hands the checked prefix to
+//! mcap's linear reader with `IgnoreEndMagic`.
 
 use std::collections::{BTreeMap, HashMap};
 
@@ -14,8 +15,31 @@ use crate::ingest::{Item, JsonKind, Kind, decode_json};
 use crate::ros2::types::{Ros2Channel, Ros2Kind};
 use crate::{DatasetError, topics};
 
-/// The largest accepted ratio of a chunk's uncompressed to compressed size (plus 1 MiB).
-pub const MAX_CHUNK_EXPANSION: u64 = 64;
+/// zstd's largest expansion: an RLE block of a 3-byte header and one byte stands for up to
+/// 128 KiB (the format's largest block), 4 bytes for 131,072: 32,768:1. A dark camera's frames
+/// really compress that far.
+pub const MAX_ZSTD_EXPANSION: u64 = 32_768;
+
+/// lz4's largest expansion: a match's length grows by 255 for every further length byte, so no
+/// lz4 stream expands beyond 255:1 (256 with its tokens' slack).
+pub const MAX_LZ4_EXPANSION: u64 = 256;
+
+/// The largest uncompressed chunk the reader accepts (1 GiB), whatever its compression: the
+/// reader holds one decompressed chunk in memory at a time.
+pub const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// The largest ratio of uncompressed to compressed size a chunk with this MCAP `compression`
+/// can have (`None`: a compression the reader does not know; it is refused by the decoder).
+/// Uncompressed chunks hold exactly their records.
+#[must_use]
+pub fn max_chunk_expansion(compression: &str) -> Option<u64> {
+    match compression {
+        "" => Some(1),
+        "zstd" => Some(MAX_ZSTD_EXPANSION),
+        "lz4" => Some(MAX_LZ4_EXPANSION),
+        _ => None,
+    }
+}
 
 const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 const OP_FOOTER: u8 = 0x02;
@@ -59,11 +83,13 @@ fn check_framing(bytes: &[u8]) -> Result<(usize, Option<Truncation>), DatasetErr
         let body = &bytes[offset + 9..offset + 9 + length as usize];
         if opcode == OP_CHUNK && body.len() >= 24 {
             let uncompressed = u64::from_le_bytes(body[16..24].try_into().expect("8 bytes"));
-            let limit = (body.len() as u64).saturating_mul(MAX_CHUNK_EXPANSION).saturating_add(1 << 20);
+            let (compression, compressed) = check_chunk_records(body)?;
+            // An unknown compression is the decoder's to refuse; bound it as zstd meanwhile.
+            let ratio = max_chunk_expansion(compression).unwrap_or(MAX_ZSTD_EXPANSION);
+            let limit = compressed.saturating_mul(ratio).saturating_add(1 << 10).min(MAX_CHUNK_BYTES);
             if uncompressed > limit {
                 return Err(DatasetError::TooLarge { offset: offset as u64, claimed: uncompressed, limit });
             }
-            check_chunk_records(body)?;
         }
         offset += 9 + length as usize;
         if opcode == OP_FOOTER {
@@ -74,8 +100,9 @@ fn check_framing(bytes: &[u8]) -> Result<(usize, Option<Truncation>), DatasetErr
 
 /// A chunk's header fits it, and, for an uncompressed chunk, so does every record inside (mcap's
 /// linear reader subtracts an inner record's length from the chunk's remaining bytes unchecked:
-/// an overflow panic in debug builds, found by `cargo fuzz`).
-fn check_chunk_records(body: &[u8]) -> Result<(), DatasetError> {
+/// an overflow panic in debug builds, found by `cargo fuzz`). Returns the chunk's compression
+/// and the length of its (compressed) records.
+fn check_chunk_records(body: &[u8]) -> Result<(&str, u64), DatasetError> {
     let corrupt = |claimed: u64, available: usize| DatasetError::CorruptRecord {
         opcode: OP_CHUNK,
         claimed,
@@ -91,6 +118,8 @@ fn check_chunk_records(body: &[u8]) -> Result<(), DatasetError> {
     }
     let after_name = after_name as usize;
     let compression_is_none = name_len == 0;
+    // A name that is not UTF-8 is no compression the decoder knows.
+    let compression = std::str::from_utf8(&body[32..after_name]).unwrap_or("?");
     let records_len = u64_at(after_name).expect("checked above");
     let records = &body[after_name + 8..];
     if records_len > records.len() as u64 {
@@ -109,7 +138,7 @@ fn check_chunk_records(body: &[u8]) -> Result<(), DatasetError> {
             rest = &rest[9 + len as usize..];
         }
     }
-    Ok(())
+    Ok((compression, records_len))
 }
 
 /// Checks the length prefixes inside a Schema, Channel, Message or Metadata record against the
@@ -361,7 +390,8 @@ pub fn read_episode_with(bytes: &[u8], map: &TopicMap) -> Result<Episode, Datase
     // Every record, inside chunks too, is bounded: a corrupt length inside a chunk would
     // otherwise make the decompressor reserve whatever it claims.
     let limit =
-        (checked as u64).saturating_mul(MAX_CHUNK_EXPANSION).saturating_add(1 << 20).min(1 << 30) as usize;
+        (checked as u64).saturating_mul(MAX_ZSTD_EXPANSION).saturating_add(1 << 20).min(MAX_CHUNK_BYTES)
+            as usize;
     let mut reader = mcap::sans_io::LinearReader::new_with_options(
         mcap::sans_io::LinearReaderOptions::default()
             .with_skip_end_magic(true)

@@ -120,3 +120,26 @@ fn raw_images_decode_and_bad_ones_are_typed_errors() {
     let err = e.images[0].decode().unwrap_err();
     assert!(err.kind() == "encoding" && err.to_string().contains("jpeg"), "{err}");
 }
+
+/// A dark camera's frames and an all-white one compress far beyond 64:1 (here above 1,000:1)
+/// in a valid MCAP file that any reader opens: they are read, not refused as corrupt. zstd's
+/// own limit (an RLE block, 4 bytes for 128 KiB) is what bounds a chunk's claim.
+#[test]
+fn frames_that_compress_a_thousandfold_are_read() {
+    let (w, h) = (1024u32, 1024u32);
+    let frame = |value: u8, i: u64| {
+        format!(
+            r#"{{"timestamp":{{"sec":0,"nsec":{}}},"frame_id":"cam","width":{w},"height":{h},"encoding":"mono8","step":{w},"data":"{}"}}"#,
+            (i + 1) * 1_000_000,
+            base64_encode(&vec![value; (w * h) as usize])
+        )
+    };
+    let payloads = vec![frame(0, 0), frame(0, 1), frame(255, 2)];
+    let raw: usize = payloads.iter().map(String::len).sum();
+    let bytes = raw_json_log("foxglove.RawImage", &payloads);
+    assert!(raw / bytes.len() > 1000, "{raw} bytes in {}: a {}:1 file", bytes.len(), raw / bytes.len());
+    let e = read_episode(&bytes).unwrap();
+    assert_eq!(e.images.len(), 3);
+    assert!(e.images[1].decode().unwrap().pixels.iter().all(|&v| v == 0));
+    assert!(e.images[2].decode().unwrap().pixels.iter().all(|&v| v == 255));
+}

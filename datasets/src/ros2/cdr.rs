@@ -27,12 +27,14 @@ pub enum CdrError {
         need: usize,
     },
     /// A string or sequence length larger than what remains.
-    #[error("CDR length {claimed} at byte {at} exceeds the {available} bytes left")]
+    #[error("{}", length_message(*at, *claimed, *element_bytes, *available))]
     Length {
         /// Body offset of the length.
         at: usize,
         /// The declared length (elements for a sequence, bytes for a string).
         claimed: u64,
+        /// The fewest bytes one element takes (1 for a string's bytes).
+        element_bytes: usize,
         /// Bytes left.
         available: usize,
     },
@@ -48,6 +50,24 @@ pub enum CdrError {
     /// A type the decoder does not read (wide strings).
     #[error("CDR type {0} is not supported")]
     Unsupported(&'static str),
+    /// A message holding more values than the decoder keeps for one message.
+    #[error("CDR message holds more than {limit} values")]
+    TooManyValues {
+        /// The bound.
+        limit: usize,
+    },
+}
+
+fn length_message(at: usize, claimed: u64, element_bytes: usize, available: usize) -> String {
+    if element_bytes == 1 {
+        format!("CDR length of {claimed} bytes at byte {at} exceeds the {available} bytes left")
+    } else {
+        format!(
+            "CDR sequence of {claimed} elements at byte {at} needs at least {} bytes ({element_bytes} each); \
+             {available} left",
+            claimed.saturating_mul(element_bytes as u64)
+        )
+    }
 }
 
 /// A cursor over one CDR payload.
@@ -168,7 +188,12 @@ impl<'a> CdrReader<'a> {
         let n = self.u32()?;
         let need = u64::from(n).saturating_mul(min_element_size as u64);
         if need > self.remaining() as u64 {
-            return Err(CdrError::Length { at, claimed: u64::from(n), available: self.remaining() });
+            return Err(CdrError::Length {
+                at,
+                claimed: u64::from(n),
+                element_bytes: min_element_size,
+                available: self.remaining(),
+            });
         }
         Ok(n as usize)
     }
@@ -181,7 +206,12 @@ impl<'a> CdrReader<'a> {
         let at = self.pos;
         let n = self.u32()? as usize;
         if n > self.remaining() {
-            return Err(CdrError::Length { at, claimed: n as u64, available: self.remaining() });
+            return Err(CdrError::Length {
+                at,
+                claimed: n as u64,
+                element_bytes: 1,
+                available: self.remaining(),
+            });
         }
         if n == 0 {
             return Ok(""); // some writers give an empty string no terminator
@@ -203,7 +233,12 @@ impl<'a> CdrReader<'a> {
         let at = self.pos;
         let n = self.u32()? as usize;
         if n > self.remaining() {
-            return Err(CdrError::Length { at, claimed: n as u64, available: self.remaining() });
+            return Err(CdrError::Length {
+                at,
+                claimed: n as u64,
+                element_bytes: 1,
+                available: self.remaining(),
+            });
         }
         self.pos += n;
         Ok(())
@@ -221,6 +256,7 @@ impl<'a> CdrReader<'a> {
         let bytes = size.checked_mul(n).ok_or(CdrError::Length {
             at: self.pos,
             claimed: n as u64,
+            element_bytes: size,
             available: self.remaining(),
         })?;
         self.take(bytes).map(|_| ())

@@ -12,4 +12,4 @@ pub mod value;
 
 pub use cdr::{CdrError, CdrReader, CdrWriter};
 pub use msgdef::{Definitions, MsgDefError};
-pub use value::{Decoder, Interest, Value, resolve_path};
+pub use value::{Decoder, Interest, MAX_VALUES, Value, resolve_path};

@@ -124,6 +124,11 @@ pub struct Value<'s> {
     made: Option<Node>,
 }
 
+/// The most values one decoded message may hold (strings, numbers, messages and arrays of them;
+/// an array of primitives is one value): 8 Mi, 128 MiB of decoder memory. A sensor message pbvs
+/// reads holds thousands.
+pub const MAX_VALUES: usize = 1 << 23;
+
 impl Decoder {
     /// An empty decoder.
     #[must_use]
@@ -171,10 +176,22 @@ impl Decoder {
         Ok(Value { defs, nodes: &self.nodes, body: r.body(), little: r.little_endian(), at: 0, made: None })
     }
 
-    fn reserve(&mut self, n: usize) -> usize {
+    /// Room for `n` more values, refused beyond [`MAX_VALUES`] before anything is allocated: a
+    /// sequence's length is bounded by the bytes left (at the element's smallest wire size), but
+    /// an element that takes a few bytes on the wire may hold many values.
+    fn reserve(&mut self, n: usize) -> Result<usize, CdrError> {
         let first = self.nodes.len();
-        self.nodes.resize(first + n, Node::Bool(false));
-        first
+        if n > MAX_VALUES - first.min(MAX_VALUES) {
+            return Err(CdrError::TooManyValues { limit: MAX_VALUES });
+        }
+        // Doubling, as `resize` would, but never past the bound.
+        let want = first + n;
+        if want > self.nodes.capacity() {
+            let grown = (2 * self.nodes.capacity()).clamp(want, MAX_VALUES.max(want));
+            self.nodes.reserve_exact(grown - first);
+        }
+        self.nodes.resize(want, Node::Bool(false));
+        Ok(first)
     }
 
     fn message(
@@ -185,7 +202,7 @@ impl Decoder {
         interest: Option<&Interest>,
     ) -> Result<Node, CdrError> {
         let def = &defs.types[ty];
-        let first = self.reserve(def.fields.len());
+        let first = self.reserve(def.fields.len())?;
         if def.fields.is_empty() {
             r.u8()?; // an empty message is one placeholder byte on the wire
         }
@@ -203,6 +220,7 @@ impl Decoder {
                         return Err(CdrError::Length {
                             at: r.position(),
                             claimed: n as u64,
+                            element_bytes: min_size(defs, &f.base),
                             available: r.remaining(),
                         });
                     }
@@ -263,7 +281,7 @@ impl Decoder {
             r.skip_primitives(p.size(), n)?;
             return Ok(Node::Prims { prim: *p, start: start as u32, n: n as u32 });
         }
-        let first = self.reserve(n);
+        let first = self.reserve(n)?;
         for k in 0..n {
             self.nodes[first + k] = self.one(defs, r, base, interest)?;
         }
@@ -286,6 +304,7 @@ fn skip_field(
                 return Err(CdrError::Length {
                     at: r.position(),
                     claimed: n as u64,
+                    element_bytes: min_size(defs, base),
                     available: r.remaining(),
                 });
             }
@@ -698,5 +717,41 @@ mod tests {
             matches!(decoder.decode(&defs, &bytes), Err(CdrError::Length { claimed, .. }) if claimed == u64::from(u32::MAX))
         );
         assert!(decoder.nodes.capacity() < 16);
+    }
+
+    /// A sequence of a type that is small on the wire but holds many values (an empty message
+    /// is one byte and one value): 9 MB of zeros would be 9 M values, 144 MB of decoder memory
+    /// (a 200 MB message 3.9 GB). Refused before allocating, at the bound; a message under the
+    /// bound decodes.
+    #[test]
+    fn a_message_of_more_values_than_the_bound_is_refused_before_allocating() {
+        let schema = "W[] many\n================================================================================\nMSG: a/W\nE a\nE b\nE c\nE d\nE e\nE f\nE g\nE h\n================================================================================\nMSG: a/E\n";
+        let defs = Definitions::parse("a/msg/A", schema).unwrap();
+        let payload = |elements: usize| {
+            let mut bytes = vec![0, 1, 0, 0];
+            bytes.extend_from_slice(&(elements as u32).to_le_bytes());
+            bytes.resize(bytes.len() + elements * 8, 0);
+            bytes
+        };
+        let mut decoder = Decoder::new();
+        // 9 values an element (the element and its eight empty messages) and one for the array
+        let fits = (MAX_VALUES - 2) / 9;
+        assert!(decoder.decode(&defs, &payload(fits)).is_ok());
+        let mut decoder = Decoder::new();
+        let err = decoder.decode(&defs, &payload(fits + 1)).unwrap_err();
+        assert_eq!(err, CdrError::TooManyValues { limit: MAX_VALUES });
+        assert!(decoder.nodes.capacity() <= MAX_VALUES, "{}", decoder.nodes.capacity());
+    }
+
+    /// A sequence's refusal names elements, not bytes.
+    #[test]
+    fn a_sequence_length_error_names_elements_and_their_size() {
+        let defs = Definitions::parse("a/msg/A", "float64[] b\n").unwrap();
+        let mut w = CdrWriter::new();
+        w.sequence_len(4);
+        w.f64(1.0);
+        let err = Decoder::new().decode(&defs, &w.finish()).unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("4 elements") && text.contains("32 bytes (8 each)"), "{text}");
     }
 }
