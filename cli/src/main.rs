@@ -875,9 +875,18 @@ fn sim_serve(args: &SimServeArgs) -> Result<(), Failure> {
         flag.store(true, Ordering::Relaxed);
     });
     eprintln!("pbvs sim serve: camera → {}, robot listening on {}", args.servo, args.listen);
-    let outcome = pbvs_lab::serve::sim_serve(&scenario, &options, &stop).map_err(|e| Failure(1, e.into()))?;
+    let outcome = pbvs_lab::serve::sim_serve(&scenario, &options, &stop).map_err(|e| {
+        let code = if matches!(e, pbvs_lab::serve::ServeError::Bind { .. }) { 2 } else { 1 };
+        Failure(code, e.into())
+    })?;
     print!("{}", outcome.text());
-    Ok(())
+    match signal.load(Ordering::Relaxed) {
+        0 => Ok(()),
+        n => Err(Failure(
+            (128 + n).min(255) as u8,
+            anyhow::anyhow!("interrupted by signal {n}: the simulated robot was stopped"),
+        )),
+    }
 }
 
 fn pbvs_serve_network(
@@ -908,7 +917,10 @@ fn calibrate(args: &CalibrateArgs) -> Result<(), Failure> {
         },
         out: args.out.clone(),
     };
-    let outcome = pbvs_lab::calibrate::run(&options).map_err(|m| Failure(1, anyhow::anyhow!(m)))?;
+    let outcome = pbvs_lab::calibrate::run(&options).map_err(|e| match e {
+        pbvs_lab::calibrate::RunError::Calibration(_) => Failure(1, e.into()),
+        _ => usage(e),
+    })?;
     print!("{}", pbvs_lab::calibrate::report(&outcome, &args.logs));
     for f in &outcome.written {
         eprintln!("pbvs: wrote {}", f.display());

@@ -726,12 +726,23 @@ fn import_csv_refuses_stamps_and_targets_it_cannot_represent() {
         ]);
         assert_usage_error(&o, needle);
     }
+    // An edge whose millimetres overflow: it was written as `"x": null`, an unreadable log.
+    let o = pbvs(&[
+        "dataset",
+        "import-csv",
+        csv.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--target-edge-m",
+        "1e308",
+    ]);
+    assert_usage_error(&o, "--target-edge-m 1e308: LED 0");
     assert!(!out.exists(), "nothing is written for a refused import");
 }
 
 /// Spawns `pbvs run` with a long recording, waits until it is streaming, sends `signal`, and
-/// checks that the log is complete, the table printed and the exit code 128 + n.
-fn interrupted_run(signal: &str, code: i32) {
+/// returns its output and the log's bytes.
+fn interrupted_run(signal: &str) -> (Output, Vec<u8>) {
     let log = temp(&format!("interrupted-{signal}.mcap"));
     let _ = std::fs::remove_file(&log);
     let mut child = Command::new(env!("CARGO_BIN_EXE_pbvs"))
@@ -740,17 +751,9 @@ fn interrupted_run(signal: &str, code: i32) {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    // The recorder flushes a chunk every 25 frames to its temporary file; wait for some.
-    let dir = log.parent().unwrap().to_path_buf();
+    // The recorder writes at the path, closing a chunk every 25 frames; wait for some.
     let start = std::time::Instant::now();
-    let streaming = || {
-        std::fs::read_dir(&dir).unwrap().filter_map(Result::ok).any(|e| {
-            let n = e.file_name().to_string_lossy().into_owned();
-            n.starts_with(&format!(".interrupted-{signal}.pbvs-"))
-                && e.metadata().is_ok_and(|m| m.len() > 100_000)
-        })
-    };
-    while !streaming() {
+    while !std::fs::metadata(&log).is_ok_and(|m| m.len() > 100_000) {
         if start.elapsed().as_secs() > 60 {
             let _ = child.kill();
             let _ = child.wait();
@@ -762,18 +765,44 @@ fn interrupted_run(signal: &str, code: i32) {
         Command::new("kill").args([&format!("-{signal}"), &child.id().to_string()]).status().unwrap();
     assert!(status.success());
     let o = child.wait_with_output().unwrap();
+    (o, std::fs::read(&log).expect("the log is at its path"))
+}
+
+/// SIGINT and SIGTERM: the log is finished with its summary, the table printed, the exit code
+/// 128 + n.
+fn gently_interrupted_run(signal: &str, code: i32) {
+    let (o, bytes) = interrupted_run(signal);
     assert_eq!(o.status.code(), Some(code), "{}", stderr(&o));
     assert!(stdout(&o).contains("stopped by                        interrupted"), "{}", stdout(&o));
-    let bytes = std::fs::read(&log).expect("the log is at its path");
     let episode = pbvs_datasets::read_episode(&bytes).unwrap();
     assert!(episode.truncated.is_none(), "the log was finished with its summary: {:?}", episode.truncated);
     assert!(episode.observations.len() >= 25, "{}", episode.observations.len());
 }
 
+/// `kill -9`: nothing runs after it, yet the path holds a complete MCAP file of every frame to
+/// the last closed chunk — the provisional footer (no summary) the recorder writes with each
+/// chunk — so a reader that trusts the footer opens it (checked with Python's `mcap` in CI).
+#[test]
+fn a_killed_recording_leaves_a_valid_file_at_its_path() {
+    let (o, bytes) = interrupted_run("KILL");
+    assert_eq!(o.status.code(), None, "killed by a signal");
+    let footer = &bytes[bytes.len() - 37..];
+    assert_eq!(&footer[29..], b"\x89MCAP0\r\n", "ends with the magic");
+    assert_eq!(footer[0], 0x02, "a footer record before it");
+    assert_eq!(&footer[9..29], &[0; 20], "with no summary: read linearly");
+    let episode = pbvs_datasets::read_episode(&bytes).unwrap();
+    assert!(episode.truncated.is_none(), "{:?}", episode.truncated);
+    assert!(
+        episode.observations.len() >= 25 && episode.observations.len().is_multiple_of(25),
+        "{}",
+        episode.observations.len()
+    );
+}
+
 #[test]
 fn sigint_and_sigterm_finish_the_log_and_print_the_table() {
-    interrupted_run("INT", 130);
-    interrupted_run("TERM", 143);
+    gently_interrupted_run("INT", 130);
+    gently_interrupted_run("TERM", 143);
 }
 
 /// A closed standard output (`pbvs … | head -1`) ends the process quietly with 141, as SIGPIPE
@@ -794,4 +823,118 @@ fn a_closed_stdout_is_not_a_panic() {
         assert!(!err.contains("panicked"), "{args:?}: {err}");
         assert!(matches!(out.status.code(), Some(141) | Some(0)), "{args:?}: {:?} {err}", out.status);
     }
+}
+
+/// An output that is the command's input (by the same path, another spelling, or a hard link)
+/// is refused before anything is read or written: `detect X --out X` and `dataset convert X X`
+/// turned a ROS 2 bag into a JSON log over itself, losing the topics pbvs does not read.
+#[test]
+fn an_output_that_is_an_input_is_refused_and_the_input_kept() {
+    let log = temp("self.mcap");
+    let o = pbvs(&["run", "--iterations", "5", "--record", log.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let before = std::fs::read(&log).unwrap();
+    let dotted = log.parent().unwrap().join(".").join("self.mcap");
+    let linked = temp("self-link.mcap");
+    let _ = std::fs::remove_file(&linked);
+    std::fs::hard_link(&log, &linked).unwrap();
+    let (l, d, h) = (log.to_str().unwrap(), dotted.to_str().unwrap(), linked.to_str().unwrap());
+    for args in [
+        vec!["detect", l, "--out", l],
+        vec!["detect", l, "--out", h],
+        vec!["dataset", "convert", l, d, "--to", "ros2"],
+        vec!["dataset", "convert", l, h, "--to", "json"],
+    ] {
+        assert_usage_error(&pbvs(&args), "is the input");
+        assert_eq!(std::fs::read(&log).unwrap(), before, "{args:?} changed its input");
+    }
+    let csv = temp("self-tracks.csv");
+    std::fs::write(&csv, tracks_csv()).unwrap();
+    let c = csv.to_str().unwrap();
+    assert_usage_error(&pbvs(&["dataset", "import-csv", c, "--out", c]), "is the input");
+    assert_eq!(std::fs::read_to_string(&csv).unwrap(), tracks_csv());
+}
+
+/// Every subcommand exits as the README promises: 0 success, 1 a run (or a calibration) that
+/// aborted, 2 bad input (flags, files, outputs, an address in use), 128 + n on signal n.
+#[test]
+fn every_subcommand_exits_as_documented() {
+    let good = temp("codes-good.mcap");
+    // 6 frames: a log to read, too short to calibrate from (10 frames at least).
+    assert!(pbvs(&["run", "--iterations", "6", "--record", good.to_str().unwrap()]).status.success());
+    let junk = temp("codes-junk.mcap");
+    std::fs::write(&junk, "not an MCAP file").unwrap();
+    let refuse = temp("codes-refuse.toml");
+    std::fs::write(&refuse, "[initial]\nroll_deg = 85.0\n[controller]\nsingularity = \"refuse\"\n").unwrap();
+    let csv = temp("codes-tracks.csv");
+    std::fs::write(&csv, tracks_csv()).unwrap();
+    let taken = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let busy = taken.local_addr().unwrap().to_string();
+    let free = || std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().to_string();
+    let (g, j, r, c) =
+        (good.to_str().unwrap(), junk.to_str().unwrap(), refuse.to_str().unwrap(), csv.to_str().unwrap());
+    let out = |name: &str| temp(name).to_str().unwrap().to_owned();
+    let (o1, o2, o3, o4) =
+        (out("codes-o1.mcap"), out("codes-o2.mcap"), out("codes-o3.json"), out("codes-o4.mcap"));
+    let (f1, f2, f3) = (free(), free(), free());
+    let table: Vec<(Vec<&str>, i32)> = vec![
+        (vec!["run", "--iterations", "3"], 0),
+        (vec!["run", "--config", r], 1),
+        (vec!["run", "--gain", "-1"], 2),
+        (vec!["run", "--csv", "/nonexistent/dir/x.csv"], 2),
+        (vec!["inspect", g], 0),
+        (vec!["inspect", j], 2),
+        (vec!["evaluate", g, "--estimator", "posit", "--filter", "none", "--out", &o3], 0),
+        (vec!["evaluate", j, "--out", &o3], 2),
+        (vec!["evaluate", g, "--out", g], 2),
+        (vec!["calibrate", g], 1),
+        (vec!["calibrate", j], 2),
+        (vec!["calibrate", g, "--out", "/nonexistent/x.toml"], 2),
+        (vec!["detect", g, "--out", &o1], 2),
+        (vec!["detect", j, "--out", &o1], 2),
+        (vec!["dataset", "convert", g, &o2, "--to", "ros2"], 0),
+        (vec!["dataset", "convert", j, &o2, "--to", "ros2"], 2),
+        (vec!["dataset", "import-csv", c, "--out", &o4], 0),
+        (vec!["dataset", "import-csv", j, "--out", &o4], 2),
+        (vec!["dataset", "generate", "--out", "/nonexistent/dir"], 2),
+        (vec!["experiment", "robustness", "--threads", "0"], 2),
+        (vec!["experiment", "forward-motion", "--out", "/nonexistent/dir"], 2),
+        (vec!["serve", "--listen", &busy, "--wait-s", "0.2"], 2),
+        (vec!["serve", "--listen", &f1, "--wait-s", "0.2"], 1),
+        (vec!["serve", "--max-image-age-ms", "0"], 2),
+        (vec!["sim", "serve", "--listen", &busy, "--duration-s", "0.2"], 2),
+        (vec!["sim", "serve", "--listen", &f2, "--servo", &f3, "--duration-s", "0.2"], 0),
+        (vec!["frobnicate"], 2),
+    ];
+    for (args, code) in &table {
+        let o = pbvs(args);
+        assert_eq!(o.status.code(), Some(*code), "pbvs {}: {}", args.join(" "), stderr(&o));
+        if *code == 2 {
+            assert!(!stderr(&o).trim().is_empty(), "pbvs {}: no reason given", args.join(" "));
+        }
+    }
+    // evaluate's refused log left the table it wrote before as it was (it wrote an empty file).
+    let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&o3).unwrap()).unwrap();
+    assert!(rows.as_array().is_some_and(|r| !r.is_empty()), "{rows}");
+    // A signal: 128 + n, for the long-running commands too (sim serve exited 0).
+    for (signal, code) in [("INT", 130), ("TERM", 143)] {
+        let (l, s) = (free(), free());
+        let child = Command::new(env!("CARGO_BIN_EXE_pbvs"))
+            .args(["sim", "serve", "--listen", &l, "--servo", &s, "--duration-s", "30"])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        assert!(
+            Command::new("kill")
+                .args([&format!("-{signal}"), &child.id().to_string()])
+                .status()
+                .unwrap()
+                .success()
+        );
+        let o = child.wait_with_output().unwrap();
+        assert_eq!(o.status.code(), Some(code), "sim serve on SIG{signal}: {}", stderr(&o));
+    }
+    drop(taken);
 }

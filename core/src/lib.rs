@@ -61,7 +61,7 @@ pub use observation::{
     Correspondence, Correspondences, LedPoint, Observation, Timestamp, collect_correspondences,
 };
 pub use state::PbvsState;
-pub use target::{LedTarget, MAX_TARGET_CONDITION, TargetError};
+pub use target::{LedTarget, MAX_TARGET_CONDITION, MAX_TARGET_COORDINATE_M, TargetError};
 pub use traits::{
     ControlOutput, ControlRegime, Controller, GroundTruth, Innovation, Plant, PoseEstimate, PoseEstimator,
     PoseFilter,

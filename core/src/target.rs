@@ -31,6 +31,15 @@ pub enum TargetError {
         /// The LED.
         id: usize,
     },
+    /// A coordinate beyond ±[`MAX_TARGET_COORDINATE_M`]: no camera sees such a target, and its
+    /// millimetres and second moments overflow (an edge of 1e308 m was written as `null`).
+    #[error("LED {id}: a coordinate of {value:e} m is beyond ±{} m", MAX_TARGET_COORDINATE_M)]
+    OutOfRange {
+        /// The LED.
+        id: usize,
+        /// The coordinate.
+        value: f64,
+    },
     /// Two LEDs at the same place (within 1 µm).
     #[error("LEDs {first} and {second} are at the same place")]
     Duplicate {
@@ -53,6 +62,9 @@ pub enum TargetError {
         limit: f64,
     },
 }
+
+/// The largest LED coordinate a target may have (m).
+pub const MAX_TARGET_COORDINATE_M: f64 = 1e4;
 
 /// LED positions in the object frame (metres). An LED's id is its index.
 #[derive(Clone, Debug, PartialEq)]
@@ -155,6 +167,12 @@ impl LedTarget {
         if let Some(id) = p.iter().position(|q| !q.iter().all(|v| v.is_finite())) {
             return Err(TargetError::NonFinite { id });
         }
+        if let Some((id, q)) =
+            p.iter().enumerate().find(|(_, q)| q.iter().any(|v| v.abs() > MAX_TARGET_COORDINATE_M))
+        {
+            let value = q.iter().copied().max_by(|a, b| a.abs().total_cmp(&b.abs())).unwrap_or(0.0);
+            return Err(TargetError::OutOfRange { id, value });
+        }
         const CELL_M: f64 = 1e-6;
         let cell = |q: &Point3<f64>| q.coords.map(|v| (v / CELL_M).floor() as i64);
         let mut grid: std::collections::HashMap<(i64, i64, i64), Vec<usize>> =
@@ -216,6 +234,9 @@ mod tests {
             LedTarget::from_points(vec![Point3::origin(); 3]).validate(),
             Err(TargetError::TooFew { count: 3 })
         );
+        // Finite but beyond what the log's millimetres and the moments can hold.
+        assert!(LedTarget::tetrahedron(1e4).validate().is_ok());
+        assert!(matches!(LedTarget::tetrahedron(1e5).validate(), Err(TargetError::OutOfRange { id: 0, .. })));
     }
 
     #[test]

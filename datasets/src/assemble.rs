@@ -34,8 +34,13 @@ pub(crate) struct Channel {
     /// A pbvs topic under its own schema: any message that breaks it fails the log.
     pub strict: bool,
     pub ros2: Option<Ros2Channel>,
-    /// The first message that could not be decoded (nothing more is decoded after it).
+    /// Why the channel's schema cannot be used (nothing on it is decoded).
     pub problem: Option<(usize, String)>,
+    /// Messages that could not be decoded, each skipped: how many, and the first's index and
+    /// reason.
+    pub skipped: usize,
+    /// The first skipped message.
+    pub first_skipped: Option<(usize, String)>,
     pub events: Vec<Event>,
     /// The first message's frame id (LED topics).
     pub frame_id: Option<String>,
@@ -209,11 +214,20 @@ pub(crate) fn assemble(
     for role in Role::ALL {
         let chosen = select(role, map, &channels, &mut warnings)?;
         for &i in &chosen {
-            if let Some((index, message)) = &channels[i].problem {
+            let c = &channels[i];
+            if let Some((index, message)) = &c.problem {
                 return Err(DatasetError::Schema {
-                    topic: channels[i].topic.clone(),
+                    topic: c.topic.clone(),
                     index: *index,
                     message: message.clone(),
+                });
+            }
+            // A used topic none of whose messages decodes is refused as a broken schema is.
+            if let (true, Some((index, message))) = (c.skipped == c.info.count, &c.first_skipped) {
+                return Err(DatasetError::Schema {
+                    topic: c.topic.clone(),
+                    index: *index,
+                    message: format!("no message on the topic decodes; the first: {message}"),
                 });
             }
             channels[i].info.role = Some(role);
@@ -221,6 +235,21 @@ pub(crate) fn assemble(
         selected.insert(role, chosen);
     }
     for c in &mut channels {
+        // A bad message is skipped and counted; the rest of its topic is read. An unused topic
+        // none of whose messages decodes is noted as undecoded below.
+        let all_bad = c.skipped == c.info.count && c.info.role.is_none();
+        if let (false, Some((index, message))) = (all_bad, &c.first_skipped) {
+            warnings.push(ReadWarning::Skipped {
+                topic: c.topic.clone(),
+                count: c.skipped,
+                of: c.info.count,
+                index: *index,
+                message: message.clone(),
+            });
+        }
+        if all_bad && c.problem.is_none() {
+            c.problem = c.first_skipped.clone();
+        }
         if c.info.role.is_none() {
             c.info.note = Some(match (&c.problem, c.kind) {
                 (Some((index, message)), _) => {

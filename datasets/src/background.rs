@@ -50,9 +50,23 @@ impl BackgroundWriter {
     /// # Errors
     /// The thread cannot be spawned.
     pub fn spawn<W: Write + Seek + Send + 'static>(
+        writer: EpisodeWriter<W>,
+        estimator: String,
+        capacity: usize,
+    ) -> Result<Self, DatasetError> {
+        Self::spawn_with(writer, estimator, capacity, |_| Ok(()))
+    }
+
+    /// As [`BackgroundWriter::spawn`], handing the sink to `complete` once the log is finished
+    /// (a [`crate::CrashSafeFile`]'s `complete`).
+    ///
+    /// # Errors
+    /// The thread cannot be spawned.
+    pub fn spawn_with<W: Write + Seek + Send + 'static>(
         mut writer: EpisodeWriter<W>,
         estimator: String,
         capacity: usize,
+        complete: impl FnOnce(W) -> Result<(), DatasetError> + Send + 'static,
     ) -> Result<Self, DatasetError> {
         let (tx, rx) = sync_channel::<StepMessages>(capacity.max(1));
         let backlog = Arc::new(AtomicUsize::new(0));
@@ -75,7 +89,7 @@ impl BackgroundWriter {
                     writer.write_state(s.stamp, e, true)?;
                 }
             }
-            writer.finish()
+            complete(writer.finish_into()?)
         })?;
         Ok(Self { tx: Some(tx), handle: Some(handle), backlog })
     }

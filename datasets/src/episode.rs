@@ -192,6 +192,19 @@ pub enum ReadWarning {
         /// Why.
         reason: String,
     },
+    /// Messages that could not be decoded were skipped; the rest of the topic was read.
+    Skipped {
+        /// Topic.
+        topic: String,
+        /// Messages skipped.
+        count: usize,
+        /// Messages on the topic.
+        of: usize,
+        /// 0-based index of the first.
+        index: usize,
+        /// What is wrong with it.
+        message: String,
+    },
     /// A topic of a known type pbvs does not use could not be decoded.
     Undecoded {
         /// Topic.
@@ -234,6 +247,7 @@ impl ReadWarning {
             Self::Ambiguous { .. } => "ambiguous",
             Self::NoTruth { .. } => "no_truth",
             Self::Undecoded { .. } => "undecoded",
+            Self::Skipped { .. } => "skipped",
         }
     }
 }
@@ -294,6 +308,10 @@ impl std::fmt::Display for ReadWarning {
                 candidates.join(", ")
             ),
             Self::NoTruth { reason } => write!(f, "no ground truth: {reason}"),
+            Self::Skipped { topic, count, of, index, message } => write!(
+                f,
+                "{topic}: {count} of {of} messages not decoded, skipped (the first, message {index}: {message})"
+            ),
             Self::Undecoded { topic, index, message } => {
                 write!(f, "{topic}: message {index} not decoded ({message}); the topic is not used")
             }

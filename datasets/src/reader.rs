@@ -305,6 +305,8 @@ impl Collector {
                     kind,
                     ros2,
                     problem,
+                    skipped: 0,
+                    first_skipped: None,
                     events: Vec::new(),
                     frame_id: None,
                 });
@@ -345,7 +347,11 @@ impl Collector {
                 match decoded {
                     Ok((_, Item::Checked)) => {}
                     Ok((stamp, item)) => ch.events.push(Event { log_time: header.log_time, stamp, item }),
-                    Err(message) => ch.problem = Some((index, message)),
+                    Err(message) => {
+                        // Skipped and counted; the messages after it are decoded.
+                        ch.skipped += 1;
+                        ch.first_skipped.get_or_insert((index, message));
+                    }
                 }
             }
             Record::Metadata(m) => {

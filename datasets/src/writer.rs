@@ -582,6 +582,9 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         if let Some(t) = &e.target {
             self.write_target(t, e.target_stamp.unwrap_or(Timestamp(0)))?;
         }
+        // The models in a chunk of their own, as the recorder closes it: a log written again is
+        // the recording byte for byte.
+        self.flush()?;
         // (time, order within a step, index): a step writes its image, estimate, twist, states.
         let mut items: Vec<(u64, u8, usize)> = Vec::new();
         items.extend(e.images.iter().enumerate().map(|(i, m)| (m.stamp.0, 0, i)));
@@ -611,8 +614,27 @@ impl<W: Write + Seek> EpisodeWriter<W> {
     ///
     /// # Errors
     /// MCAP write errors.
-    pub fn finish(mut self) -> Result<(), DatasetError> {
+    pub fn finish(self) -> Result<(), DatasetError> {
+        self.finish_into().map(|_| ())
+    }
+
+    /// As [`EpisodeWriter::finish`], handing back the sink (a [`crate::CrashSafeFile`] is then
+    /// told the log is complete).
+    ///
+    /// # Errors
+    /// As [`EpisodeWriter::finish`].
+    pub fn finish_into(mut self) -> Result<W, DatasetError> {
         self.inner.finish()?;
+        Ok(self.inner.into_inner())
+    }
+
+    /// Closes the current chunk and flushes the sink (a [`crate::CrashSafeFile`] then holds a
+    /// complete file).
+    ///
+    /// # Errors
+    /// The sink's error.
+    pub fn flush(&mut self) -> Result<(), DatasetError> {
+        self.inner.flush()?;
         Ok(())
     }
 }

@@ -250,7 +250,7 @@ fn a_repeated_stamp_keeps_one_frame_and_is_counted() {
 
 #[test]
 fn what_the_schema_promises_is_checked() {
-    // nsec = 2e9 breaks the schema: a typed error naming the topic and the message.
+    // nsec = 2e9 breaks the schema: the message is skipped, named by topic, index and reason.
     let mut log = Log::new();
     log.json(topics::LEDS, "pbvs.LedObservation");
     log.put(topics::LEDS, 0, &leds_json(0, &points(&pose(0), true)));
@@ -259,8 +259,10 @@ fn what_the_schema_promises_is_checked() {
         80 * MS,
         br#"{"timestamp":{"sec":0,"nsec":2000000000},"frame_id":"camera","points":[]}"#,
     );
-    match read_episode(&log.bytes()) {
-        Err(DatasetError::Schema { topic, index: 1, message }) => {
+    let e = read_episode(&log.bytes()).unwrap();
+    assert_eq!(e.observations.len(), 1);
+    match warning(&e, "skipped") {
+        ReadWarning::Skipped { topic, count: 1, of: 2, index: 1, message } => {
             assert_eq!(topic, topics::LEDS);
             assert!(message.contains("nsec"), "{message}");
         }
@@ -556,13 +558,25 @@ fn a_broken_topic_pbvs_does_not_use_is_reported_not_fatal() {
     assert_eq!(e.observations.len(), 1);
     assert!(e.topics["/other_pose"].note.as_deref().unwrap().starts_with("not decoded: message 0"));
     let _ = warning(&e, "undecoded");
-    // The same bytes on a topic that is used: the reader's typed error names it.
+    // The same bytes on a topic that is used: skipped and counted, the good messages on either
+    // side kept; a used topic of nothing but such messages is the reader's typed error.
     let mut log = Log::new();
     log.ros2("/leds", "pbvs_msgs/msg/LedObservation");
     log.put("/leds", 0, &encode::led_observation(Timestamp(0), "camera", &points(&pose(0), true)));
     log.put("/leds", 80 * MS, &[0, 1, 0, 0, 7]);
+    log.put(
+        "/leds",
+        160 * MS,
+        &encode::led_observation(Timestamp(160 * MS), "camera", &points(&pose(2), true)),
+    );
+    let e = read_episode(&log.bytes()).unwrap();
+    assert_eq!(e.observations.len(), 2);
+    assert!(matches!(warning(&e, "skipped"), ReadWarning::Skipped { count: 1, of: 3, index: 1, .. }));
+    let mut log = Log::new();
+    log.ros2("/leds", "pbvs_msgs/msg/LedObservation");
+    log.put("/leds", 80 * MS, &[0, 1, 0, 0, 7]);
     match read_episode(&log.bytes()) {
-        Err(DatasetError::Schema { topic, index: 1, .. }) => assert_eq!(topic, "/leds"),
+        Err(DatasetError::Schema { topic, index: 0, .. }) => assert_eq!(topic, "/leds"),
         other => panic!("{other:?}"),
     }
 }

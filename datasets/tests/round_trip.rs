@@ -142,6 +142,9 @@ fn raw_log(topic: &str, schema: &str, payloads: &[&[u8]]) -> Vec<u8> {
     cursor.into_inner()
 }
 
+/// A message that breaks its schema is skipped and counted, with its topic and index; the
+/// messages around it are kept. A topic none of whose messages decodes, or logged under
+/// another schema, is refused by name.
 #[test]
 fn schema_violations_name_topic_and_index_and_unknown_topics_are_tolerated() {
     let good: &[u8] =
@@ -151,9 +154,20 @@ fn schema_violations_name_topic_and_index_and_unknown_topics_are_tolerated() {
     assert_eq!(e.observations.len(), 2);
     assert_eq!(e.observations[0].points[0].id, None);
     assert_eq!(e.topics["/their/topic"].count, 2, "unknown topic counted, not decoded");
-    match read_episode(&raw_log(topics::LEDS, "pbvs.LedObservation", &[good, good, bad])) {
+    let later: &[u8] =
+        br#"{"timestamp":{"sec":0,"nsec":5},"frame_id":"camera","points":[{"id":null,"u":1.0,"v":2.0}]}"#;
+    let e = read_episode(&raw_log(topics::LEDS, "pbvs.LedObservation", &[good, bad, later])).unwrap();
+    assert_eq!(e.observations.len(), 2, "the good messages on both sides are kept");
+    let skipped: Vec<_> = e.warnings.iter().filter(|w| w.kind() == "skipped").collect();
+    match skipped.as_slice() {
+        [pbvs_datasets::ReadWarning::Skipped { topic, count: 1, of: 3, index: 1, .. }] => {
+            assert_eq!(topic, topics::LEDS)
+        }
+        other => panic!("expected one skipped-message warning, got {other:?}"),
+    }
+    match read_episode(&raw_log(topics::LEDS, "pbvs.LedObservation", &[bad, bad])) {
         Err(DatasetError::Schema { topic, index, .. }) => {
-            assert_eq!((topic.as_str(), index), (topics::LEDS, 2))
+            assert_eq!((topic.as_str(), index), (topics::LEDS, 0))
         }
         other => panic!("expected a schema error, got {other:?}"),
     }

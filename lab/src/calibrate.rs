@@ -43,15 +43,42 @@ pub struct Outcome {
     pub nominal_intrinsics: pbvs_core::PinholeIntrinsics,
 }
 
+/// Why `pbvs calibrate` did not give a calibration: the input (logs, models, outputs; exit 2),
+/// or the calibration itself (exit 1).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum RunError {
+    /// A log cannot be read or used, the logs disagree, or an output cannot be written.
+    #[error("{0}")]
+    Input(String),
+    /// The calibration failed, or its result is not a valid scenario.
+    #[error("{0}")]
+    Calibration(String),
+}
+
+impl From<String> for RunError {
+    fn from(m: String) -> Self {
+        Self::Input(m)
+    }
+}
+
+impl From<&str> for RunError {
+    fn from(m: &str) -> Self {
+        Self::Input(m.to_owned())
+    }
+}
+
 /// Calibrates from the logs, and writes the calibrated scenario when asked.
 ///
 /// # Errors
 /// A log cannot be read or lacks a camera or target model (give `--fx …`, `--target-edge-m`), the
 /// logs disagree on their models or recorded calibration, the calibration fails
 /// ([`pbvs_calibrate::CalibrationError`]), or the output cannot be written (then it is unchanged).
-pub fn run(options: &Options) -> Result<Outcome, String> {
+pub fn run(options: &Options) -> Result<Outcome, RunError> {
     if let Some(out) = &options.out {
         check_file(out, &["toml"]).map_err(|e| e.to_string())?;
+        let inputs: Vec<&std::path::Path> = options.logs.iter().map(PathBuf::as_path).collect();
+        crate::output::check_not_input(&[out], &inputs).map_err(|e| e.to_string())?;
     }
     let mut episodes = Vec::new();
     for path in &options.logs {
@@ -69,18 +96,18 @@ pub fn run(options: &Options) -> Result<Outcome, String> {
     let base = recorded(first);
     for (path, e) in &episodes[1..] {
         if e.intrinsics != Some(intrinsics) || e.target.as_ref() != Some(&target) {
-            return Err(format!(
+            return Err(RunError::Input(format!(
                 "{}: its camera or target model differs from {}'s; calibrate logs of one setup together",
                 path.display(),
                 first_path.display()
-            ));
+            )));
         }
         if recorded(e).map(|s| s.calibration) != base.as_ref().map(|s| s.calibration.clone()) {
-            return Err(format!(
+            return Err(RunError::Input(format!(
                 "{}: recorded under another [calibration] than {}",
                 path.display(),
                 first_path.display()
-            ));
+            )));
         }
     }
     if options.calibration.distortion
@@ -88,25 +115,27 @@ pub fn run(options: &Options) -> Result<Outcome, String> {
     {
         // Two radial polynomials do not compose into one: the distortion must be estimated from
         // the points as the camera gave them.
-        return Err(format!(
+        return Err(RunError::Input(format!(
             "{}: recorded with a radial distortion already taken out ([calibration] radial_distortion); \
              calibrate the distortion from a log recorded without it, or calibrate without --distortion",
             first_path.display()
-        ));
+        )));
     }
     let logs: Vec<Log<'_>> =
         episodes.iter().map(|(_, e)| Log { observations: &e.observations, twists: &e.twists }).collect();
     let calibration = pbvs_calibrate::calibrate(&logs, intrinsics, &target, &options.calibration)
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| RunError::Calibration(e.to_string()))?;
 
     let mut scenario = base.clone().unwrap_or_default();
     scenario.calibration = compose(&scenario.calibration, &calibration, &options.calibration);
     // The motion was for the calibration; the calibrated scenario servos.
     scenario.controller.calibration_motion = false;
-    scenario.validate().map_err(|e| format!("the calibrated scenario is not valid: {e}"))?;
+    scenario
+        .validate()
+        .map_err(|e| RunError::Calibration(format!("the calibrated scenario is not valid: {e}")))?;
     let mut written = Vec::new();
     if let Some(out) = &options.out {
-        let text = scenario.to_toml().map_err(|e| e.to_string())?;
+        let text = scenario.to_toml().map_err(|e| RunError::Calibration(e.to_string()))?;
         let header = format!(
             "# Written by pbvs calibrate from {} (see the [calibration] table).\n",
             options.logs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")

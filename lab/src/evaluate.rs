@@ -969,9 +969,10 @@ impl Options {
             crate::output::check_file(plot, &["png", "svg"]).map_err(EvaluateError::Output)?;
             files.extend(plot_paths(plot, &self.logs));
         }
-        files.extend(self.logs.iter().cloned());
         let refs: Vec<&std::path::Path> = files.iter().map(std::path::PathBuf::as_path).collect();
-        crate::output::check_distinct(&refs).map_err(EvaluateError::Output)
+        crate::output::check_distinct(&refs).map_err(EvaluateError::Output)?;
+        let inputs: Vec<&std::path::Path> = self.logs.iter().map(std::path::PathBuf::as_path).collect();
+        crate::output::check_not_input(&refs, &inputs).map_err(EvaluateError::Output)
     }
 }
 
@@ -1133,7 +1134,8 @@ pub fn run(options: &Options, progress: &mut dyn FnMut(Progress<'_>)) -> Result<
         }
         out.rows.extend(rows);
     }
-    if let Some(path) = &options.out {
+    // No row (every log refused): nothing to write, and an existing file keeps what it holds.
+    if let Some(path) = options.out.as_ref().filter(|_| !out.rows.is_empty()) {
         let text = match path.extension().and_then(|e| e.to_str()) {
             Some("json") => serde_json::to_string_pretty(&out.rows).map_err(|e| e.to_string()),
             _ => Ok(csv(&out.rows)),

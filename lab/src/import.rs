@@ -106,7 +106,11 @@ impl TargetSource {
                     .map_err(|error| ImportError::Data { path: p.display().to_string(), error })
             }
             Self::Tetrahedron { edge_m } if *edge_m > 0.0 && edge_m.is_finite() => {
-                Ok(LedTarget::tetrahedron(*edge_m))
+                let target = LedTarget::tetrahedron(*edge_m);
+                target
+                    .validate()
+                    .map_err(|e| ImportError::Setting(format!("--target-edge-m {edge_m:e}: {e}")))?;
+                Ok(target)
             }
             Self::Tetrahedron { edge_m } => {
                 Err(ImportError::Setting(format!("--target-edge-m must be positive, got {edge_m}")))
@@ -201,6 +205,7 @@ pub enum ImportError {
 /// An [`ImportError`]; the output path is checked before anything is read.
 pub fn import(options: &ImportOptions) -> Result<usize, ImportError> {
     crate::output::check_file(&options.out, &[]).map_err(ImportError::Output)?;
+    crate::output::check_not_input(&[&options.out], &[&options.csv]).map_err(ImportError::Output)?;
     let k = camera(options.fx, options.fy, options.cx, options.cy, options.size)?;
     let target = options.target.load()?;
     let read = |p: &Path| {

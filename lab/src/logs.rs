@@ -150,6 +150,7 @@ fn rewrite(
     change: impl FnOnce(&mut Episode) -> Result<(), String>,
 ) -> Result<ReadLog, String> {
     crate::output::check_file(out, &["mcap"]).map_err(|e| e.to_string())?;
+    crate::output::check_not_input(&[out], &[input_path]).map_err(|e| e.to_string())?;
     let mut log = input.read(input_path)?;
     change(&mut log.episode).map_err(|e| format!("{}: {e}", input_path.display()))?;
     let write = || -> Result<(), DatasetError> {

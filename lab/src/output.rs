@@ -47,6 +47,14 @@ pub enum OutputError {
         /// The second.
         second: String,
     },
+    /// An output is one of the command's inputs: writing it would destroy what is being read.
+    #[error("{output} is the input {input}: write the output to another path")]
+    IsInput {
+        /// The output.
+        output: String,
+        /// The input it is.
+        input: String,
+    },
 }
 
 fn display(path: &Path) -> String {
@@ -113,19 +121,49 @@ fn resolved(path: &Path) -> PathBuf {
     }
 }
 
+/// Whether two paths name one file: the same path once `.`, `..` and links in their directories
+/// are resolved, or, when both exist, the same device and inode (a hard link, a link to the file).
+fn same_file(a: &Path, b: &Path) -> bool {
+    if resolved(a) == resolved(b) {
+        return true;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        if let (Ok(x), Ok(y)) = (std::fs::metadata(a), std::fs::metadata(b)) {
+            return (x.dev(), x.ino()) == (y.dev(), y.ino());
+        }
+    }
+    false
+}
+
 /// Checks that no two of `paths` are the same file (after resolving `.`, `..` and links in
-/// their directories), nor one inside another (a file output inside a directory output is fine:
-/// pass only file paths).
+/// their directories; hard links too), nor one inside another (a file output inside a directory
+/// output is fine: pass only file paths).
 ///
 /// # Errors
 /// [`OutputError::SameFile`] for the first pair.
 pub fn check_distinct(paths: &[&Path]) -> Result<(), OutputError> {
-    let resolved: Vec<PathBuf> = paths.iter().map(|p| resolved(p)).collect();
-    for i in 0..resolved.len() {
-        for j in i + 1..resolved.len() {
-            if resolved[i] == resolved[j] {
+    for i in 0..paths.len() {
+        for j in i + 1..paths.len() {
+            if same_file(paths[i], paths[j]) {
                 return Err(OutputError::SameFile { first: display(paths[i]), second: display(paths[j]) });
             }
+        }
+    }
+    Ok(())
+}
+
+/// Checks that no output is one of the inputs (the same file as [`check_distinct`] sees it): a
+/// command that wrote over its input would lose what it read, and what the input held that the
+/// command does not carry over (a bag's other topics).
+///
+/// # Errors
+/// [`OutputError::IsInput`] for the first output that is an input.
+pub fn check_not_input(outputs: &[&Path], inputs: &[&Path]) -> Result<(), OutputError> {
+    for output in outputs {
+        if let Some(input) = inputs.iter().find(|input| same_file(output, input)) {
+            return Err(OutputError::IsInput { output: display(output), input: display(input) });
         }
     }
     Ok(())
@@ -270,5 +308,14 @@ mod tests {
         let b = d.join(".").join("same.mcap");
         assert!(matches!(check_distinct(&[&a, &b]), Err(OutputError::SameFile { .. })));
         assert!(check_distinct(&[&a, &d.join("other.mcap")]).is_ok());
+        // An output that is an input, by another spelling or a hard link, is refused.
+        std::fs::write(&a, b"input").unwrap();
+        let link = d.join("link.mcap");
+        let _ = std::fs::remove_file(&link);
+        std::fs::hard_link(&a, &link).unwrap();
+        for out in [&a, &b, &link] {
+            assert!(matches!(check_not_input(&[out], &[&a]), Err(OutputError::IsInput { .. })), "{out:?}");
+        }
+        assert!(check_not_input(&[&d.join("new.mcap")], &[&a]).is_ok());
     }
 }

@@ -5,17 +5,17 @@ use std::path::Path;
 
 use pbvs_control::StepRecord;
 use pbvs_core::Timestamp;
-use pbvs_datasets::{BackgroundWriter, DatasetError, EpisodeWriter, LogFormat, StepMessages};
+use pbvs_datasets::{BackgroundWriter, CrashSafeFile, DatasetError, EpisodeWriter, LogFormat, StepMessages};
 
-use crate::{Kind, Scenario, output::AtomicFile};
+use crate::{Kind, Scenario};
 
-/// Writes a run to an MCAP log, step by step (flushed every 25 frames), on a background thread
-/// at most 32 steps behind the loop. The log is written under a temporary name and appears at its
-/// path when [`Recorder::finish`] has written its summary; a recorder dropped unfinished (a
-/// failed run of the whole program) removes the temporary file and leaves the path as it was.
+/// Writes a run to an MCAP log at its path, step by step, on a background thread at most 32
+/// steps behind the loop. Every 25 frames a chunk is closed and the file ends with a provisional
+/// footer ([`pbvs_datasets::CrashSafeFile`]): a run killed at any instant, `kill -9` included,
+/// leaves a valid MCAP file of every frame to the last closed chunk, which any MCAP reader opens.
+/// [`Recorder::finish`] writes the summary in the provisional footer's place.
 pub struct Recorder {
     writer: BackgroundWriter,
-    file: AtomicFile,
     error: Option<DatasetError>,
 }
 
@@ -26,9 +26,8 @@ impl Recorder {
     /// # Errors
     /// The file cannot be created or written, or the scenario cannot be written as TOML.
     pub fn create(path: &Path, scenario: &Scenario, format: LogFormat) -> Result<Self, DatasetError> {
-        let mut file = AtomicFile::create(path)?;
-        let handle = file.take_file().ok_or_else(|| DatasetError::Io(std::io::Error::other("no file")))?;
-        let mut writer = EpisodeWriter::options().format(format).create(handle)?;
+        let file = CrashSafeFile::new(std::fs::File::create(path)?)?;
+        let mut writer = EpisodeWriter::options().format(format).create(file)?;
         let toml = scenario.to_toml().map_err(|e| DatasetError::Io(std::io::Error::other(e.to_string())))?;
         let mut meta = BTreeMap::new();
         meta.insert("pbvs_version".to_owned(), env!("CARGO_PKG_VERSION").to_owned());
@@ -50,8 +49,11 @@ impl Recorder {
             writer.write_calibration(&scenario.loop_intrinsics(), Timestamp(0))?;
         }
         writer.write_target(&scenario.loop_target(), Timestamp(0))?;
+        // A valid file from the start: the models, then a provisional footer.
+        writer.flush()?;
         let estimator = scenario.estimator.kind.name().to_owned();
-        Ok(Self { writer: BackgroundWriter::spawn(writer, estimator, 32)?, file, error: None })
+        let complete = |mut f: CrashSafeFile| f.complete().map_err(DatasetError::Io);
+        Ok(Self { writer: BackgroundWriter::spawn_with(writer, estimator, 32, complete)?, error: None })
     }
 
     /// Records one step, with the camera image it came from when there is one; the first error
@@ -75,17 +77,17 @@ impl Recorder {
         }
     }
 
-    /// Closes the log (summary, end magic) and moves it to its path.
+    /// Closes the log: its summary and footer in place of the provisional one.
     ///
     /// # Errors
-    /// The first write error of the run, the summary's, or the rename's; the path is then
-    /// unchanged.
+    /// The first write error of the run, or the summary's; the file then holds every chunk
+    /// closed before it.
     pub fn finish(self) -> Result<(), DatasetError> {
         // The thread's own error explains a failed send better than the send does.
         let result = self.writer.finish();
         match (result, self.error) {
             (Err(e), _) | (Ok(()), Some(e)) => Err(e),
-            (Ok(()), None) => Ok(self.file.commit()?),
+            (Ok(()), None) => Ok(()),
         }
     }
 }
