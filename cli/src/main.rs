@@ -557,12 +557,13 @@ struct EvaluateArgs {
     /// MCAP logs to replay.
     #[arg(required = true, value_name = "LOG.mcap")]
     logs: Vec<PathBuf>,
-    /// Estimators, comma-separated.
-    #[arg(long, value_parser = kind::<EstimatorKind>(), value_delimiter = ',', default_value = "posit,lm,ekf")]
-    estimator: Vec<EstimatorKind>,
-    /// Filters, comma-separated.
-    #[arg(long, value_parser = kind::<FilterKind>(), value_delimiter = ',', default_value = "none,cv-kalman")]
-    filter: Vec<FilterKind>,
+    /// Estimators, comma-separated [default: posit,lm,ekf; on a log of independent frames the
+    /// temporal ones are left out unless named].
+    #[arg(long, value_parser = kind::<EstimatorKind>(), value_delimiter = ',')]
+    estimator: Option<Vec<EstimatorKind>>,
+    /// Filters, comma-separated [default: none,cv-kalman; as for --estimator].
+    #[arg(long, value_parser = kind::<FilterKind>(), value_delimiter = ',')]
+    filter: Option<Vec<FilterKind>>,
     /// Also write the rows to FILE.csv or FILE.json (replaced once complete).
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
@@ -940,8 +941,12 @@ fn inspect(args: &InspectArgs) -> Result<(), Failure> {
 fn evaluate(args: &EvaluateArgs) -> Result<(), Failure> {
     let options = pbvs_lab::evaluate::Options {
         logs: args.logs.clone(),
-        estimators: args.estimator.clone(),
-        filters: args.filter.clone(),
+        estimators: args
+            .estimator
+            .clone()
+            .unwrap_or_else(|| pbvs_lab::evaluate::Options::default().estimators),
+        filters: args.filter.clone().unwrap_or_else(|| pbvs_lab::evaluate::Options::default().filters),
+        parts_chosen: args.estimator.is_some() || args.filter.is_some(),
         smoother: !args.no_smoother,
         smoother_sigma_px: args.smoother_sigma_px,
         pixel_noise_px: args.pixel_noise_px,

@@ -31,6 +31,8 @@ fn bad(line: usize, message: impl Into<String>) -> DatasetError {
 /// does not parse, a NaN or infinite pixel, a stamp that goes back, an id twice in one image, an
 /// id the target does not have, or no image at all.
 pub fn parse_led_tracks(text: &str, target: Option<&LedTarget>) -> Result<Vec<Observation>, DatasetError> {
+    // A UTF-8 byte-order mark (spreadsheet exports write one) is not part of the first column's name.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = text
         .lines()
         .enumerate()

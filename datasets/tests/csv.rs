@@ -56,3 +56,12 @@ fn malformed_files_name_their_line() {
     assert!(error_line(&format!("{h}0,0,,2\n")).1.contains("u_px"));
     assert!(error_line(h).1.contains("no rows"));
 }
+
+/// A spreadsheet's export starts with a UTF-8 byte-order mark: it is not part of the first
+/// column's name (the file was refused as lacking `stamp_ns`).
+#[test]
+fn a_byte_order_mark_is_not_part_of_the_header() {
+    let text = "\u{feff}stamp_ns,led_id,u_px,v_px\n0,0,1.5,2.5\n";
+    let frames = parse_led_tracks(text, Some(&LedTarget::default())).unwrap();
+    assert_eq!((frames.len(), frames[0].points[0].uv.x), (1, 1.5));
+}

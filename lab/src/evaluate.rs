@@ -877,6 +877,9 @@ pub struct Options {
     pub input: crate::logs::LogInput,
     /// What the rows are scored against.
     pub reference: ReferenceChoice,
+    /// Whether the estimators and filters were chosen by the user: on a log of independent
+    /// frames the default table then keeps the temporal ones it would otherwise leave out.
+    pub parts_chosen: bool,
 }
 
 impl Default for Options {
@@ -892,8 +895,44 @@ impl Default for Options {
             plot: None,
             input: crate::logs::LogInput::default(),
             reference: ReferenceChoice::Auto,
+            parts_chosen: false,
         }
     }
+}
+
+/// Consecutive poses jumping by more than this fraction of their distance per frame (median), …
+pub const INDEPENDENT_JUMP: f64 = 0.2;
+/// … with a constant-velocity prediction of each pose no better than the previous pose (the
+/// ratio of the median second difference to the median first difference; √3 for independent
+/// poses, near 0 for a motion, whatever its speed): the frames are independent poses.
+pub const INDEPENDENT_CV_RATIO: f64 = 1.2;
+
+/// How a log's poses (its reference's) move from frame to frame, when they say its frames are
+/// independent: `(median jump / distance, median ‖Δ²t‖ / median ‖Δt‖)`. A static target's
+/// noise jumps by a few per cent of its distance, a servo at 1 m/s by 10 % at 0.8 m but
+/// smoothly; independent random poses (the shipped static logs) by half their distance, and a
+/// constant-velocity model predicts them worse than no motion at all. Temporal filters — a pose
+/// filter's motion model, the feature filters' — do not apply to such frames.
+#[must_use]
+pub fn independent_frames(poses: &[Option<Pose>]) -> Option<(f64, f64)> {
+    let t: Vec<_> = poses.iter().flatten().map(|p| p.translation.vector).collect();
+    if t.len() < 10 {
+        return None;
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let jumps = median(t.windows(2).map(|w| (w[1] - w[0]).norm() / w[0].norm().max(1e-9)).collect());
+    let d1 = median(t.windows(2).map(|w| (w[1] - w[0]).norm()).collect());
+    let d2 = median(t.windows(3).map(|w| (w[2] - 2.0 * w[1] + w[0]).norm()).collect());
+    let ratio = if d1 > 0.0 { d2 / d1 } else { 0.0 };
+    (jumps > INDEPENDENT_JUMP && ratio > INDEPENDENT_CV_RATIO).then_some((jumps, ratio))
+}
+
+/// Whether an estimator or filter carries state from frame to frame.
+fn temporal(e: EstimatorKind, f: FilterKind) -> bool {
+    matches!(e, EstimatorKind::Ekf | EstimatorKind::Iekf | EstimatorKind::Ukf) || f != FilterKind::None
 }
 
 /// Why an evaluation did not start.
@@ -1091,10 +1130,29 @@ pub fn evaluate_log(
         ));
     }
     let noise = pixel_noise_of(&log, options.pixel_noise_px);
+    let independent = independent_frames(&reference.poses);
+    if let Some((jump, ratio)) = independent {
+        warnings.push(format!(
+            "{}: its frames are independent poses (they jump by {:.0} % of their distance a frame, and a \
+             constant-velocity prediction is {ratio:.2}× worse than none): temporal filters (cv-kalman, ekf, \
+             iekf, ukf) do not apply to them; {}",
+            path.display(),
+            jump * 100.0,
+            if options.parts_chosen {
+                "their rows are shown as asked"
+            } else {
+                "their rows are left out (ask for them with --estimator / --filter)"
+            }
+        ));
+    }
+    let skip = |e, f| independent.is_some() && !options.parts_chosen && temporal(e, f);
     let mut rows = Vec::new();
     let base = if options.smoother { frames } else { 0 };
     for &e in &options.estimators {
         for &f in &options.filters {
+            if skip(e, f) {
+                continue;
+            }
             rows.push(evaluate(&name, &log, e, f, &reference, noise)?);
             progress(Progress { log: &name, stage: "replay", done: base + rows.len() * frames, total });
         }

@@ -22,19 +22,42 @@ pub struct LogInput {
     pub target: Option<TargetSource>,
 }
 
-/// The `[topics]` table of a TOML file (other tables are ignored; an unknown key in `[topics]`
-/// is an error naming it).
+/// The `[topics]` table of a TOML file (other tables are ignored — a scenario file may carry
+/// it —; an unknown key in `[topics]` is an error naming it).
 ///
 /// # Errors
-/// The text is not TOML, or `[topics]` has a key [`TopicMap`] does not know or a value of the
+/// The text is not TOML; it has no `[topics]` table (a `[topic]` typo, or keys of `[topics]` at
+/// the top level, said so); `[topics]` has a key [`TopicMap`] does not know or a value of the
 /// wrong type.
 pub fn topics_from_toml(text: &str) -> Result<TopicMap, String> {
     #[derive(serde::Deserialize)]
     struct File {
-        #[serde(default)]
-        topics: TopicMap,
+        topics: Option<TopicMap>,
     }
-    toml::from_str::<File>(text).map(|f| f.topics).map_err(|e| e.to_string().trim_end().to_owned())
+    let table: toml::Table = toml::from_str(text).map_err(|e| e.to_string().trim_end().to_owned())?;
+    // Keys of the topic map at the top level, or a table named like it, were silently ignored.
+    let keys = [
+        "leds",
+        "calibration",
+        "target",
+        "twist",
+        "truth",
+        "estimate",
+        "tf",
+        "camera_frame",
+        "object_frame",
+        "image",
+        "points_rectified",
+    ];
+    // (A scenario's `[target]` table is a table, not a topic.)
+    if let Some(k) = table.iter().find(|(k, v)| keys.contains(&k.as_str()) && !v.is_table()).map(|(k, _)| k) {
+        return Err(format!("`{k}` is a key of the [topics] table: put it under [topics]"));
+    }
+    if let Some(k) = table.keys().find(|k| k.as_str() != "topics" && k.to_lowercase().starts_with("topic")) {
+        return Err(format!("a [{k}] table: the topic map is the [topics] table"));
+    }
+    let file: File = toml::from_str(text).map_err(|e| e.to_string().trim_end().to_owned())?;
+    file.topics.ok_or_else(|| "no [topics] table: nothing to map".to_owned())
 }
 
 /// Every setting of `over` that is set replaces the one of `base` (flags over a TOML file).
@@ -198,5 +221,14 @@ mod tests {
         assert_eq!((merged.leds.as_deref(), merged.object_frame.as_deref()), (Some("/leds"), Some("target")));
         let e = topics_from_toml("[topics]\nled = \"/x\"\n").unwrap_err();
         assert!(e.contains("unknown field `led`"), "{e}");
+        // A typo of the table, its keys at the top level, or no table at all: said, not ignored.
+        for (text, needle) in [
+            ("[topic]\nleds = \"/x\"\n", "[topic] table"),
+            ("leds = \"/x\"\n", "put it under [topics]"),
+            ("iterations = 3\n[other]\nx = 1\n", "no [topics] table"),
+        ] {
+            let e = topics_from_toml(text).unwrap_err();
+            assert!(e.contains(needle), "{text:?}: {e}");
+        }
     }
 }

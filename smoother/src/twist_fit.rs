@@ -87,14 +87,19 @@ impl TwistVerdict {
 }
 
 impl TwistFit {
-    /// The verdict: [`TwistVerdict::NotExcited`] with fewer than 3 intervals or a gain's
+    /// The verdict: [`TwistVerdict::DoesNotFit`] when the twists as logged give an infinite χ²
+    /// (their motion overflows) over 3 intervals or more; [`TwistVerdict::NotExcited`] with fewer
+    /// than 3 intervals or a gain's
     /// standard error above [`MAX_GAIN_STD`]; else [`TwistVerdict::Negated`] when the gain is
     /// within [`MAX_GAIN_ERROR`] of −1, [`TwistVerdict::DoesNotFit`] when it is farther than that
     /// (and 3 standard errors) from 1, and [`TwistVerdict::Fits`] otherwise.
     #[must_use]
     pub fn verdict(&self) -> TwistVerdict {
         let off = (self.gain - 1.0).abs();
-        if self.intervals < 3 || self.gain_std.is_nan() || self.gain_std > MAX_GAIN_STD {
+        if self.intervals >= 3 && self.chi2_as_given.is_infinite() && self.chi2_without.is_finite() {
+            // Twists whose motion overflows (absurd magnitudes): they do not fit.
+            TwistVerdict::DoesNotFit
+        } else if self.intervals < 3 || self.gain_std.is_nan() || self.gain_std > MAX_GAIN_STD {
             TwistVerdict::NotExcited
         } else if (self.gain + 1.0).abs() <= MAX_GAIN_ERROR {
             TwistVerdict::Negated
@@ -163,8 +168,13 @@ pub(crate) fn fit(frames: &[FramePose<'_>], sigma_px: f64) -> Option<TwistFit> {
         let p = w[0].u * dt;
         let residual = |s: f64| Twist::log(&(twist_from_vector(&(p * s)).exp(1.0) * motion)).to_vector();
         let r: [Vector6<f64>; 3] = [residual(1.0), residual(0.0), residual(-1.0)];
-        let each = r.map(|r| (r.transpose() * info * r)[(0, 0)]);
-        if each.iter().any(|c| !c.is_finite()) {
+        // A twist whose motion overflows explains nothing: its hypotheses are infinitely unlikely
+        // (not a pair to drop, which left logs of absurd twists unchecked). Only a pair whose
+        // poses themselves give no finite χ² is skipped.
+        let each = r
+            .map(|r| (r.transpose() * info * r)[(0, 0)])
+            .map(|c| if c.is_finite() { c } else { f64::INFINITY });
+        if !each[1].is_finite() {
             continue;
         }
         if each.iter().all(|&c| c > MAX_PAIR_CHI2) {
@@ -176,6 +186,10 @@ pub(crate) fn fit(frames: &[FramePose<'_>], sigma_px: f64) -> Option<TwistFit> {
         }
         n += 1;
         let a = info * p;
+        if !(a.dot(&p).is_finite() && a.iter().all(|x| x.is_finite())) {
+            // No gain to fit to a twist of that size: its χ² says enough.
+            continue;
+        }
         pwp += a.dot(&p);
         pwm += a.dot(&r[1]);
         b[k + 1] += a;

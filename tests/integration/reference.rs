@@ -1,6 +1,8 @@
-//! The smoother as a reference for logs without ground truth, checked on logs with it: scored
-//! against the smoother, every estimator × filter row's median errors are within 15 % of its
-//! errors against the truth, and rows the truth tells apart (by more than 30 %) are ranked alike.
+//! The smoother as a reference for logs without ground truth, checked on every shipped servo log
+//! with noise and truth: scored against the smoother, every estimator × filter row's median
+//! errors are within 6 % of its errors against the truth (13 % on the occlusion log, where the
+//! smoother sees as few LEDs as the estimators for 40 frames), and rows the truth tells apart
+//! (by more than 30 %) are ranked alike. These are the figures the README states.
 //! With the filters' own motion prior the EKF was flattered by up to 47 % (the reference shared
 //! its smoothing); the reference keeps the stiffest prior the pixels accept instead.
 
@@ -19,8 +21,16 @@ fn rows(log: &str, reference: ReferenceChoice) -> Vec<EvaluationRow> {
 
 #[test]
 fn scored_against_the_smoother_the_rows_match_their_scores_against_the_truth() {
+    // The ranking is checked between rows the truth tells apart by more than 2 × 15 %.
     const TOLERANCE: f64 = 0.15;
-    for log in ["exp1-0.5px.mcap", "exp2-0.5px.mcap", "occlusion.mcap", "unlabeled.mcap"] {
+    // Measured on these logs: within ±4.8 % on the three whose LEDs stay in view, −12.6 % at
+    // worst on occlusion.mcap (LM + CV Kalman).
+    for (log, bound) in [
+        ("exp1-0.5px.mcap", 0.06),
+        ("exp2-0.5px.mcap", 0.06),
+        ("unlabeled.mcap", 0.06),
+        ("occlusion.mcap", 0.13),
+    ] {
         let truth = rows(log, ReferenceChoice::Truth);
         let smoother = rows(log, ReferenceChoice::Smoother);
         assert_eq!(truth.len(), 6);
@@ -32,7 +42,7 @@ fn scored_against_the_smoother_the_rows_match_their_scores_against_the_truth() {
             let ((tt, tr), (st, sr)) = (median(t), median(s));
             for (what, a, b) in [("translation", tt, st), ("rotation", tr, sr)] {
                 assert!(
-                    (b / a - 1.0).abs() <= TOLERANCE,
+                    (b / a - 1.0).abs() <= bound,
                     "{log} {}+{}: {what} {b:.3e} against the smoother, {a:.3e} against the truth",
                     t.estimator,
                     t.filter
@@ -112,4 +122,39 @@ fn a_robot_that_lags_its_twists_gets_a_reference_within_its_own_uncertainty() {
         rms(&r_err),
         rms(&r_std)
     );
+}
+
+/// The static logs hold independent random poses: evaluate says that temporal filters do not
+/// apply and leaves them out of its default table (their CV-Kalman rows showed 175–574 mm
+/// median errors and a "lag" at the edge of its search, with no word why), shows them when
+/// asked; no servo log is taken for independent frames.
+#[test]
+fn independent_frames_are_named_and_their_temporal_rows_left_out_by_default() {
+    let data = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../datasets/data");
+    let evaluate = |log: &str, parts_chosen: bool| {
+        let options = Options { parts_chosen, ..Options::default() };
+        let mut warnings = Vec::new();
+        let rows = evaluate_log(&data.join(log), &options, &mut warnings, &mut |_| {}).unwrap();
+        let independent = warnings.iter().any(|w| w.contains("independent poses"));
+        (rows, independent)
+    };
+    for log in ["static-0.1px.mcap", "static-0.5px.mcap", "static-1px.mcap"] {
+        let (rows, independent) = evaluate(log, false);
+        assert!(independent, "{log}");
+        let combos: Vec<_> = rows.iter().map(|r| (r.estimator.as_str(), r.filter.as_str())).collect();
+        assert_eq!(combos, [("posit", "none"), ("lm", "none")], "{log}");
+        let (rows, independent) = evaluate(log, true);
+        assert!(independent && rows.len() == 6, "{log}: {} rows", rows.len());
+    }
+    for log in [
+        "exp1-0px.mcap",
+        "exp1-0.5px.mcap",
+        "exp2-0px.mcap",
+        "exp2-0.5px.mcap",
+        "occlusion.mcap",
+        "unlabeled.mcap",
+    ] {
+        let (rows, independent) = evaluate(log, false);
+        assert!(!independent && rows.len() == 7, "{log}: {} rows", rows.len());
+    }
 }

@@ -50,6 +50,29 @@ fn merge_refuses_shards_of_different_sweeps_and_loose_fields() {
         let e = merge(&[first.clone(), ("b".into(), lines.join("\n"))]).unwrap_err();
         assert!(e.contains("success must be 0 or 1"), "{e}");
     }
+    // A figure that is infinite, negative, or NaN in a success; a success its errors deny. A NaN
+    // of a run that did not servo is what the sweep writes, and stays out of the medians.
+    let edit = |field: usize, value: &str, success: Option<&str>| {
+        let mut lines: Vec<String> = second.1.lines().map(str::to_owned).collect();
+        let mut fields: Vec<String> = lines[2].split(',').map(str::to_owned).collect();
+        fields[field] = value.to_owned();
+        if let Some(s) = success {
+            fields[8] = s.to_owned();
+        }
+        lines[2] = fields.join(",");
+        merge(&[first.clone(), ("b".into(), lines.join("\n"))])
+    };
+    for (value, success, needle) in [
+        ("inf", None, "is not a figure"),
+        ("-1", None, "is not a figure"),
+        ("NaN", Some("1"), "is not a figure of a successful run"),
+        ("0.5", Some("1"), "not within 10 mm"),
+    ] {
+        let e = edit(11, value, success).unwrap_err();
+        assert!(e.contains(needle), "{value}: {e}");
+    }
+    let merged = edit(11, "NaN", Some("0")).expect("a failed run's NaN is a valid row");
+    assert!(cells(&merged.1).iter().all(|c| !c.median_final_translation_m.is_nan()), "a NaN median");
     // A row whose fields do not describe the job its index names.
     let mut lines: Vec<String> = second.1.lines().map(str::to_owned).collect();
     lines[2] = lines[2].replacen("pixel_noise_px", "latency_ms", 1);

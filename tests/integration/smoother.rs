@@ -356,6 +356,13 @@ fn the_twist_gain_is_what_the_images_show_within_its_standard_error() {
             let zero = vec![Twist::zero(); frames.len()];
             let fit = smoother().twist_fit(&frames, &zero).unwrap().unwrap();
             assert_eq!(fit.verdict(), TwistVerdict::NotExcited);
+            // Twists of absurd size (1e100 and 1e300 m/s, whose motion overflows): they do not
+            // fit; the overflow used to drop every interval and leave the log unchecked.
+            for scale in [1e100, 1e300] {
+                let huge: Vec<Twist> = twists.iter().map(|u| u.scaled(scale)).collect();
+                let fit = smoother().twist_fit(&frames, &huge).unwrap().unwrap();
+                assert_eq!(fit.verdict(), TwistVerdict::DoesNotFit, "seed {seed}, × {scale:e}: {fit:?}");
+            }
         }
     }
     let n = normalised.len() as f64;

@@ -735,19 +735,44 @@ pub fn merge(texts: &[(String, String)]) -> Result<(Provenance, Vec<(Job, Outcom
                     if provenance.calibrated { "calibrated" } else { "nominal" }
                 ));
             }
+            // A figure is a non-negative number, or NaN for a run that did not servo (no
+            // figures); never infinite. A success is what its figures say it is.
+            let (success, success_in_led_frame) = (flag(8)?, flag(9)?);
+            let figure = |i: usize| {
+                let v = num(i)?;
+                if v.is_infinite() || v < 0.0 || (v.is_nan() && success) {
+                    return Err(format!(
+                        "{name}, line {}: `{}` is not a figure of {} run",
+                        n + 3,
+                        f[i],
+                        if success { "a successful" } else { "a" }
+                    ));
+                }
+                Ok(v)
+            };
             let outcome = Outcome {
-                success: flag(8)?,
-                success_in_led_frame: flag(9)?,
+                success,
+                success_in_led_frame,
                 iterations_to_1_percent: parse_optional(f[10]).map_err(|()| bad())?,
-                final_translation_m: num(11)?,
-                final_rotation_deg: num(12)?,
-                final_translation_led_frame_m: num(13)?,
-                final_rotation_led_frame_deg: num(14)?,
-                path_deviation_m: num(15)?,
-                peak_linear_m_per_s: num(16)?,
-                peak_angular_deg_per_s: num(17)?,
+                final_translation_m: figure(11)?,
+                final_rotation_deg: figure(12)?,
+                final_translation_led_frame_m: figure(13)?,
+                final_rotation_led_frame_deg: figure(14)?,
+                path_deviation_m: figure(15)?,
+                peak_linear_m_per_s: figure(16)?,
+                peak_angular_deg_per_s: figure(17)?,
                 models,
             };
+            let within = |t: f64, r: f64| t < 0.01 && r < 1.0;
+            if (success && !within(outcome.final_translation_m, outcome.final_rotation_deg))
+                || (success_in_led_frame
+                    && !within(outcome.final_translation_led_frame_m, outcome.final_rotation_led_frame_deg))
+            {
+                return Err(format!(
+                    "{name}, line {}: a success whose final error is not within 10 mm and 1°",
+                    n + 3
+                ));
+            }
             if all.insert(index, (job, outcome)).is_some() {
                 return Err(format!("{name}: run {index} appears twice"));
             }
@@ -795,7 +820,9 @@ pub struct Cell {
     pub median_peak_angular_deg_per_s: f64,
 }
 
+/// The median of the runs that have the figure (a failed run's NaN is left out).
 fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.retain(|x| !x.is_nan());
     if v.is_empty() {
         return None;
     }
