@@ -175,6 +175,112 @@ pub struct Unexcited {
     pub prior_std: f64,
 }
 
+/// The calibrated models' residual σ may be this many times the frames' own before it is a
+/// [`Finding::ModelsDoNotExplainImages`] warning…
+pub const MODEL_RESIDUAL_WARN: f64 = 1.3;
+/// … and this many times, a refusal: the models do not explain the images (doubled twists: 18 px
+/// against 0.2 px; a log 60 ms late calibrated without τ: 4.5 px).
+pub const MODEL_RESIDUAL_REFUSE: f64 = 2.0;
+/// τ is scanned over ±this (s), in [`TIME_OFFSET_SCAN_STEP_S`] steps.
+pub const TIME_OFFSET_SCAN_S: f64 = 0.2;
+/// The scan's step (s).
+pub const TIME_OFFSET_SCAN_STEP_S: f64 = 0.01;
+/// An estimate more than this many prior σ from its nominal value is named.
+pub const FAR_PRIOR_SIGMAS: f64 = 10.0;
+/// Two parameters whose estimates correlate beyond this are identified only jointly.
+pub const CONFOUNDED_CORRELATION: f64 = 0.95;
+
+/// What a calibration's own numbers say about trusting it.
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub enum Finding {
+    /// The calibrated models' residual σ is well above the noise the frames show on their own:
+    /// the models (twists, hand-eye, time offset, intrinsics) do not explain the images, and the
+    /// estimated pixel noise absorbed the difference.
+    ModelsDoNotExplainImages {
+        /// The calibrated models' residual σ (px).
+        residual_px: f64,
+        /// The frames' own ([`Calibration::per_frame_pixel_std_px`]).
+        per_frame_px: f64,
+    },
+    /// τ ended at the edge of its scan: the true offset may lie beyond it.
+    TimeOffsetAtScanEdge {
+        /// The estimate (s).
+        time_offset_s: f64,
+        /// The scan's half-width (s).
+        scan_s: f64,
+    },
+    /// An estimate tens of its prior σ from the nominal model.
+    FarFromNominal {
+        /// The parameter.
+        parameter: String,
+        /// `(θ − θ_nominal)/σ_prior`.
+        prior_sigmas: f64,
+    },
+    /// Two parameters the log identifies only jointly (their estimates' correlation).
+    Confounded {
+        /// The first.
+        first: String,
+        /// The second.
+        second: String,
+        /// Their correlation.
+        correlation: f64,
+    },
+}
+
+impl Finding {
+    /// Whether the result must not be used: the models do not explain the images (beyond
+    /// [`MODEL_RESIDUAL_REFUSE`]), or τ is at its scan's edge.
+    #[must_use]
+    pub fn refuses(&self) -> bool {
+        match self {
+            Self::ModelsDoNotExplainImages { residual_px, per_frame_px } => {
+                *residual_px > MODEL_RESIDUAL_REFUSE * per_frame_px.max(MIN_PIXEL_STD_PX)
+            }
+            Self::TimeOffsetAtScanEdge { .. } => true,
+            _ => false,
+        }
+    }
+
+    /// A stable `snake_case` name.
+    #[must_use]
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::ModelsDoNotExplainImages { .. } => "models_do_not_explain_images",
+            Self::TimeOffsetAtScanEdge { .. } => "time_offset_at_scan_edge",
+            Self::FarFromNominal { .. } => "far_from_nominal",
+            Self::Confounded { .. } => "confounded",
+        }
+    }
+}
+
+impl std::fmt::Display for Finding {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::ModelsDoNotExplainImages { residual_px, per_frame_px } => write!(
+                f,
+                "the calibrated models leave a residual of {residual_px:.3} px where each frame's own pose leaves \
+                 {per_frame_px:.3} px: they do not explain the images (twists in another frame or scale, a time \
+                 offset beyond the model, wrong intrinsics)"
+            ),
+            Self::TimeOffsetAtScanEdge { time_offset_s, scan_s } => write!(
+                f,
+                "the time offset ended at {:.0} ms, the edge of its ±{:.0} ms scan: the true offset may lie beyond",
+                time_offset_s * 1e3,
+                scan_s * 1e3
+            ),
+            Self::FarFromNominal { parameter, prior_sigmas } => {
+                write!(f, "{parameter} is {prior_sigmas:+.1} prior σ from its nominal value")
+            }
+            Self::Confounded { first, second, correlation } => write!(
+                f,
+                "{first} and {second} are identified only jointly (correlation {correlation:+.3}): the log cannot \
+                 tell them apart"
+            ),
+        }
+    }
+}
+
 /// The result of [`calibrate`].
 #[derive(Clone, Debug)]
 pub struct Calibration {
@@ -220,6 +326,11 @@ pub struct Calibration {
     pub skipped_points: usize,
     /// The calibrated parameters the motion did not excite.
     pub unexcited: Vec<Unexcited>,
+    /// The pixel noise the frames show on their own: each frame's own LM pose with the nominal
+    /// models (`√(Σ r² / Σ (2m − 6))`), independent of the motion models being calibrated.
+    pub per_frame_pixel_std_px: f64,
+    /// What the result says about how far to trust it ([`Finding::refuses`]: not to be used).
+    pub findings: Vec<Finding>,
     /// The names of the covariance's rows, in order.
     pub parameter_names: Vec<String>,
     /// The covariance of all parameters (left perturbations for the poses; the LED rows are the
@@ -721,6 +832,7 @@ pub fn calibrate(
     let mut segments = Vec::new();
     let mut starts = Vec::new();
     let mut lm = LmPnp::new(intrinsics, target.clone());
+    let (mut per_frame_ss, mut per_frame_dof) = (0.0, 0usize);
     for (log, data) in logs.iter().enumerate() {
         if let Some(index) = data.observations.windows(2).position(|w| w[1].stamp < w[0].stamp) {
             return Err(CalibrationError::UnorderedImages { log, index: index + 1 });
@@ -746,6 +858,20 @@ pub fn calibrate(
         }
         if usable.len() < MIN_FRAMES {
             return Err(CalibrationError::TooFewFrames { log, frames: usable.len(), required: MIN_FRAMES });
+        }
+        // The pixel noise each frame shows on its own (its own pose, the nominal models): what the
+        // calibrated models' residual is held against, whatever they got wrong about the motion.
+        for (obs, points) in &usable {
+            if points.len() > 3
+                && let Ok(e) = lm.estimate(obs)
+            {
+                for (j, uv) in points {
+                    if let Some(q) = intrinsics.project(&(e.c_from_o * target.points_in_object()[*j])) {
+                        per_frame_ss += (q - uv).norm_squared();
+                    }
+                }
+                per_frame_dof += 2 * points.len() - 6;
+            }
         }
         let base = usable[0].0.stamp;
         starts.push(lm.estimate(usable[0].0).map_err(|e| CalibrationError::NoStart(log, e))?.c_from_o);
@@ -815,8 +941,9 @@ pub fn calibrate(
     if options.time_offset {
         // a scan of ±0.2 s in 10 ms, then golden-section search about the best
         let mut from = state.clone();
-        for k in (-20..=20).filter(|&k| k != 0) {
-            let tau = f64::from(k) * 0.01;
+        let steps = (TIME_OFFSET_SCAN_S / TIME_OFFSET_SCAN_STEP_S).round() as i32;
+        for k in (-steps..=steps).filter(|&k| k != 0) {
+            let tau = f64::from(k) * TIME_OFFSET_SCAN_STEP_S;
             if let Ok((cost, st, l)) = profile(&from, tau, sigma0) {
                 from = st.clone();
                 if cost < best_cost {
@@ -825,7 +952,7 @@ pub fn calibrate(
             }
         }
         let g = 0.5 * (5f64.sqrt() - 1.0);
-        let (mut a, mut b) = (state.tau - 0.01, state.tau + 0.01);
+        let (mut a, mut b) = (state.tau - TIME_OFFSET_SCAN_STEP_S, state.tau + TIME_OFFSET_SCAN_STEP_S);
         let from = state.clone();
         while b - a > 1e-6 {
             let (c, d) = (b - g * (b - a), a + g * (b - a));
@@ -973,6 +1100,68 @@ pub fn calibrate(
         check("k2".into(), std(s + 1), p.radial_distortion);
     }
 
+    let per_frame_pixel_std_px = (per_frame_ss / per_frame_dof.max(1) as f64).sqrt();
+    let mut findings = Vec::new();
+    // The residual against the frames' own noise (the calibrated models' σ at the same dof
+    // convention).
+    let model_std = (lin.pixel_ss / dof as f64).sqrt();
+    if per_frame_dof > 0 && model_std > MODEL_RESIDUAL_WARN * per_frame_pixel_std_px.max(MIN_PIXEL_STD_PX) {
+        findings.push(Finding::ModelsDoNotExplainImages {
+            residual_px: model_std,
+            per_frame_px: per_frame_pixel_std_px,
+        });
+    }
+    if layout.tau.is_some() && state.tau.abs() >= TIME_OFFSET_SCAN_S - 0.5 * TIME_OFFSET_SCAN_STEP_S {
+        findings.push(Finding::TimeOffsetAtScanEdge { time_offset_s: state.tau, scan_s: TIME_OFFSET_SCAN_S });
+    }
+    // Estimates far out in their priors: (θ − θ_nominal)/σ_prior.
+    let mut far = |parameter: String, z: f64| {
+        if z.abs() > FAR_PRIOR_SIGMAS {
+            findings.push(Finding::FarFromNominal { parameter, prior_sigmas: z });
+        }
+    };
+    if layout.hand_eye.is_some() {
+        let (t, phi) = (state.e.translation.vector, theta_u(&state.e.rotation));
+        for (a, axis) in ["x", "y", "z"].iter().enumerate() {
+            far(format!("hand_eye.t{axis}"), t[a] / p.hand_eye_translation_m);
+            far(format!("hand_eye.θu{axis}"), phi[a] / p.hand_eye_rotation_rad);
+        }
+    }
+    if layout.tau.is_some() {
+        far("time_offset".into(), state.tau / p.time_offset_s);
+    }
+    for (j, (led, nominal)) in leds.iter().zip(target.points_in_object()).enumerate() {
+        for (a, axis) in ["x", "y", "z"].iter().enumerate() {
+            far(format!("led {j} {axis}"), (led[a] - nominal[a]) / p.led_m);
+        }
+    }
+    if layout.intrinsics.is_some() {
+        far("fx".into(), (state.k.fx / intrinsics.fx - 1.0) / p.focal_fraction);
+        far("fy".into(), (state.k.fy / intrinsics.fy - 1.0) / p.focal_fraction);
+        far("cx".into(), (state.k.cx - intrinsics.cx) / p.principal_point_px);
+        far("cy".into(), (state.k.cy - intrinsics.cy) / p.principal_point_px);
+    }
+    if layout.distortion.is_some() {
+        far("k1".into(), state.radial[0] / p.radial_distortion);
+        far("k2".into(), state.radial[1] / p.radial_distortion);
+    }
+    // Pairs the log identifies only jointly (the starting poses left aside: they always are).
+    let first_model = 6 * layout.segments;
+    for i in first_model..layout.len {
+        for j in i + 1..layout.len {
+            let r = covariance[(i, j)] / (std(i) * std(j));
+            if r.abs() > CONFOUNDED_CORRELATION
+                && !(names[i].starts_with("led_shape") && names[j].starts_with("led_shape"))
+            {
+                findings.push(Finding::Confounded {
+                    first: names[i].clone(),
+                    second: names[j].clone(),
+                    correlation: r,
+                });
+            }
+        }
+    }
+
     Ok(Calibration {
         leds,
         led_std_m,
@@ -994,6 +1183,8 @@ pub fn calibrate(
         points,
         skipped_points: skipped,
         unexcited,
+        per_frame_pixel_std_px,
+        findings,
         parameter_names: names,
         covariance,
         led_basis: problem.basis.clone(),

@@ -428,3 +428,39 @@ fn exposures_at_the_command_instants() {
     }
     assert!(worst < 4.0, "τ {worst} σ from the truth");
 }
+
+/// The calibration holds its residual against the noise each frame shows on its own, and its τ
+/// against its scan: doubled twists (the LEDs came out twice their size and an 11.8 px "pixel
+/// noise" absorbed the residual), a log 60 ms late calibrated without τ, and images 1 s late
+/// (beyond the ±0.2 s scan) each give a refusing finding; the same log with the right models
+/// gives none.
+#[test]
+fn findings_refuse_models_that_do_not_explain_the_images() {
+    let truth = injected(4, 1e-3);
+    let (obs, twists) = simulate(&truth, 200, 0.2, 4);
+    let options = CalibrationOptions::default();
+    let refusing =
+        |c: &Calibration| c.findings.iter().filter(|f| f.refuses()).map(Finding::kind).collect::<Vec<_>>();
+    let good = calibrate_one(&obs, &twists, &options);
+    assert!(refusing(&good).is_empty(), "{:?}", good.findings);
+    assert!(good.per_frame_pixel_std_px > 0.1, "{}", good.per_frame_pixel_std_px);
+
+    let doubled: Vec<(Timestamp, Twist)> = twists.iter().map(|(t, u)| (*t, u.scaled(2.0))).collect();
+    let c = calibrate_one(&obs, &doubled, &options);
+    assert_eq!(refusing(&c), ["models_do_not_explain_images"], "{:?}", c.findings);
+    assert!(c.findings.iter().any(|f| matches!(f, Finding::FarFromNominal { .. })), "{:?}", c.findings);
+
+    let no_tau = CalibrationOptions { time_offset: false, ..options };
+    let c = calibrate_one(&obs, &twists, &no_tau);
+    assert_eq!(
+        refusing(&c),
+        ["models_do_not_explain_images"],
+        "60 ms late, τ not estimated: {:?}",
+        c.findings
+    );
+
+    let late = Truth { tau: 1.0, ..truth.clone() };
+    let (obs, twists) = simulate(&late, 200, 0.2, 5);
+    let c = calibrate_one(&obs, &twists, &options);
+    assert!(refusing(&c).contains(&"time_offset_at_scan_edge"), "τ {} s: {:?}", c.time_offset_s, c.findings);
+}

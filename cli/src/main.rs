@@ -920,6 +920,11 @@ fn calibrate(args: &CalibrateArgs) -> Result<(), Failure> {
     };
     let outcome = pbvs_lab::calibrate::run(&options).map_err(|e| match e {
         pbvs_lab::calibrate::RunError::Calibration(_) => Failure(1, e.into()),
+        pbvs_lab::calibrate::RunError::Refused { ref report, .. } => {
+            // The report, then why nothing was written.
+            print!("{}", pbvs_lab::calibrate::report(report, &args.logs));
+            Failure(1, e.into())
+        }
         _ => usage(e),
     })?;
     print!("{}", pbvs_lab::calibrate::report(&outcome, &args.logs));

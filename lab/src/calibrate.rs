@@ -45,7 +45,7 @@ pub struct Outcome {
 
 /// Why `pbvs calibrate` did not give a calibration: the input (logs, models, outputs; exit 2),
 /// or the calibration itself (exit 1).
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum RunError {
     /// A log cannot be read or used, the logs disagree, or an output cannot be written.
@@ -54,6 +54,15 @@ pub enum RunError {
     /// The calibration failed, or its result is not a valid scenario.
     #[error("{0}")]
     Calibration(String),
+    /// The calibration ran but its own numbers say not to use it ([`pbvs_calibrate::Finding`]):
+    /// nothing is written; the report says why.
+    #[error("the calibration is not written: {reason}")]
+    Refused {
+        /// The first refusing finding.
+        reason: String,
+        /// The outcome, for its report.
+        report: Box<Outcome>,
+    },
 }
 
 impl From<String> for RunError {
@@ -134,6 +143,18 @@ pub fn run(options: &Options) -> Result<Outcome, RunError> {
         .validate()
         .map_err(|e| RunError::Calibration(format!("the calibrated scenario is not valid: {e}")))?;
     let mut written = Vec::new();
+    if let Some(f) = calibration.findings.iter().find(|f| f.refuses()) {
+        return Err(RunError::Refused {
+            reason: f.to_string(),
+            report: Box::new(Outcome {
+                calibration: calibration.clone(),
+                scenario: scenario.clone(),
+                written: Vec::new(),
+                nominal_leds: target.points_in_object().to_vec(),
+                nominal_intrinsics: intrinsics,
+            }),
+        });
+    }
     if let Some(out) = &options.out {
         let text = scenario.to_toml().map_err(|e| RunError::Calibration(e.to_string()))?;
         let header = format!(
@@ -198,14 +219,16 @@ pub fn report(outcome: &Outcome, logs: &[PathBuf]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "pbvs calibrate · {} log{} · {} frames, {} points ({} left out) · pixel noise {:.3} px ({})",
+        "pbvs calibrate · {} log{} · {} frames, {} points ({} left out) · pixel noise {:.3} px ({}; each \
+         frame's own pose leaves {:.3} px)",
         logs.len(),
         if logs.len() == 1 { "" } else { "s" },
         c.frames,
         c.points,
         c.skipped_points,
         c.pixel_std_px,
-        if c.pixel_std_estimated { "estimated from the residual" } else { "given" }
+        if c.pixel_std_estimated { "estimated from the residual" } else { "given" },
+        c.per_frame_pixel_std_px
     );
     let _ = writeln!(
         s,
@@ -302,8 +325,14 @@ pub fn report(outcome: &Outcome, logs: &[PathBuf]) -> String {
         "\n(from nominal: the largest |estimate − nominal|/σ of the row; below about 2 the log does not \
          contradict the nominal model there, and applying the estimate trades a model error for its σ)"
     );
-    if c.unexcited.is_empty() {
-        let _ = writeln!(s, "\nevery parameter is excited by the recorded motion");
+    for f in &c.findings {
+        let _ = writeln!(s, "\n{}: {f}", if f.refuses() { "error" } else { "warning" });
+    }
+    let confounded = c.findings.iter().any(|f| matches!(f, pbvs_calibrate::Finding::Confounded { .. }));
+    if c.unexcited.is_empty() && !confounded {
+        let _ = writeln!(s, "\nevery parameter is excited by the recorded motion, and each on its own");
+    } else if c.unexcited.is_empty() {
+        let _ = writeln!(s, "\nevery parameter is excited by the recorded motion (some only jointly: above)");
     } else {
         let names: Vec<&str> = c.unexcited.iter().map(|u| u.parameter.as_str()).collect();
         let _ = writeln!(
