@@ -217,7 +217,7 @@ fn exact_image(c_from_o: &Pose, stamp: Timestamp, sent: Timestamp) -> Datagram {
 /// datagrams whose header `sent` is 0 (57 years behind their stamps), one exposed at
 /// sec = 2³¹ − 1, and one whose stamp and `sent` are both a year ahead; a second local sender
 /// on the camera's port sends images of another pose at 200 Hz. The node refuses and counts every
-/// one of them, and the robot is never driven: no command it receives exceeds 1 mm/s (a forged
+/// one of them, and the robot is never driven: no command it receives exceeds 1 nm/s (a forged
 /// image 0.4 m away commands 0.1 m/s within a period).
 #[test]
 fn implausible_or_foreign_images_never_drive_the_robot() {
@@ -249,6 +249,10 @@ fn implausible_or_foreign_images_never_drive_the_robot() {
             }
         })
     };
+    let mut plant = ServePlant::new(camera_side, ServeConfig::new(robot_addr, PERIOD));
+    plant.wait_for_camera(Duration::from_secs(2)).unwrap();
+    // The forger starts once the camera is live (a sender that comes first is the camera, unless
+    // `ServeConfig::camera` names it: the unit tests cover that).
     let forger = {
         let done = std::sync::Arc::clone(&done);
         thread::spawn(move || {
@@ -264,8 +268,6 @@ fn implausible_or_foreign_images_never_drive_the_robot() {
             sent
         })
     };
-    let mut plant = ServePlant::new(camera_side, ServeConfig::new(robot_addr, PERIOD));
-    plant.wait_for_camera(Duration::from_secs(2)).unwrap();
     let mut lp = servo(plant);
     let episode = lp.run(StopRule::iterations(60));
     let counts = lp.plant.counts().clone();
@@ -288,7 +290,7 @@ fn implausible_or_foreign_images_never_drive_the_robot() {
     }
     assert!(commands >= 60, "{commands} commands");
     eprintln!("fastest command {fastest:e}");
-    assert!(fastest < 1e-3, "the robot was driven at {fastest} m/s (rad/s); {counts:?}");
+    assert!(fastest < 1e-9, "the robot was driven at {fastest} m/s (rad/s); {counts:?}");
     // Three implausible images in every ten the camera sent, and every forged one refused.
     assert!(counts.implausible >= 30, "{counts:?}");
     assert!(counts.foreign > 0 && counts.foreign <= forged, "{counts:?}, {forged} forged");
