@@ -477,6 +477,27 @@ fn hostile_thread_counts_are_refused_not_a_panic() {
         assert_usage_error(&o, "100000");
         assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
     }
+    // 1024 threads (accepted) under a 1 GiB address-space limit: four workers a core are
+    // started, so their stacks and memory fit (512 aborted in 5 of 13 tries).
+    for _ in 0..2 {
+        let out = temp("threads-1024");
+        let o = pbvs_limited(
+            1 << 20,
+            &[
+                "experiment",
+                "robustness",
+                "--threads",
+                "1024",
+                "--seeds",
+                "1",
+                "--iterations",
+                "20",
+                "--out",
+                out.to_str().unwrap(),
+            ],
+        );
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    }
 }
 
 #[test]

@@ -10,15 +10,19 @@ pub mod robustness;
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-/// The most worker threads a study starts (more only adds scheduling on a machine with fewer
-/// cores; the CLI refuses larger `--threads`).
+/// The most worker threads a study accepts (the CLI refuses larger `--threads`).
 pub const MAX_THREADS: usize = 1024;
+
+/// Workers started per core, at most: the studies are CPU-bound, so more threads than this add
+/// only their stacks and working memory (512 of them under a 1 GB address-space limit aborted
+/// on allocation failures), never speed. The results do not depend on the count.
+pub const MAX_THREADS_PER_CORE: usize = 4;
 
 /// `f` over `items` on `threads` threads, results in the items' order: the work is split by an
 /// atomic counter, but each result only depends on its item, so the output is the same for any
-/// thread count. `progress(done)` is called as items finish. At most [`MAX_THREADS`] and one per
-/// item are started; if the system refuses a thread, the ones already running (or, with none,
-/// the calling thread) do the work.
+/// thread count. `progress(done)` is called as items finish. At most [`MAX_THREADS`],
+/// [`MAX_THREADS_PER_CORE`] per core and one per item are started; if the system refuses a
+/// thread, the ones already running (or, with none, the calling thread) do the work.
 pub fn parallel_map<T: Sync, R: Send>(
     items: &[T],
     threads: usize,
@@ -27,7 +31,8 @@ pub fn parallel_map<T: Sync, R: Send>(
 ) -> Vec<R> {
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let threads = threads.clamp(1, items.len().clamp(1, MAX_THREADS));
+    let cap = (MAX_THREADS_PER_CORE * available_threads()).min(MAX_THREADS);
+    let threads = threads.clamp(1, items.len().clamp(1, cap));
     let work = || {
         let mut out = Vec::new();
         loop {
@@ -95,10 +100,20 @@ mod tests {
         assert!(parallel_map(&[] as &[u64], 4, |x| *x, |_| {}).is_empty());
         // A thread count far beyond the machine's (it used to panic: "failed to spawn thread").
         let many: Vec<u64> = (0..5000).collect();
-        assert_eq!(
-            parallel_map(&many, 100_000, |x| x + 1, |_| {}),
-            many.iter().map(|x| x + 1).collect::<Vec<_>>()
+        let names = std::sync::Mutex::new(std::collections::HashSet::new());
+        let out = parallel_map(
+            &many,
+            100_000,
+            |x| {
+                names.lock().unwrap().insert(std::thread::current().name().map(str::to_owned));
+                x + 1
+            },
+            |_| {},
         );
+        assert_eq!(out, many.iter().map(|x| x + 1).collect::<Vec<_>>());
+        // Four workers a core at most, whatever was asked.
+        let workers = names.lock().unwrap().len();
+        assert!(workers <= MAX_THREADS_PER_CORE * available_threads(), "{workers} workers");
     }
 
     #[test]
