@@ -810,37 +810,37 @@ impl LedDetector {
 /// below, where the automatic threshold's `min_contrast_dn` governs, within 35 %.
 #[must_use]
 pub fn grouped_median_and_mad(histogram: &[u32]) -> (f64, f64) {
-    let n: u64 = histogram.iter().map(|&c| u64::from(c)).sum();
-    if n == 0 {
-        return (0.0, 0.0);
+    let Some(first) = histogram.iter().position(|&c| c > 0) else { return (0.0, 0.0) };
+    let last = histogram.iter().rposition(|&c| c > 0).expect("one level is occupied");
+    // The spread levels' distribution function C(x) (the mass below x), piecewise linear, from the
+    // counts below each occupied level: one pass over the occupied range, O(1) per evaluation.
+    let mut below = Vec::with_capacity(last - first + 2);
+    let mut acc = 0.0;
+    for &c in &histogram[first..=last] {
+        below.push(acc);
+        acc += f64::from(c);
     }
-    let half = n as f64 / 2.0;
-    // The median: the level whose interval holds the middle count, interpolated in it.
-    let mut below = 0.0;
-    let mut median = histogram.len() as f64 - 0.5;
-    for (k, &c) in histogram.iter().enumerate() {
-        let c = f64::from(c);
-        if c > 0.0 && below + c >= half {
-            median = k as f64 - 0.5 + (half - below) / c;
-            break;
+    let n = acc;
+    let cdf = |x: f64| {
+        let y = x + 0.5;
+        if y < first as f64 {
+            return 0.0;
         }
-        below += c;
-    }
-    // The MAD: the d at which the intervals' mass within [median − d, median + d] reaches half,
-    // by bisection on that monotone, piecewise linear function; it is at most the largest
-    // distance to an occupied level.
-    let mass_within = |d: f64| {
-        let (lo, hi) = (median - d, median + d);
-        let first = (lo - 0.5).floor().max(0.0) as usize;
-        let last = ((hi + 0.5).ceil().max(0.0) as usize).min(histogram.len() - 1);
-        (first..=last)
-            .map(|k| {
-                let (a, b) = (k as f64 - 0.5, k as f64 + 0.5);
-                f64::from(histogram[k]) * (b.min(hi) - a.max(lo)).max(0.0)
-            })
-            .sum::<f64>()
+        let k = y.floor() as usize;
+        if k > last {
+            return n;
+        }
+        below[k - first] + f64::from(histogram[k]) * (y - k as f64)
     };
-    let (mut lo, mut hi) = (0.0, histogram.len() as f64);
+    let half = n / 2.0;
+    // The median: the level whose interval holds the middle count, interpolated in it.
+    let k = first + below.partition_point(|&b| b < half).saturating_sub(1);
+    let k = (k..=last).find(|&k| below[k - first] + f64::from(histogram[k]) >= half).unwrap_or(last);
+    let median = k as f64 - 0.5 + (half - below[k - first]) / f64::from(histogram[k]).max(1.0);
+    // The MAD: the d at which the mass within [median − d, median + d] reaches half, by bisection
+    // on that monotone function; it is at most the distance to the farthest occupied level.
+    let mass_within = |d: f64| cdf(median + d) - cdf(median - d);
+    let (mut lo, mut hi) = (0.0, (median - first as f64).max(last as f64 - median) + 1.0);
     for _ in 0..60 {
         let mid = 0.5 * (lo + hi);
         if mass_within(mid) >= half {

@@ -369,7 +369,9 @@ impl<T: Transport> ServePlant<T> {
         let offset = established.map_or(sample, |e| e.min(sample));
         let local = i128::from(o.stamp.0) + i128::from(offset);
         let age_ns = i128::from(arrival.0) - local;
-        let plausible = established.is_none_or(|e| e - offset <= MAX_OFFSET_STEP_NS)
+        // (i128: a forged `sent` puts the sample anywhere in i64.)
+        let plausible = established
+            .is_none_or(|e| i128::from(e) - i128::from(offset) <= i128::from(MAX_OFFSET_STEP_NS))
             && (0..=self.config.max_image_age.as_nanos() as i128).contains(&age_ns);
         if !plausible {
             self.counts.implausible += 1;
@@ -597,6 +599,13 @@ mod tests {
         let t = camera_now(offset);
         assert!(n.accept(from, image(ms(t, -45), ms(t, -40))).is_some());
         assert_eq!(n.counts.implausible, 5);
+        // A camera clock behind the servo's, then `sent` at u64::MAX: the offset's step is taken in
+        // i128 (it overflowed i64: a panic, found by sending random datagrams into a node).
+        let mut n = node(|c| c);
+        let t = camera_now(-10.0);
+        assert!(n.accept(from, image(ms(t, -5), t)).is_some());
+        assert!(n.accept(from, image(ms(t, -4), Timestamp(u64::MAX))).is_none());
+        assert_eq!(n.counts.implausible, 1);
     }
 
     /// While the camera is live, another sender on its port is refused, not fused; after the

@@ -297,3 +297,158 @@ fn implausible_or_foreign_images_never_drive_the_robot() {
     assert_eq!(counts.camera_restarts, 0, "{counts:?}");
     assert!(counts.images >= 40, "{counts:?}");
 }
+
+/// A camera port open to anyone, scripted: about one datagram a millisecond, from the camera or
+/// from another address, each good (the target near the goal, stamped now), with random stamps
+/// and `sent` (any u64), with random points (any values, any count), or random bytes.
+struct Hostile {
+    rng: ChaCha8Rng,
+    last: std::time::Instant,
+    clock: pbvs_serve::Clock,
+    sent: std::sync::Arc<std::sync::Mutex<Vec<Twist>>>,
+    good_until: std::time::Instant,
+}
+
+impl Transport for Hostile {
+    fn send(&mut self, d: &Datagram, _to: SocketAddr) -> Result<(), pbvs_serve::TransportError> {
+        if let Message::Twist { twist, .. } = d.message {
+            self.sent.lock().unwrap().push(twist);
+        }
+        Ok(())
+    }
+
+    fn recv(
+        &mut self,
+        _timeout: Duration,
+    ) -> Result<Option<pbvs_serve::Received>, pbvs_serve::TransportError> {
+        use rand::{Rng, RngExt};
+        if self.last.elapsed() < Duration::from_millis(1) {
+            std::thread::sleep(Duration::from_micros(200));
+            return Ok(None);
+        }
+        self.last = std::time::Instant::now();
+        let camera: SocketAddr = "127.0.0.1:4000".parse().unwrap();
+        let other: SocketAddr = "127.0.0.1:4001".parse().unwrap();
+        let from = if self.rng.random_bool(0.8) { camera } else { other };
+        let now = self.clock.now();
+        let r = &mut self.rng;
+        let near =
+            Situation::new(r.random_range(-0.02..0.02), r.random_range(-0.02..0.02), 1.2, 15.0, -15.0, -30.0);
+        let good = exact_image(&near.to_pose(), Timestamp(now.0 - 2_000_000), now);
+        let bytes = match (self.last < self.good_until, r.random_range(0..4)) {
+            (true, _) | (false, 0) => pbvs_serve::wire::encode_datagram(&good),
+            (false, 1) => {
+                let mut d = good.clone();
+                d.sent = Timestamp(r.next_u64());
+                if let Message::Leds(o) = &mut d.message {
+                    o.stamp = Timestamp(if r.random_bool(0.5) {
+                        r.next_u64()
+                    } else {
+                        now.0.wrapping_add(r.next_u64() % 4_000_000_000)
+                    });
+                }
+                pbvs_serve::wire::encode_datagram(&d)
+            }
+            (false, 2) => {
+                let n = r.random_range(0..12);
+                let points = (0..n).map(|_| pbvs_core::LedPoint {
+                    id: r.random_bool(0.7).then(|| r.random_range(0..6)),
+                    uv: pbvs_core::nalgebra::Point2::new(
+                        r.random_range(-1e6..1e6),
+                        f64::from_bits(r.next_u64() >> 2),
+                    ),
+                });
+                let d = Datagram {
+                    seq: 0,
+                    sent: now,
+                    message: Message::Leds(pbvs_core::Observation::new(
+                        Timestamp(now.0 - 2_000_000),
+                        points.collect::<Vec<_>>(),
+                    )),
+                };
+                pbvs_serve::wire::encode_datagram(&d)
+            }
+            _ => {
+                let mut b = pbvs_serve::wire::encode_datagram(&good);
+                for _ in 0..r.random_range(1..8) {
+                    let i = r.random_range(0..b.len());
+                    b[i] = r.random();
+                }
+                b.truncate(r.random_range(0..=b.len()));
+                b
+            }
+        };
+        Ok(Some(match pbvs_serve::wire::decode_datagram(&bytes) {
+            Ok(datagram) => pbvs_serve::Received::Datagram { from, datagram },
+            Err(error) => pbvs_serve::Received::Refused { from, error },
+        }))
+    }
+
+    fn local_addr(&self) -> Result<SocketAddr, pbvs_serve::TransportError> {
+        Ok(loopback())
+    }
+}
+
+/// Random datagrams into a running node, over seeds: every command the robot gets is finite and
+/// within the velocity limits, every change between non-zero commands within the acceleration
+/// limit; after a good start, once only hostile datagrams come (random stamps, points, bytes,
+/// another sender), the robot is held: the last commands are zero or tiny.
+#[test]
+fn random_datagrams_never_drive_the_robot_beyond_its_limits() {
+    let period = Duration::from_millis(3);
+    for seed in 0..6u64 {
+        let start = std::time::Instant::now();
+        let sent = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let transport = Hostile {
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            last: start,
+            clock: pbvs_serve::Clock::system(),
+            sent: std::sync::Arc::clone(&sent),
+            good_until: start + Duration::from_millis(150),
+        };
+        let config =
+            ServeConfig { camera_timeout: Duration::from_secs(5), ..ServeConfig::new(loopback(), period) };
+        let limits = config.limits;
+        let dt = period.as_secs_f64();
+        let (max_dv, max_dw) = (config.max_linear_accel_m_s2 * dt, config.max_angular_accel_rad_s2 * dt);
+        let mut plant = ServePlant::new(transport, config);
+        plant.wait_for_camera(Duration::from_secs(2)).unwrap();
+        let k = PinholeIntrinsics::default();
+        let mut lp = ServoLoop::new(
+            plant,
+            Posit::new(k, LedTarget::default()),
+            Passthrough::default(),
+            NonlinearPbvs::new(desired()).gain(2.5),
+        )
+        .dt_secs(dt)
+        .max_consecutive_failures(1_000_000);
+        let _ = lp.run(StopRule::iterations(400));
+        let counts = lp.plant.counts().clone();
+        drop(lp);
+        let sent = sent.lock().unwrap().clone();
+        assert!(sent.len() >= 400, "seed {seed}: {} commands", sent.len());
+        let mut previous = Twist::zero();
+        for (i, u) in sent.iter().enumerate() {
+            assert!(u.is_finite(), "seed {seed}, command {i}: {u:?}");
+            assert!(
+                u.linear.norm() <= limits.max_linear_m_per_s + 1e-12
+                    && u.angular.norm() <= limits.max_angular_rad_per_s + 1e-12,
+                "seed {seed}, command {i} beyond the velocity limits: {u:?}"
+            );
+            if *u != Twist::zero() {
+                let (dv, dw) = ((u.linear - previous.linear).norm(), (u.angular - previous.angular).norm());
+                assert!(
+                    dv <= max_dv + 1e-12 && dw <= max_dw + 1e-12,
+                    "seed {seed}, command {i}: a jump of {dv} m/s, {dw} rad/s"
+                );
+            }
+            previous = *u;
+        }
+        // Hostile datagrams were refused for what they are, not fused.
+        assert!(counts.refused + counts.implausible + counts.foreign > 100, "seed {seed}: {counts:?}");
+        // After the good start, the target near the goal or nothing usable: the last commands are
+        // small (the good images say the camera is within 2 cm of its goal), never the limit.
+        let tail = &sent[sent.len() - 50..];
+        assert!(tail.iter().all(|u| u.linear.norm() < 0.2), "seed {seed}: {:?}", &tail[..5]);
+    }
+}
