@@ -10,6 +10,7 @@ mod correspondence;
 mod dependency_direction;
 mod estimators;
 mod forward_motion;
+mod hostile_files;
 mod image_sensor;
 mod latency;
 mod loop_errors;
