@@ -524,6 +524,8 @@ impl Problem<'_> {
         let k = &state.k;
         let mut row0 = DVector::zeros(np);
         let mut row1 = DVector::zeros(np);
+        // The columns after the logs' starting poses: the models every log shares.
+        let shared = 6 * self.layout.segments;
         for (log, segment) in self.segments.iter().enumerate() {
             let motions = Self::motions(segment, state);
             let ad_e = adjoint(&state.e);
@@ -566,8 +568,11 @@ impl Problem<'_> {
                     let mut jd = Matrix2x6::zeros();
                     jd.fixed_view_mut::<2, 3>(0, 0).copy_from(&jp);
                     jd.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-jp * skew(&p.coords)));
-                    row0.fill(0.0);
-                    row1.fill(0.0);
+                    // A point's rows are non-zero in its log's block and the shared one only.
+                    for row in [&mut row0, &mut row1] {
+                        row.rows_mut(6 * log, 6).fill(0.0);
+                        row.rows_mut(shared, np - shared).fill(0.0);
+                    }
                     put(&mut row0, &mut row1, 6 * log, &(jd * ad));
                     if let Some(s) = self.layout.hand_eye {
                         put(&mut row0, &mut row1, s, &(jd * (Matrix6::identity() - ad)));
@@ -603,11 +608,26 @@ impl Problem<'_> {
                         row1[s] = fy * y;
                         row1[s + 1] = fy * y * r2;
                     }
-                    h.ger(1.0, &row0, &row0, 1.0);
-                    h.ger(1.0, &row1, &row1, 1.0);
-                    g.axpy(r[0], &row0, 1.0);
-                    g.axpy(r[1], &row1, 1.0);
+                    // The upper blocks it touches: (log, log), (log, shared), (shared, shared);
+                    // O((6 + shared)²) a point, not O(all²) (the dense update grew with the cube of
+                    // the logs).
+                    let (lb, m) = (6 * log, np - shared);
+                    for (row, ri) in [(&row0, r[0]), (&row1, r[1])] {
+                        let (a, b) = (row.rows(lb, 6), row.rows(shared, m));
+                        h.view_mut((lb, lb), (6, 6)).ger(1.0, &a, &a, 1.0);
+                        h.view_mut((lb, shared), (6, m)).ger(1.0, &a, &b, 1.0);
+                        h.view_mut((shared, shared), (m, m)).ger(1.0, &b, &b, 1.0);
+                        g.rows_mut(lb, 6).axpy(ri, &a, 1.0);
+                        g.rows_mut(shared, m).axpy(ri, &b, 1.0);
+                    }
                 }
+            }
+        }
+        if jacobian {
+            // The (shared, log) blocks, by symmetry.
+            for log in 0..self.segments.len() {
+                let upper = h.view((6 * log, shared), (6, np - shared)).transpose();
+                h.view_mut((shared, 6 * log), (np - shared, 6)).copy_from(&upper);
             }
         }
         self.add_priors(state, jacobian, &mut h, &mut g, &mut cost);
@@ -750,18 +770,14 @@ impl Problem<'_> {
         let mut iterations = 0;
         while iterations < self.options.max_iterations {
             iterations += 1;
-            let mut a = lin.h.clone();
-            for i in 0..a.nrows() {
-                a[(i, i)] += lambda * lin.h[(i, i)].max(1e-12);
-            }
-            let Some(chol) = a.cholesky() else {
+            let Some(delta) = block_arrow_solve(&lin.h, lambda, self.layout.segments, &lin.g) else {
                 lambda *= 10.0;
                 if lambda > 1e12 {
                     return Err(CalibrationError::Singular);
                 }
                 continue;
             };
-            let delta = -chol.solve(&lin.g);
+            let delta = -delta;
             // the step's length in standard deviations: δᵀHδ
             let quadratic = delta.dot(&(&lin.h * &delta));
             let candidate = self.apply(&state, &delta);
@@ -784,6 +800,51 @@ impl Problem<'_> {
         }
         Ok((state, lin, iterations))
     }
+}
+
+/// Solves `(H + λ·diag(H))·δ = g` for the block-arrow `H` of a calibration: each log's 6 × 6
+/// starting-pose block couples only to the shared models (the last rows), so the logs' blocks are
+/// eliminated one by one (the Schur complement of the shared block): O(logs·6²·m + m³) for `m`
+/// shared parameters instead of the dense factorisation's O((6·logs + m)³). `None` when a block
+/// is not positive definite.
+fn block_arrow_solve(h: &DMatrix<f64>, lambda: f64, logs: usize, g: &DVector<f64>) -> Option<DVector<f64>> {
+    let n = h.nrows();
+    let first = 6 * logs;
+    let m = n - first;
+    let damped = |i: usize| h[(i, i)] + lambda * h[(i, i)].max(1e-12);
+    let mut schur = h.view((first, first), (m, m)).into_owned();
+    for i in 0..m {
+        schur[(i, i)] = damped(first + i);
+    }
+    let mut rhs = g.rows(first, m).into_owned();
+    let mut eliminated = Vec::with_capacity(logs);
+    for log in 0..logs {
+        let s = 6 * log;
+        let mut a = Matrix6::<f64>::from_fn(|r, c| h[(s + r, s + c)]);
+        for i in 0..6 {
+            a[(i, i)] = damped(s + i);
+        }
+        let chol = a.cholesky()?;
+        let b = h.view((s, first), (6, m));
+        // X = A⁻¹B (6 × m), y = A⁻¹g_log
+        let mut x = DMatrix::<f64>::zeros(6, m);
+        for c in 0..m {
+            let col = chol.solve(&Vector6::from_fn(|r, _| b[(r, c)]));
+            x.set_column(c, &col);
+        }
+        let y = chol.solve(&Vector6::from_fn(|r, _| g[s + r]));
+        schur -= b.transpose() * &x;
+        rhs -= b.transpose() * y;
+        eliminated.push((x, y));
+    }
+    let shared = if m > 0 { schur.cholesky()?.solve(&rhs) } else { DVector::zeros(0) };
+    let mut delta = DVector::zeros(n);
+    for (log, (x, y)) in eliminated.iter().enumerate() {
+        let d = y - x * &shared;
+        delta.rows_mut(6 * log, 6).copy_from(&d);
+    }
+    delta.rows_mut(first, m).copy_from(&shared);
+    Some(delta)
 }
 
 /// Calibrates the models of one or more servo logs of a static target, jointly: one starting

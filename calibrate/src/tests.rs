@@ -464,3 +464,33 @@ fn findings_refuse_models_that_do_not_explain_the_images() {
     let c = calibrate_one(&obs, &twists, &options);
     assert!(refusing(&c).contains(&"time_offset_at_scan_edge"), "τ {} s: {:?}", c.time_offset_s, c.findings);
 }
+
+/// The block-arrow solve is the dense one: a random positive definite matrix of 5 logs' 6 × 6
+/// blocks (coupled only to 9 shared parameters), damped, against nalgebra's Cholesky.
+#[test]
+fn the_block_arrow_solve_is_the_dense_solve() {
+    let (logs, m) = (5, 9);
+    let n = 6 * logs + m;
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let normal = Normal::new(0.0, 1.0).unwrap();
+    // H = Σ jᵀj over rows that touch one log's block and the shared block
+    let mut h = DMatrix::<f64>::zeros(n, n);
+    for _ in 0..200 {
+        let log = rand::RngExt::random_range(&mut rng, 0..logs);
+        let mut row = DVector::<f64>::zeros(n);
+        for i in (6 * log..6 * log + 6).chain(6 * logs..n) {
+            row[i] = normal.sample(&mut rng);
+        }
+        h.ger(1.0, &row, &row, 1.0);
+    }
+    let g = DVector::from_fn(n, |_, _| normal.sample(&mut rng));
+    for lambda in [0.0, 1e-3, 10.0] {
+        let mut a = h.clone();
+        for i in 0..n {
+            a[(i, i)] += lambda * h[(i, i)].max(1e-12);
+        }
+        let dense = a.cholesky().unwrap().solve(&g);
+        let blocks = block_arrow_solve(&h, lambda, logs, &g).unwrap();
+        assert!((&dense - &blocks).amax() < 1e-9 * dense.amax(), "λ {lambda}: {}", (&dense - &blocks).amax());
+    }
+}

@@ -433,7 +433,7 @@ impl LedDetector {
         let (w, h) = (image.width() as usize, image.height() as usize);
         self.ensure_buffers(w * h);
         let px = image.pixels();
-        let mut found: Vec<(Blob, f64)> = Vec::new();
+        let mut found: Vec<(Blob, f64)> = Vec::new(); // (blob, its moments' width)
         let mut rejected = 0;
         for y in 0..h {
             let row = &px[y * w..(y + 1) * w];
@@ -444,18 +444,8 @@ impl LedDetector {
                 for (k, &v) in chunk.iter().enumerate() {
                     let i = y * w + c * 32 + k;
                     if v > t && !self.visited[i] {
-                        match self.blob_from(
-                            image,
-                            i as u32,
-                            t,
-                            (0, 0, w as u32, h as u32),
-                            background,
-                            noise,
-                        ) {
-                            Some(b) => {
-                                let flux = b.flux_dn;
-                                found.push((b, flux));
-                            }
+                        match self.blob_from(image, i as u32, t, (0, 0, w as u32, h as u32), background) {
+                            Some(b) => found.push(b),
                             None => rejected += 1,
                         }
                     }
@@ -463,10 +453,15 @@ impl LedDetector {
             }
         }
         self.clear_visited();
-        found.sort_by(|a, b| b.1.total_cmp(&a.1));
+        // The brightest first, and only those kept are fitted (a cluttered image has hundreds of
+        // candidates: fitting every one cost milliseconds).
+        found.sort_by(|a, b| b.0.flux_dn.total_cmp(&a.0.flux_dn));
         if found.len() > self.config.max_blobs {
             rejected += found.len() - self.config.max_blobs;
             found.truncate(self.config.max_blobs);
+        }
+        for (blob, sigma) in &mut found {
+            self.refine(image, blob, *sigma, background, noise);
         }
         Ok(Detection {
             blobs: found.into_iter().map(|(b, _)| b).collect(),
@@ -517,8 +512,11 @@ impl LedDetector {
             // The window bounds the search for the seed, not the blob: a blob that moved to the
             // window's edge is grown whole, or its centroid would be cut.
             let whole = (0, 0, w as u32, h as u32);
-            match best.and_then(|(_, i)| self.blob_from(image, i as u32, t, whole, background, noise)) {
-                Some(b) => blobs.push(b),
+            match best.and_then(|(_, i)| self.blob_from(image, i as u32, t, whole, background)) {
+                Some((mut b, sigma)) => {
+                    self.refine(image, &mut b, sigma, background, noise);
+                    blobs.push(b);
+                }
                 None => lost += 1,
             }
         }
@@ -556,7 +554,7 @@ impl LedDetector {
     }
 
     /// The 8-connected blob of pixels above `t` containing `seed`, within `bounds`
-    /// `(x0, y0, x1, y1)`; `None` when a gate rejects it.
+    /// `(x0, y0, x1, y1)`, not yet refined, with its moments' width; `None` when a gate rejects it.
     fn blob_from(
         &mut self,
         image: &GrayImage,
@@ -564,8 +562,7 @@ impl LedDetector {
         t: u16,
         bounds: (u32, u32, u32, u32),
         background: f64,
-        noise: f64,
-    ) -> Option<Blob> {
+    ) -> Option<(Blob, f64)> {
         let w = image.width();
         let px = image.pixels();
         let start = self.pixels.len();
@@ -608,7 +605,7 @@ impl LedDetector {
             // The noise around a faint blob outweighed it: its own pixels' weighted mean.
             uv = m.centre;
         }
-        let mut blob = Blob {
+        let blob = Blob {
             uv_px: uv,
             area_px: m.area,
             peak_dn: m.peak,
@@ -620,9 +617,16 @@ impl LedDetector {
             uv_std_px: None,
             fit_evaluations: 0,
         };
+        Some((blob, m.sigma))
+    }
+
+    /// The Gaussian fit of a round, unsaturated blob (see the module's table), in place.
+    fn refine(&self, image: &GrayImage, blob: &mut Blob, sigma0: f64, background: f64, noise: f64) {
+        let c = &self.config;
         if c.refine
-            && m.elongation <= c.max_fit_elongation
-            && let Some((uv, sigma, std, evaluations)) = self.fit(image, uv, m.sigma, flux, background, noise)
+            && blob.elongation <= c.max_fit_elongation
+            && let Some((uv, sigma, std, evaluations)) =
+                self.fit(image, blob.uv_px, sigma0, blob.flux_dn, background, noise)
         {
             blob.uv_px = uv;
             blob.refined = true;
@@ -630,7 +634,6 @@ impl LedDetector {
             blob.uv_std_px = std;
             blob.fit_evaluations = evaluations;
         }
-        Some(blob)
     }
 
     fn saturation(&self, image: &GrayImage) -> u16 {
