@@ -181,6 +181,11 @@ pub const MODEL_RESIDUAL_WARN: f64 = 1.3;
 /// … and this many times, a refusal: the models do not explain the images (doubled twists: 18 px
 /// against 0.2 px; a log 60 ms late calibrated without τ: 4.5 px).
 pub const MODEL_RESIDUAL_REFUSE: f64 = 2.0;
+/// About how many solves at a fixed time offset a calibration with one takes: the start, the
+/// 40-point scan, the golden-section search and its end, the re-weighing, and the likelihood
+/// interval's ends (116 on the shipped logs).
+pub const EXPECTED_SOLVES: usize = 116;
+
 /// τ is scanned over ±this (s), in [`TIME_OFFSET_SCAN_STEP_S`] steps.
 pub const TIME_OFFSET_SCAN_S: f64 = 0.2;
 /// The scan's step (s).
@@ -865,6 +870,22 @@ pub fn calibrate(
     target: &LedTarget,
     options: &CalibrationOptions,
 ) -> Result<Calibration, CalibrationError> {
+    calibrate_with_progress(logs, intrinsics, target, options, &mut |_, _| {})
+}
+
+/// As [`calibrate`], calling `progress(done, expected)` after each solve at a fixed time offset
+/// (the profile's points: the scan, the search, the interval's ends; `expected` is an estimate
+/// of their number, [`EXPECTED_SOLVES`] with a time offset).
+///
+/// # Errors
+/// As [`calibrate`].
+pub fn calibrate_with_progress(
+    logs: &[Log<'_>],
+    intrinsics: PinholeIntrinsics,
+    target: &LedTarget,
+    options: &CalibrationOptions,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Calibration, CalibrationError> {
     if logs.iter().all(|l| l.twists.iter().all(|(_, u)| u.to_vector().norm() == 0.0)) {
         return Err(CalibrationError::NoMotion);
     }
@@ -991,10 +1012,14 @@ pub fn calibrate(
     let mut iterations = 0;
     let tau_prior = |tau: f64| if options.time_offset { 0.5 * (tau / p.time_offset_s).powi(2) } else { 0.0 };
     // The profile: the cost minimised over every other parameter at a given τ.
+    let expected = if options.time_offset { EXPECTED_SOLVES } else { 2 };
+    let mut solves = 0;
     let mut profile =
         |from: &State, tau: f64, sigma: f64| -> Result<(f64, State, Linearised), CalibrationError> {
             let (state, lin, n) = problem.solve(State { tau, ..from.clone() }, sigma)?;
             iterations += n;
+            solves += 1;
+            progress(solves, expected.max(solves));
             Ok((lin.cost + tau_prior(tau), state, lin))
         };
     let sigma0 = options.pixel_std_px.unwrap_or(1.0);

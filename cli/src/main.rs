@@ -918,7 +918,18 @@ fn calibrate(args: &CalibrateArgs) -> Result<(), Failure> {
         },
         out: args.out.clone(),
     };
-    let outcome = pbvs_lab::calibrate::run(&options).map_err(|e| match e {
+    let bar = indicatif::ProgressBar::new(pbvs_calibrate::EXPECTED_SOLVES as u64);
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("calibrating {bar:40} {pos}/{len} solves, eta {eta}")
+    {
+        bar.set_style(style);
+    }
+    let result = pbvs_lab::calibrate::run_with_progress(&options, &mut |done, expected| {
+        bar.set_length(expected as u64);
+        bar.set_position(done as u64);
+    });
+    bar.finish_and_clear();
+    let outcome = result.map_err(|e| match e {
         pbvs_lab::calibrate::RunError::Calibration(_) => Failure(1, e.into()),
         pbvs_lab::calibrate::RunError::Refused { ref report, .. } => {
             // The report, then why nothing was written.

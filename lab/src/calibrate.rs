@@ -84,6 +84,18 @@ impl From<&str> for RunError {
 /// logs disagree on their models or recorded calibration, the calibration fails
 /// ([`pbvs_calibrate::CalibrationError`]), or the output cannot be written (then it is unchanged).
 pub fn run(options: &Options) -> Result<Outcome, RunError> {
+    run_with_progress(options, &mut |_, _| {})
+}
+
+/// As [`run`], calling `progress(done, expected)` as the calibration's solves finish
+/// ([`pbvs_calibrate::calibrate_with_progress`]).
+///
+/// # Errors
+/// As [`run`].
+pub fn run_with_progress(
+    options: &Options,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Outcome, RunError> {
     if let Some(out) = &options.out {
         check_file(out, &["toml"]).map_err(|e| e.to_string())?;
         let inputs: Vec<&std::path::Path> = options.logs.iter().map(PathBuf::as_path).collect();
@@ -132,8 +144,9 @@ pub fn run(options: &Options) -> Result<Outcome, RunError> {
     }
     let logs: Vec<Log<'_>> =
         episodes.iter().map(|(_, e)| Log { observations: &e.observations, twists: &e.twists }).collect();
-    let calibration = pbvs_calibrate::calibrate(&logs, intrinsics, &target, &options.calibration)
-        .map_err(|e| RunError::Calibration(e.to_string()))?;
+    let calibration =
+        pbvs_calibrate::calibrate_with_progress(&logs, intrinsics, &target, &options.calibration, progress)
+            .map_err(|e| RunError::Calibration(e.to_string()))?;
 
     let mut scenario = base.clone().unwrap_or_default();
     scenario.calibration = compose(&scenario.calibration, &calibration, &options.calibration);
