@@ -587,6 +587,10 @@ struct EvaluateArgs {
     /// log without truth is scored).
     #[arg(long, value_parser = ["auto", "truth", "smoother"], default_value = "auto")]
     reference: String,
+    /// Apply the `[calibration]` table of a TOML file (`pbvs calibrate --out`'s) to every log
+    /// before replaying it: its LED model, intrinsics, time offset, hand-eye and distortion.
+    #[arg(long, value_name = "FILE.toml")]
+    config: Option<PathBuf>,
     #[command(flatten)]
     log: LogArgs,
 }
@@ -963,6 +967,23 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), Failure> {
             .unwrap_or_else(|| pbvs_lab::evaluate::Options::default().estimators),
         filters: args.filter.clone().unwrap_or_else(|| pbvs_lab::evaluate::Options::default().filters),
         parts_chosen: args.estimator.is_some() || args.filter.is_some(),
+        calibration: match &args.config {
+            None => None,
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))
+                    .map_err(usage)?;
+                if !text.lines().any(|l| l.trim() == "[calibration]") {
+                    return Err(usage(anyhow::anyhow!(
+                        "{}: no [calibration] table to apply",
+                        path.display()
+                    )));
+                }
+                let scenario =
+                    Scenario::from_toml(&text).with_context(|| path.display().to_string()).map_err(usage)?;
+                Some(scenario.calibration)
+            }
+        },
         smoother: !args.no_smoother,
         smoother_sigma_px: args.smoother_sigma_px,
         pixel_noise_px: args.pixel_noise_px,

@@ -908,6 +908,7 @@ fn every_subcommand_exits_as_documented() {
         (vec!["evaluate", g, "--estimator", "posit", "--filter", "none", "--out", &o3], 0),
         (vec!["evaluate", j, "--out", &o3], 2),
         (vec!["evaluate", g, "--out", g], 2),
+        (vec!["evaluate", g, "--config", r], 2),
         (vec!["calibrate", g], 1),
         (vec!["calibrate", j], 2),
         (vec!["calibrate", g, "--out", "/nonexistent/x.toml"], 2),

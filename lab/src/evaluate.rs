@@ -13,7 +13,7 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use pbvs_core::{Pose, ProcessNoise, Twist, TwistHistory};
+use pbvs_core::{Pose, ProcessNoise, Timestamp, Twist, TwistHistory};
 use pbvs_datasets::Episode;
 use pbvs_estimators::PixelNoiseEstimate;
 use pbvs_smoother::{Smoother, Trajectory, TwistFit, TwistVerdict};
@@ -880,6 +880,9 @@ pub struct Options {
     /// Whether the estimators and filters were chosen by the user: on a log of independent
     /// frames the default table then keeps the temporal ones it would otherwise leave out.
     pub parts_chosen: bool,
+    /// A `[calibration]` table (`pbvs calibrate --out`'s) applied to every log before it is
+    /// replayed ([`apply_calibration`]); `None`: the logs' own models.
+    pub calibration: Option<crate::CalibrationConfig>,
 }
 
 impl Default for Options {
@@ -896,8 +899,62 @@ impl Default for Options {
             input: crate::logs::LogInput::default(),
             reference: ReferenceChoice::Auto,
             parts_chosen: false,
+            calibration: None,
         }
     }
+}
+
+/// A log as calibrated models see it (a log recorded with the nominal models): the LED model
+/// and intrinsics of `c` where it has them, every image's stamp moved to its exposure (`stamp −
+/// τ`), the radial distortion taken out of the points (in the calibrated intrinsics'
+/// coordinates; a point the model folds over is left out), and the logged twists — what the
+/// robot was given — taken as the robot's, so the camera moved with `Ad(E)·U`. What
+/// `pbvs run --config` does to a live loop, done to a recording.
+///
+/// # Errors
+/// The calibration's LEDs are not the log's count, or the log has no camera or target model.
+pub fn apply_calibration(log: &mut Episode, c: &crate::CalibrationConfig) -> Result<(), String> {
+    let mut k = log.intrinsics.ok_or("no camera calibration to calibrate (give --fx …)")?;
+    let target = log.target.as_ref().ok_or("no target model to calibrate (give --target-edge-m …)")?;
+    if let Some(leds) = &c.leds_m {
+        if leds.len() != target.len() {
+            return Err(format!("[calibration] has {} LEDs, the log's target {}", leds.len(), target.len()));
+        }
+        let calibrated = pbvs_core::LedTarget::from_points(
+            leds.iter().map(|p| pbvs_core::nalgebra::Point3::new(p[0], p[1], p[2])).collect(),
+        );
+        calibrated.validate().map_err(|e| format!("[calibration] leds_m: {e}"))?;
+        log.target = Some(calibrated);
+    }
+    k.fx = c.fx_px.unwrap_or(k.fx);
+    k.fy = c.fy_px.unwrap_or(k.fy);
+    k.cx = c.cx_px.unwrap_or(k.cx);
+    k.cy = c.cy_px.unwrap_or(k.cy);
+    log.intrinsics = Some(k);
+    let offset_ns = (c.stamp_offset_ms * 1e6).round() as i128;
+    let distortion = (c.radial_distortion != [0.0; 2]).then(|| {
+        pbvs_core::Distortion::plumb_bob(c.radial_distortion[0], c.radial_distortion[1], 0.0, 0.0, 0.0)
+    });
+    for o in &mut log.observations {
+        o.stamp = Timestamp((i128::from(o.stamp.0) - offset_ns).clamp(0, i128::from(u64::MAX)) as u64);
+        if let Some(d) = &distortion {
+            o.points.retain_mut(|p| {
+                let Some((x, y)) = d.undo((p.uv.x - k.cx) / k.fx, (p.uv.y - k.cy) / k.fy) else {
+                    return false;
+                };
+                p.uv = pbvs_core::nalgebra::Point2::new(k.fx * x + k.cx, k.fy * y + k.cy);
+                true
+            });
+        }
+    }
+    let e = c.hand_eye();
+    if e != Pose::identity() {
+        let ad = pbvs_core::adjoint(&e);
+        for (_, u) in &mut log.twists {
+            *u = pbvs_core::twist_from_vector(&(ad * u.to_vector()));
+        }
+    }
+    Ok(())
 }
 
 /// Consecutive poses jumping by more than this fraction of their distance per frame (median), …
@@ -1069,6 +1126,9 @@ pub fn evaluate_log(
 ) -> Result<Vec<EvaluationRow>, String> {
     let read = options.input.read(path)?;
     let mut log = read.episode;
+    if let Some(c) = &options.calibration {
+        apply_calibration(&mut log, c)?;
+    }
     // An image log without points: detect the LEDs first.
     if !log.images.is_empty() && log.topic_of(pbvs_datasets::Role::Leds).is_none() {
         let report = crate::detect::detect_log(&mut log, &crate::detect::DetectSettings::default())?;

@@ -176,3 +176,43 @@ fn a_calibrated_lens_brings_an_off_centre_goal_back() {
     let (with, without) = (final_error(c.radial_distortion), final_error([0.0; 2]));
     assert!(with < 0.01 && without > 2.0 * with, "final error {with} m with the lens, {without} m without");
 }
+
+/// `pbvs evaluate --config` with the `[calibration]` `pbvs calibrate` wrote: a log recorded with
+/// every injected error (60 ms late stamps, a 2 % focal error, 1 mm LEDs, a 3 mm / 3° hand-eye)
+/// replays through the calibrated models, and the estimators' errors against the truth fall by
+/// more than half.
+#[test]
+fn evaluate_applies_the_calibration_calibrate_wrote() {
+    let dir = std::env::temp_dir().join(format!("pbvs-evaluate-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("errors.mcap");
+    let mut s = scenario(GOALS[0], 20);
+    s.controller.calibration_motion = true;
+    s.iterations = 300;
+    let outputs = pbvs_lab::run::Outputs { record: Some(log.clone()), ..Default::default() };
+    pbvs_lab::run::run(&s, &outputs, &|| false).unwrap();
+    let options = pbvs_lab::calibrate::Options {
+        logs: vec![log.clone()],
+        input: pbvs_lab::logs::LogInput::default(),
+        calibration: CalibrationOptions { intrinsics: true, ..CalibrationOptions::default() },
+        out: None,
+    };
+    let calibrated = pbvs_lab::calibrate::run(&options).unwrap().scenario.calibration;
+    let median = |calibration: Option<CalibrationConfig>| {
+        let options = pbvs_lab::evaluate::Options {
+            estimators: vec![pbvs_lab::EstimatorKind::Lm, pbvs_lab::EstimatorKind::Ekf],
+            filters: vec![pbvs_lab::FilterKind::None],
+            smoother: false,
+            calibration,
+            ..pbvs_lab::evaluate::Options::default()
+        };
+        let rows = pbvs_lab::evaluate::evaluate_log(&log, &options, &mut Vec::new(), &mut |_| {}).unwrap();
+        rows.iter().map(|r| r.translation_error_m.unwrap().median).collect::<Vec<_>>()
+    };
+    let (nominal, with) = (median(None), median(Some(calibrated)));
+    // Measured: LM 31 → 11 mm, EKF 33 → 10 mm. What is left is mostly the calibrated principal
+    // point ((380, 293) px for a true (384, 288)), which one run's motion confounds with the pose.
+    for (n, c) in nominal.iter().zip(&with) {
+        assert!(*n > 0.02 && *c < 0.5 * n, "median error {n} m nominal, {c} m calibrated");
+    }
+}
