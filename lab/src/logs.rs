@@ -22,6 +22,21 @@ pub struct LogInput {
     pub target: Option<TargetSource>,
 }
 
+/// The keys of a `[topics]` table ([`TopicMap`]'s fields).
+pub const TOPIC_MAP_KEYS: [&str; 11] = [
+    "leds",
+    "calibration",
+    "target",
+    "twist",
+    "truth",
+    "estimate",
+    "tf",
+    "camera_frame",
+    "object_frame",
+    "image",
+    "points_rectified",
+];
+
 /// The `[topics]` table of a TOML file (other tables are ignored — a scenario file may carry
 /// it —; an unknown key in `[topics]` is an error naming it).
 ///
@@ -36,19 +51,7 @@ pub fn topics_from_toml(text: &str) -> Result<TopicMap, String> {
     }
     let table: toml::Table = toml::from_str(text).map_err(|e| e.to_string().trim_end().to_owned())?;
     // Keys of the topic map at the top level, or a table named like it, were silently ignored.
-    let keys = [
-        "leds",
-        "calibration",
-        "target",
-        "twist",
-        "truth",
-        "estimate",
-        "tf",
-        "camera_frame",
-        "object_frame",
-        "image",
-        "points_rectified",
-    ];
+    let keys = TOPIC_MAP_KEYS;
     // (A scenario's `[target]` table is a table, not a topic.)
     if let Some(k) = table.iter().find(|(k, v)| keys.contains(&k.as_str()) && !v.is_table()).map(|(k, _)| k) {
         return Err(format!("`{k}` is a key of the [topics] table: put it under [topics]"));

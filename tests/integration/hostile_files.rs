@@ -10,20 +10,10 @@ use pbvs_lab::import::parse_target_points;
 use pbvs_lab::logs::topics_from_toml;
 use proptest::prelude::*;
 
-const KEYS: [&str; 12] = [
-    "leds",
-    "calibration",
-    "target",
-    "twist",
-    "truth",
-    "estimate",
-    "tf",
-    "camera_frame",
-    "object_frame",
-    "image",
-    "led",
-    "x",
-];
+/// The topic map's keys and two it does not have.
+fn keys() -> Vec<&'static str> {
+    pbvs_lab::logs::TOPIC_MAP_KEYS.iter().copied().chain(["led", "x"]).collect()
+}
 const TABLES: [&str; 5] = ["topics", "topic", "Topics", "other", "camera"];
 
 /// A TOML document of random tables, keys and values from the vocabulary a topics file uses.
@@ -34,7 +24,7 @@ fn toml_document() -> impl Strategy<Value = String> {
         any::<i64>().prop_map(|i| i.to_string()),
         any::<bool>().prop_map(|b| b.to_string()),
     ];
-    let line = (0..KEYS.len(), value).prop_map(|(k, v)| format!("{} = {v}\n", KEYS[k]));
+    let line = (0..keys().len(), value).prop_map(|(k, v)| format!("{} = {v}\n", keys()[k]));
     let table = (0..TABLES.len(), proptest::collection::vec(line.clone(), 0..4))
         .prop_map(|(t, lines)| format!("[{}]\n{}", TABLES[t], lines.concat()));
     (proptest::collection::vec(line, 0..2), proptest::collection::vec(table, 0..3))
