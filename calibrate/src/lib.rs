@@ -192,6 +192,8 @@ pub const TIME_OFFSET_SCAN_S: f64 = 0.2;
 pub const TIME_OFFSET_SCAN_STEP_S: f64 = 0.01;
 /// An estimate more than this many prior σ from its nominal value is named.
 pub const FAR_PRIOR_SIGMAS: f64 = 10.0;
+/// An estimate a 1 % change of a kept model moves by more than this many of its σ depends on it.
+pub const KEPT_MODEL_SIGMAS: f64 = 3.0;
 /// Two parameters whose estimates correlate beyond this are identified only jointly.
 pub const CONFOUNDED_CORRELATION: f64 = 0.95;
 
@@ -221,6 +223,19 @@ pub enum Finding {
         parameter: String,
         /// `(θ − θ_nominal)/σ_prior`.
         prior_sigmas: f64,
+    },
+    /// An estimate that a model the options kept (not estimated) moves by many of its σ: it is
+    /// identified only jointly with that assumption (a focal error goes into the hand-eye's
+    /// translation along the optical axis).
+    DependsOnKept {
+        /// The estimate.
+        parameter: String,
+        /// The kept model.
+        kept: &'static str,
+        /// How far 1 % of that model moves the estimate (SI units: m, rad).
+        shift_per_percent: f64,
+        /// That shift in the estimate's σ.
+        sigmas: f64,
     },
     /// Two parameters the log identifies only jointly (their estimates' correlation).
     Confounded {
@@ -255,6 +270,7 @@ impl Finding {
             Self::TimeOffsetAtScanEdge { .. } => "time_offset_at_scan_edge",
             Self::FarFromNominal { .. } => "far_from_nominal",
             Self::Confounded { .. } => "confounded",
+            Self::DependsOnKept { .. } => "depends_on_kept",
         }
     }
 }
@@ -276,6 +292,19 @@ impl std::fmt::Display for Finding {
             ),
             Self::FarFromNominal { parameter, prior_sigmas } => {
                 write!(f, "{parameter} is {prior_sigmas:+.1} prior σ from its nominal value")
+            }
+            Self::DependsOnKept { parameter, kept, shift_per_percent, sigmas } => {
+                // The hand-eye's rows: ρ in metres, φ in radians.
+                let shift = if parameter.contains('φ') {
+                    format!("{:+.3}°", shift_per_percent.to_degrees())
+                } else {
+                    format!("{:+.2} mm", shift_per_percent * 1e3)
+                };
+                write!(
+                    f,
+                    "{parameter} moves by {shift} per 1 % of the {kept} ({sigmas:.0} σ): it is identified only \
+                     jointly with the kept {kept}; calibrate the intrinsics too (--intrinsics) if it is in doubt"
+                )
             }
             Self::Confounded { first, second, correlation } => write!(
                 f,
@@ -1230,6 +1259,45 @@ pub fn calibrate_with_progress(
     if layout.distortion.is_some() {
         far("k1".into(), state.radial[0] / p.radial_distortion);
         far("k2".into(), state.radial[1] / p.radial_distortion);
+    }
+    // What the kept focal length moves: the estimates' shift for a 1 % focal change, from the
+    // normal equations with the intrinsics as unknowns, −H_ee⁻¹·H_ek·δk.
+    if !options.intrinsics {
+        let kept = CalibrationOptions { time_offset: false, intrinsics: true, ..*options };
+        let kept_problem = Problem {
+            layout: Layout::new(&kept, problem.basis.ncols(), problem.segments.len()),
+            options: &kept,
+            segments: problem.segments.clone(),
+            nominal_leds: problem.nominal_leds.clone(),
+            nominal_k: intrinsics,
+            basis: problem.basis.clone(),
+        };
+        if let (Ok(l), Some(ki)) =
+            (kept_problem.linearise(&state, sigma, true), kept_problem.layout.intrinsics)
+        {
+            let estimated: Vec<usize> =
+                (0..kept_problem.layout.len).filter(|i| !(ki..ki + 4).contains(i)).collect();
+            let h_ee = l.h.select_rows(&estimated).select_columns(&estimated);
+            let dk = DVector::from_vec(vec![0.01 * state.k.fx, 0.01 * state.k.fy, 0.0, 0.0]);
+            let h_ek = l.h.select_rows(&estimated).columns(ki, 4).into_owned();
+            if let Some(chol) = h_ee.cholesky() {
+                let shift = -chol.solve(&(h_ek * dk));
+                // The hand-eye's rows sit at the same place in both layouts (τ comes after them).
+                if let Some(s) = layout.hand_eye {
+                    for i in s..s + 6 {
+                        let sigmas = shift[i] / std(i);
+                        if sigmas.abs() > KEPT_MODEL_SIGMAS {
+                            findings.push(Finding::DependsOnKept {
+                                parameter: names[i].clone(),
+                                kept: "focal length",
+                                shift_per_percent: shift[i],
+                                sigmas: sigmas.abs(),
+                            });
+                        }
+                    }
+                }
+            }
+        }
     }
     // Pairs the log identifies only jointly (the starting poses left aside: they always are).
     let first_model = 6 * layout.segments;

@@ -444,6 +444,21 @@ fn findings_refuse_models_that_do_not_explain_the_images() {
     let good = calibrate_one(&obs, &twists, &options);
     assert!(refusing(&good).is_empty(), "{:?}", good.findings);
     assert!(good.per_frame_pixel_std_px > 0.1, "{}", good.per_frame_pixel_std_px);
+    // The log's focal length is 2 % long and the options keep the nominal one: the hand-eye's
+    // translation along the optical axis takes it up, and the finding names it; estimating the
+    // intrinsics, it does not.
+    let depends = |c: &Calibration| {
+        c.findings
+            .iter()
+            .filter_map(|f| match f {
+                Finding::DependsOnKept { parameter, .. } => Some(parameter.clone()),
+                _ => None,
+            })
+            .collect::<Vec<_>>()
+    };
+    assert!(depends(&good).contains(&"hand_eye.ρz".to_owned()), "{:?}", good.findings);
+    let with_k = calibrate_one(&obs, &twists, &CalibrationOptions { intrinsics: true, ..options });
+    assert!(depends(&with_k).is_empty(), "{:?}", with_k.findings);
 
     let doubled: Vec<(Timestamp, Twist)> = twists.iter().map(|(t, u)| (*t, u.scaled(2.0))).collect();
     let c = calibrate_one(&obs, &doubled, &options);
