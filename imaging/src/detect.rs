@@ -454,7 +454,7 @@ impl LedDetector {
         }
         self.clear_visited();
         // The brightest first, and only those kept are fitted (a cluttered image has hundreds of
-        // candidates: fitting every one cost milliseconds).
+        // candidates, and every one was fitted).
         found.sort_by(|a, b| b.0.flux_dn.total_cmp(&a.0.flux_dn));
         if found.len() > self.config.max_blobs {
             rejected += found.len() - self.config.max_blobs;

@@ -156,17 +156,15 @@ pub fn run_with_progress(
         .validate()
         .map_err(|e| RunError::Calibration(format!("the calibrated scenario is not valid: {e}")))?;
     let mut written = Vec::new();
-    if let Some(f) = calibration.findings.iter().find(|f| f.refuses()) {
-        return Err(RunError::Refused {
-            reason: f.to_string(),
-            report: Box::new(Outcome {
-                calibration: calibration.clone(),
-                scenario: scenario.clone(),
-                written: Vec::new(),
-                nominal_leds: target.points_in_object().to_vec(),
-                nominal_intrinsics: intrinsics,
-            }),
-        });
+    if let Some(reason) = calibration.findings.iter().find(|f| f.refuses()).map(ToString::to_string) {
+        let report = Outcome {
+            calibration,
+            scenario,
+            written: Vec::new(),
+            nominal_leds: target.points_in_object().to_vec(),
+            nominal_intrinsics: intrinsics,
+        };
+        return Err(RunError::Refused { reason, report: Box::new(report) });
     }
     if let Some(out) = &options.out {
         let text = scenario.to_toml().map_err(|e| RunError::Calibration(e.to_string()))?;

@@ -13,7 +13,7 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use pbvs_core::{Pose, ProcessNoise, Timestamp, Twist, TwistHistory};
+use pbvs_core::{Pose, ProcessNoise, Twist, TwistHistory};
 use pbvs_datasets::Episode;
 use pbvs_estimators::PixelNoiseEstimate;
 use pbvs_smoother::{Smoother, Trajectory, TwistFit, TwistVerdict};
@@ -914,45 +914,29 @@ impl Default for Options {
 /// # Errors
 /// The calibration's LEDs are not the log's count, or the log has no camera or target model.
 pub fn apply_calibration(log: &mut Episode, c: &crate::CalibrationConfig) -> Result<(), String> {
-    let mut k = log.intrinsics.ok_or("no camera calibration to calibrate (give --fx …)")?;
+    let nominal = log.intrinsics.ok_or("no camera calibration to calibrate (give --fx …)")?;
     let target = log.target.as_ref().ok_or("no target model to calibrate (give --target-edge-m …)")?;
-    if let Some(leds) = &c.leds_m {
-        if leds.len() != target.len() {
-            return Err(format!("[calibration] has {} LEDs, the log's target {}", leds.len(), target.len()));
+    if let Some(calibrated) = c.target() {
+        if calibrated.len() != target.len() {
+            return Err(format!(
+                "[calibration] has {} LEDs, the log's target {}",
+                calibrated.len(),
+                target.len()
+            ));
         }
-        let calibrated = pbvs_core::LedTarget::from_points(
-            leds.iter().map(|p| pbvs_core::nalgebra::Point3::new(p[0], p[1], p[2])).collect(),
-        );
         calibrated.validate().map_err(|e| format!("[calibration] leds_m: {e}"))?;
         log.target = Some(calibrated);
     }
-    k.fx = c.fx_px.unwrap_or(k.fx);
-    k.fy = c.fy_px.unwrap_or(k.fy);
-    k.cx = c.cx_px.unwrap_or(k.cx);
-    k.cy = c.cy_px.unwrap_or(k.cy);
+    let k = c.intrinsics(nominal);
     log.intrinsics = Some(k);
-    let offset_ns = (c.stamp_offset_ms * 1e6).round() as i128;
-    let distortion = (c.radial_distortion != [0.0; 2]).then(|| {
-        pbvs_core::Distortion::plumb_bob(c.radial_distortion[0], c.radial_distortion[1], 0.0, 0.0, 0.0)
-    });
+    // What `pbvs run --config` wraps a live plant in, applied to the recording.
+    let models = pbvs_plants::Calibrated::new((), &c.hand_eye(), c.stamp_offset_ms * 1e-3)
+        .undistorting(k, c.radial_distortion);
     for o in &mut log.observations {
-        o.stamp = Timestamp((i128::from(o.stamp.0) - offset_ns).clamp(0, i128::from(u64::MAX)) as u64);
-        if let Some(d) = &distortion {
-            o.points.retain_mut(|p| {
-                let Some((x, y)) = d.undo((p.uv.x - k.cx) / k.fx, (p.uv.y - k.cy) / k.fy) else {
-                    return false;
-                };
-                p.uv = pbvs_core::nalgebra::Point2::new(k.fx * x + k.cx, k.fy * y + k.cy);
-                true
-            });
-        }
+        models.calibrate_observation(o);
     }
-    let e = c.hand_eye();
-    if e != Pose::identity() {
-        let ad = pbvs_core::adjoint(&e);
-        for (_, u) in &mut log.twists {
-            *u = pbvs_core::twist_from_vector(&(ad * u.to_vector()));
-        }
+    for (_, u) in &mut log.twists {
+        *u = models.camera_twist(u);
     }
     Ok(())
 }

@@ -507,6 +507,23 @@ fn led_target(leds: &[[f64; 3]]) -> LedTarget {
 }
 
 impl CalibrationConfig {
+    /// `nominal` with this table's intrinsics where it has them.
+    #[must_use]
+    pub fn intrinsics(&self, nominal: PinholeIntrinsics) -> PinholeIntrinsics {
+        let mut k = nominal;
+        k.fx = self.fx_px.unwrap_or(k.fx);
+        k.fy = self.fy_px.unwrap_or(k.fy);
+        k.cx = self.cx_px.unwrap_or(k.cx);
+        k.cy = self.cy_px.unwrap_or(k.cy);
+        k
+    }
+
+    /// This table's LED model, if it has one.
+    #[must_use]
+    pub fn target(&self) -> Option<LedTarget> {
+        self.leds_m.as_deref().map(led_target)
+    }
+
     /// `E = c_from_c′`.
     #[must_use]
     pub fn hand_eye(&self) -> Pose {
@@ -946,19 +963,13 @@ impl Scenario {
     /// values where it has them.
     #[must_use]
     pub fn loop_intrinsics(&self) -> PinholeIntrinsics {
-        let mut k = self.intrinsics();
-        let c = &self.calibration;
-        k.fx = c.fx_px.unwrap_or(k.fx);
-        k.fy = c.fy_px.unwrap_or(k.fy);
-        k.cx = c.cx_px.unwrap_or(k.cx);
-        k.cy = c.cy_px.unwrap_or(k.cy);
-        k
+        self.calibration.intrinsics(self.intrinsics())
     }
 
     /// The LED model the loop's estimators use: `[calibration]`'s LEDs, else the target's.
     #[must_use]
     pub fn loop_target(&self) -> LedTarget {
-        self.calibration.leds_m.as_deref().map_or_else(|| self.target_model(), led_target)
+        self.calibration.target().unwrap_or_else(|| self.target_model())
     }
 
     /// The pixel noise the estimators and filters assume (px): the sensor's, or 0.5 px for an

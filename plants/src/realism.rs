@@ -338,17 +338,11 @@ impl<P> Calibrated<P> {
     pub fn inner(&self) -> &P {
         &self.inner
     }
-}
 
-impl<P: pbvs_core::Plant> pbvs_core::Plant for Calibrated<P> {
-    fn step(&mut self, camera_twist: &Twist, dt_secs: f64) -> Result<Twist, pbvs_core::PlantError> {
-        let robot = twist_from_vector(&(self.ad_e_inv * camera_twist.to_vector()));
-        let given = self.inner.step(&robot, dt_secs)?;
-        Ok(twist_from_vector(&(self.ad_e * given.to_vector())))
-    }
-
-    fn observe(&mut self) -> Result<pbvs_core::Observation, pbvs_core::PlantError> {
-        let mut obs = self.inner.observe()?;
+    /// An image as the calibrated models see it: its stamp moved to its exposure (`stamp − τ`),
+    /// the distortion taken out of its points (a point the model folds over is left out). What
+    /// `observe` does to each image; `pbvs evaluate --config` does it to a recording's.
+    pub fn calibrate_observation(&self, obs: &mut pbvs_core::Observation) {
         let stamp = (i128::from(obs.stamp.0) - self.stamp_offset_ns).clamp(0, i128::from(u64::MAX));
         obs.stamp = pbvs_core::Timestamp(stamp as u64);
         if let Some((k, d)) = &self.undistort {
@@ -360,6 +354,25 @@ impl<P: pbvs_core::Plant> pbvs_core::Plant for Calibrated<P> {
                 true
             });
         }
+    }
+
+    /// The camera's twist when the robot executes `robot`: `Ad(E)·U`.
+    #[must_use]
+    pub fn camera_twist(&self, robot: &Twist) -> Twist {
+        twist_from_vector(&(self.ad_e * robot.to_vector()))
+    }
+}
+
+impl<P: pbvs_core::Plant> pbvs_core::Plant for Calibrated<P> {
+    fn step(&mut self, camera_twist: &Twist, dt_secs: f64) -> Result<Twist, pbvs_core::PlantError> {
+        let robot = twist_from_vector(&(self.ad_e_inv * camera_twist.to_vector()));
+        let given = self.inner.step(&robot, dt_secs)?;
+        Ok(self.camera_twist(&given))
+    }
+
+    fn observe(&mut self) -> Result<pbvs_core::Observation, pbvs_core::PlantError> {
+        let mut obs = self.inner.observe()?;
+        self.calibrate_observation(&mut obs);
         Ok(obs)
     }
 

@@ -86,11 +86,8 @@ pub struct ServeConfig {
     pub camera_restart_silence: Duration,
 }
 
-/// The largest drop of the clock-offset estimate one datagram may cause (ns): transit times vary
-/// by milliseconds; a larger drop is a clock step or a forged `sent`, and the datagram is refused.
-pub const MAX_OFFSET_STEP_NS: i64 = 100_000_000;
-
-/// [`MAX_OFFSET_STEP_NS`] as a duration.
+/// The largest drop of the clock-offset estimate one datagram may cause: transit times vary by
+/// milliseconds; a larger drop is a clock step or a forged `sent`, and the datagram is refused.
 pub const MAX_OFFSET_STEP: Duration = Duration::from_millis(100);
 
 impl ServeConfig {
@@ -371,7 +368,7 @@ impl<T: Transport> ServePlant<T> {
         let age_ns = i128::from(arrival.0) - local;
         // (i128: a forged `sent` puts the sample anywhere in i64.)
         let plausible = established
-            .is_none_or(|e| i128::from(e) - i128::from(offset) <= i128::from(MAX_OFFSET_STEP_NS))
+            .is_none_or(|e| i128::from(e) - i128::from(offset) <= MAX_OFFSET_STEP.as_nanos() as i128)
             && (0..=self.config.max_image_age.as_nanos() as i128).contains(&age_ns);
         if !plausible {
             self.counts.implausible += 1;
@@ -383,11 +380,11 @@ impl<T: Transport> ServePlant<T> {
                 self.counts.camera_restarts += 1;
             }
             self.camera = Some(from);
+            self.camera_heard = Some(now);
             self.camera_lost = false;
             self.offsets = OffsetEstimate::default();
             self.last_stamp = None;
         }
-        self.camera_heard = Some(now);
         self.offsets.push(sample);
         o.stamp = Timestamp(local.max(0) as u64);
         if self.last_stamp.is_some_and(|last| o.stamp <= last) {
@@ -506,22 +503,16 @@ impl<T: Transport> Drop for ServePlant<T> {
 
 #[cfg(test)]
 mod tests {
-    use std::collections::VecDeque;
-
     use pbvs_core::{LedPoint, nalgebra::Point2};
 
     use super::*;
     use crate::transport::TransportError;
 
-    /// A transport that receives nothing and keeps what it sends.
-    #[derive(Default)]
-    struct Loopback {
-        sent: VecDeque<Datagram>,
-    }
+    /// A transport that receives nothing and drops what it sends.
+    struct Loopback;
 
     impl Transport for Loopback {
-        fn send(&mut self, d: &Datagram, _to: SocketAddr) -> Result<(), TransportError> {
-            self.sent.push_back(d.clone());
+        fn send(&mut self, _d: &Datagram, _to: SocketAddr) -> Result<(), TransportError> {
             Ok(())
         }
         fn recv(&mut self, _timeout: Duration) -> Result<Option<Received>, TransportError> {
@@ -537,7 +528,7 @@ mod tests {
 
     fn node(config: impl FnOnce(ServeConfig) -> ServeConfig) -> ServePlant<Loopback> {
         let robot = "127.0.0.1:2".parse().expect("an address");
-        ServePlant::new(Loopback::default(), config(ServeConfig::new(robot, Duration::from_millis(20))))
+        ServePlant::new(Loopback, config(ServeConfig::new(robot, Duration::from_millis(20))))
     }
 
     /// An image exposed at `stamp`, sent at `sent` (the camera's clock).

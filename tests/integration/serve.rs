@@ -218,7 +218,7 @@ fn exact_image(c_from_o: &Pose, stamp: Timestamp, sent: Timestamp) -> Datagram {
 /// sec = 2³¹ − 1, and one whose stamp and `sent` are both a year ahead; a second local sender
 /// on the camera's port sends images of another pose at 200 Hz. The node refuses and counts every
 /// one of them, and the robot is never driven: no command it receives exceeds 1 nm/s (a forged
-/// image 0.4 m away commands 0.1 m/s within a period).
+/// image 0.3 m away would be commanded at the acceleration limit, 0.1 m/s in its first period).
 #[test]
 fn implausible_or_foreign_images_never_drive_the_robot() {
     let camera_side = UdpTransport::bind(loopback()).unwrap();

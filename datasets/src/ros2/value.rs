@@ -187,7 +187,7 @@ impl Decoder {
         // Doubling, as `resize` would, but never past the bound.
         let want = first + n;
         if want > self.nodes.capacity() {
-            let grown = (2 * self.nodes.capacity()).clamp(want, MAX_VALUES.max(want));
+            let grown = (2 * self.nodes.capacity()).clamp(want, MAX_VALUES);
             self.nodes.reserve_exact(grown - first);
         }
         self.nodes.resize(want, Node::Bool(false));
