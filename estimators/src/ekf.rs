@@ -86,6 +86,16 @@
 //! covariance). If the position uncertainty `√tr Σ_t` grows beyond `max_position_std_m` (too long
 //! without enough LEDs) the estimate is [`EstimateError::TrackLost`] and the next frame with 4 LEDs
 //! re-initialises.
+//!
+//! **Re-acquisition.** With four LEDs, a prediction far from the frame's pose can fit three of
+//! them to within the gate by a wrong pose (a P3P alias) and gate the fourth: the update then
+//! converges to that alias with a plausible NIS. So a frame with at least 4 LEDs in which the gate
+//! rejected any is checked against LM PnP's fit of the frame alone. When that fit explains every
+//! LED within the filter's noise (`Σ‖r_i‖²/(σ² + σ_m²) ≤ χ²_{2n−6}(0.999)`) and contradicts the
+//! filter's pose (their squared Mahalanobis distance in the summed covariance beyond χ²₆(1 − 10⁻⁸)
+//! ≈ 51), the LED was not an outlier, the prediction was wrong, and the filter restarts from the
+//! fit ([`EkfUpdate::reacquired`]). A real outlier leaves the fit's residual above its bound, and
+//! a LED gated by noise leaves the two poses close: the gated update stands.
 
 use pbvs_core::{
     Correspondences, EstimateError, LedTarget, Observation, PinholeIntrinsics, PoseEstimate, PoseEstimator,
@@ -101,6 +111,13 @@ use crate::{
     unscented::{self, Matrix13, UPDATE_POINTS, UnscentedParams, Vector13},
 };
 
+/// The standard normal quantile of the gate's probability, 0.999 (χ²₂(0.999) = 13.8).
+const GATE_Z: f64 = 3.090_232_306;
+/// The standard normal quantile of 1 − 10⁻⁸: the squared Mahalanobis distance between the
+/// filter's pose and a fresh fit's beyond which the two contradict each other is χ²₆ there
+/// (about 51). Noise and a mis-set σ give distances up to about 41 in the tests; an alias that
+/// three LEDs allow, hundreds.
+const REACQUIRE_Z: f64 = 5.612;
 /// The default initial velocity σ with the control input (m/s, rad/s): a static target.
 const STATIC_TARGET_VELOCITY_STD: [f64; 2] = [0.01, 0.01];
 /// The default initial velocity σ without it: the velocity states carry the camera's motion.
@@ -118,6 +135,9 @@ pub struct EkfUpdate {
     pub nis: f64,
     /// Whether this frame (re)initialised the filter.
     pub initialised: bool,
+    /// Whether the (re)start was a re-acquisition: the prediction gated a LED that LM PnP's fit
+    /// of the frame explains (module docs).
+    pub reacquired: bool,
     /// The estimated model-error standard deviation `σ_m` added to the pixel noise (px).
     pub model_noise_px: f64,
     /// Linearisations of the update (1 for the EKF and the unscented filter; the iterated
@@ -388,6 +408,39 @@ impl FeatureEkf {
         update
     }
 
+    /// The EKF's update of the predicted `state` (module docs): every LED linearised at `T⁻`,
+    /// the accepted ones fused one at a time.
+    fn linear_update(&mut self, mut state: Se3Cv) -> Result<PoseEstimate, EstimateError> {
+        let r_var = self.pixel_std_px * self.pixel_std_px + self.model_var;
+        let r = Matrix2::identity() * r_var;
+        let p_prior: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 0).into_owned();
+        let mut update = EkfUpdate { iterations: 1, ..self.gate_at_prediction(&p_prior, r_var) };
+        let mut delta = Vector12::zeros();
+        let mut sum_sq = 0.0;
+        for (i, (c, (uv, j))) in self.correspondences.iter().zip(&self.predictions).enumerate() {
+            if !self.accepted[i] {
+                continue;
+            }
+            let d_pose: Vector6<f64> = delta.fixed_rows::<6>(0).into_owned();
+            let nu = Vector2::new(c.uv.x - uv.x, c.uv.y - uv.y) - j * d_pose;
+            let p_pp = state.p.fixed_view::<6, 6>(0, 0);
+            let s = j * p_pp * j.transpose() + r;
+            // S ≥ rI (P stays positive semi-definite): invertible
+            let Some(s_inv) = s.try_inverse() else { continue };
+            // P Hᵀ = P[:, 0..6] Jᵀ  (12×2)
+            let pht: SMatrix<f64, 12, 2> = state.p.fixed_view::<12, 6>(0, 0) * j.transpose();
+            let gain = pht * s_inv;
+            delta += gain * nu;
+            state.p -= gain * s * gain.transpose();
+            // the sequential NIS: its sum over the points is the batch NIS at the prediction
+            update.nis += (nu.transpose() * s_inv * nu)[(0, 0)];
+            sum_sq += nu.norm_squared();
+        }
+        state.correct(&delta);
+        let rms = if update.used > 0 { (sum_sq / update.used as f64).sqrt() } else { 0.0 };
+        self.finish(state, update, rms)
+    }
+
     /// The iterated update of the predicted `state` (module docs), with the frame's predictions
     /// at `T⁻` already in `self.predictions`.
     fn iterated_update(&mut self, mut state: Se3Cv, max: usize) -> Result<PoseEstimate, EstimateError> {
@@ -537,6 +590,44 @@ impl FeatureEkf {
 
     fn initialise(&mut self, observation: &Observation) -> Result<PoseEstimate, EstimateError> {
         let first = self.init.estimate(observation)?;
+        self.start_from(observation, first)
+    }
+
+    /// The measurement variance per coordinate the filter assumes, `σ² + σ_m²` (px²).
+    fn measurement_var(&self) -> f64 {
+        self.pixel_std_px * self.pixel_std_px + self.model_var
+    }
+
+    /// LM PnP's fit of the frame alone when it contradicts the filter's `estimate` (module docs,
+    /// re-acquisition): the fit explains every visible LED within the filter's noise,
+    /// `Σ‖r_i‖²/(σ² + σ_m²) ≤ χ²_{2n−6}(0.999)`, and lies beyond χ²₆ at [`REACQUIRE_Z`] from the
+    /// estimate in their summed covariance.
+    fn fit_contradicting(
+        &mut self,
+        estimate: &PoseEstimate,
+        observation: &Observation,
+    ) -> Option<PoseEstimate> {
+        let fit = self.init.estimate(observation).ok()?;
+        let n = self.correspondences.len();
+        // reprojection_rms_px² is the mean squared residual per point: Σ‖r_i‖² / n
+        let chi2 = fit.reprojection_rms_px * fit.reprojection_rms_px * n as f64 / self.measurement_var();
+        if chi2 > pbvs_core::chi_square_quantile((2 * n - 6) as f64, GATE_Z) {
+            return None;
+        }
+        // LM's covariance is at σ: at the filter's noise it is scaled as the start scales it
+        let scale = self.measurement_var() / (self.pixel_std_px * self.pixel_std_px);
+        let summed = estimate.covariance? + fit.covariance? * scale;
+        let d = Twist::log(&(fit.c_from_o * estimate.c_from_o.inverse())).to_vector();
+        let d2 = summed.try_inverse().map_or(f64::INFINITY, |inv| (d.transpose() * inv * d)[(0, 0)]);
+        (d2 > pbvs_core::chi_square_quantile(6.0, REACQUIRE_Z)).then_some(fit)
+    }
+
+    /// (Re)starts the filter at LM PnP's fit `first` of `observation` (module docs).
+    fn start_from(
+        &mut self,
+        observation: &Observation,
+        first: PoseEstimate,
+    ) -> Result<PoseEstimate, EstimateError> {
         // The first frame's own residual tells the model error before any innovation can: its
         // variance per coordinate over 2n − 6 degrees of freedom, beyond the pixel noise. The
         // pose covariance (LM's, at σ) is scaled to the variance the pixels then have.
@@ -547,7 +638,8 @@ impl FeatureEkf {
             // quantile): with a correct model the excess of a 2-dof residual is positive in a
             // third of the frames and would inflate the start by 37 % of σ² on average.
             let dof = (n - 6) as f64;
-            let chi2 = first.reprojection_rms_px * first.reprojection_rms_px * n as f64 / sigma2;
+            // reprojection_rms_px² is the mean squared residual per point (n / 2 of them)
+            let chi2 = first.reprojection_rms_px * first.reprojection_rms_px * (n / 2) as f64 / sigma2;
             if chi2 > pbvs_core::chi_square_quantile(dof, 2.326_347_874) {
                 let cap = self.max_model_noise_px * self.max_model_noise_px;
                 let excess = (chi2 / dof - 1.0) * sigma2;
@@ -565,7 +657,12 @@ impl FeatureEkf {
         let state = Se3Cv::new(observation.stamp, first.c_from_o, &cov, velocity_std);
         let out = self.output(&state, first.reprojection_rms_px);
         self.state = Some(state);
-        self.last = EkfUpdate { used: self.correspondences.len(), initialised: true, ..EkfUpdate::default() };
+        self.last = EkfUpdate {
+            used: self.correspondences.len(),
+            initialised: true,
+            model_noise_px: self.model_var.sqrt(),
+            ..EkfUpdate::default()
+        };
         Ok(out)
     }
 }
@@ -664,39 +761,23 @@ impl PoseEstimator for FeatureEkf {
             self.state = Some(state);
             return Err(error);
         }
-        match self.update {
-            UpdateKind::Linear => {}
-            UpdateKind::Iterated(max) => return self.iterated_update(state, max),
-            UpdateKind::Unscented(params) => return self.unscented_update(state, &params, mean_iterations),
+        let result = match self.update {
+            UpdateKind::Linear => self.linear_update(state),
+            UpdateKind::Iterated(max) => self.iterated_update(state, max),
+            UpdateKind::Unscented(params) => self.unscented_update(state, &params, mean_iterations),
+        };
+        // A gated LED that a fresh fit of the frame explains was not an outlier: the prediction
+        // was wrong (module docs, re-acquisition).
+        if let Ok(estimate) = &result
+            && self.last.gated > 0
+            && self.correspondences.len() >= 4
+            && let Some(fresh) = self.fit_contradicting(estimate, observation)
+        {
+            let out = self.start_from(observation, fresh);
+            self.last.reacquired = true;
+            return out;
         }
-        let r_var = self.pixel_std_px * self.pixel_std_px + self.model_var;
-        let r = Matrix2::identity() * r_var;
-        let p_prior: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 0).into_owned();
-        let mut update = EkfUpdate { iterations: 1, ..self.gate_at_prediction(&p_prior, r_var) };
-        let mut delta = Vector12::zeros();
-        let mut sum_sq = 0.0;
-        for (i, (c, (uv, j))) in self.correspondences.iter().zip(&self.predictions).enumerate() {
-            if !self.accepted[i] {
-                continue;
-            }
-            let d_pose: Vector6<f64> = delta.fixed_rows::<6>(0).into_owned();
-            let nu = Vector2::new(c.uv.x - uv.x, c.uv.y - uv.y) - j * d_pose;
-            let p_pp = state.p.fixed_view::<6, 6>(0, 0);
-            let s = j * p_pp * j.transpose() + r;
-            // S ≥ rI (P stays positive semi-definite): invertible
-            let Some(s_inv) = s.try_inverse() else { continue };
-            // P Hᵀ = P[:, 0..6] Jᵀ  (12×2)
-            let pht: SMatrix<f64, 12, 2> = state.p.fixed_view::<12, 6>(0, 0) * j.transpose();
-            let gain = pht * s_inv;
-            delta += gain * nu;
-            state.p -= gain * s * gain.transpose();
-            // the sequential NIS: its sum over the points is the batch NIS at the prediction
-            update.nis += (nu.transpose() * s_inv * nu)[(0, 0)];
-            sum_sq += nu.norm_squared();
-        }
-        state.correct(&delta);
-        let rms = if update.used > 0 { (sum_sq / update.used as f64).sqrt() } else { 0.0 };
-        self.finish(state, update, rms)
+        result
     }
 
     fn min_points(&self) -> usize {

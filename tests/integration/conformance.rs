@@ -384,6 +384,52 @@ fn ekf_gates_an_outlier_led() {
         assert_eq!(ekf.last_update().gated, 1, "{}", ekf.name());
         assert_eq!(ekf.last_update().used, 3, "{}", ekf.name());
         assert!(pose_error(&e.c_from_o, &truth).0 < 1e-6, "{}", ekf.name());
+        assert!(!ekf.last_update().reacquired, "{}: an outlier is not a wrong prediction", ekf.name());
+    }
+}
+
+/// `Σ‖z_i − π(T P_i)‖² / σ²` over every LED of `obs` at `c_from_o`.
+fn chi_square_of_all_leds(obs: &Observation, c_from_o: &Pose, sigma_px: f64) -> f64 {
+    obs.points
+        .iter()
+        .map(|p| {
+            let id = p.id.expect("labelled");
+            let uv = k().project(&(c_from_o * target().points_in_object()[id as usize])).expect("in front");
+            (p.uv - uv).norm_squared() / (sigma_px * sigma_px)
+        })
+        .sum()
+}
+
+#[test]
+fn feature_filters_reacquire_when_a_jump_aliases_three_leds() {
+    // Independent random poses at 0.5 px, one every 80 ms: no motion model holds, and a
+    // prediction far from the frame can fit three LEDs by a wrong pose and gate the fourth. Every
+    // pose a filter returns must explain all four LEDs at the noise it assumes (its χ² of 8
+    // coordinates below 40, where χ²₈'s 99.9 % point is 26); the restart from LM PnP is what keeps
+    // it so (without it one frame ends 22.9° from the truth with a χ² of 176).
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let frames: Vec<(Pose, Observation)> = (0..5000)
+        .map(|frame| {
+            let truth = random_c_from_o(&mut rng, 40.0);
+            (truth, with_noise(&at(&observe(&k(), &target(), &truth), frame), 0.5, &mut rng))
+        })
+        .collect();
+    for mut ekf in feature_ekfs(|f| f) {
+        let mut reacquired = 0;
+        for (frame, (truth, obs)) in frames.iter().enumerate() {
+            let Ok(e) = ekf.estimate(obs) else { continue };
+            reacquired += usize::from(ekf.last_update().reacquired);
+            // at the noise the filter itself assumes: σ² + σ_m²
+            let sigma = (0.25 + ekf.last_update().model_noise_px.powi(2)).sqrt();
+            let chi2 = chi_square_of_all_leds(obs, &e.c_from_o, sigma);
+            let rotation = pose_error(&e.c_from_o, truth).1.to_degrees();
+            assert!(
+                chi2 < 40.0,
+                "{} frame {frame}: χ² {chi2:.1} over all LEDs at σ = {sigma:.2} px, {rotation:.1}° from the truth",
+                ekf.name()
+            );
+        }
+        assert!(reacquired > 0, "{}: the alias check was never exercised", ekf.name());
     }
 }
 
