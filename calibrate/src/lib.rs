@@ -471,15 +471,56 @@ struct Problem<'a> {
     nominal_leds: Vec<Point3<f64>>,
     nominal_k: PinholeIntrinsics,
     basis: DMatrix<f64>,
+    /// The gauge directions at the nominal LEDs (`3n × 6`), orthogonal to `basis`.
+    gauge: DMatrix<f64>,
     layout: Layout,
     options: &'a CalibrationOptions,
 }
 
+/// The Gauss–Newton normal equations at a state: `h` and `g` in the layout's coordinates, except
+/// that with a LED model `h`'s LED rows and columns are zero and its part is in `leds`, in the
+/// LEDs' own coordinates, where each point touches only its LED's three ([`Linearised::h_full`]
+/// takes it to the gauge-free basis).
 struct Linearised {
     h: DMatrix<f64>,
     g: DVector<f64>,
     cost: f64,
     pixel_ss: f64,
+    leds: Option<LedNormal>,
+}
+
+/// The LED model's part of the normal equations in the LEDs' coordinates `δP` (`δP = Bβ`).
+struct LedNormal {
+    /// `Dⱼ = Σ JⱼᵀJⱼ + I/σ²_prior`, one 3 × 3 block per LED.
+    blocks: Vec<pbvs_core::nalgebra::Matrix3<f64>>,
+    /// `g_P = Σ Jⱼᵀr + δP/σ²_prior` (3 per LED).
+    g: DVector<f64>,
+    /// `C = Σ Jⱼᵀ J_x` against the other columns (3 per LED × `outside.len()`).
+    cross: DMatrix<f64>,
+    /// The layout column of each of `cross`'s columns: every column but the LED model's.
+    outside: Vec<usize>,
+}
+
+impl Linearised {
+    /// `h` with its LED part in the gauge-free basis `B` (columns of the layout): `H_ββ = BᵀDB`,
+    /// `H_βx = BᵀC`. O(LEDs · (3·LEDs)²): for the covariance, not for every step.
+    fn h_full(&self, basis: &DMatrix<f64>, led: Option<(usize, usize)>) -> DMatrix<f64> {
+        let mut h = self.h.clone();
+        let (Some(n), Some((ls, len))) = (&self.leds, led) else { return h };
+        let mut db = DMatrix::<f64>::zeros(basis.nrows(), len);
+        for (j, d) in n.blocks.iter().enumerate() {
+            db.rows_mut(3 * j, 3).copy_from(&(d * basis.rows(3 * j, 3)));
+        }
+        h.view_mut((ls, ls), (len, len)).gemm_tr(1.0, basis, &db, 0.0);
+        let x = basis.tr_mul(&n.cross);
+        for (c, &col) in n.outside.iter().enumerate() {
+            for i in 0..len {
+                h[(ls + i, col)] = x[(i, c)];
+                h[(col, ls + i)] = x[(i, c)];
+            }
+        }
+        h
+    }
 }
 
 /// Writes a 2 × 6 block into the two Jacobian rows at column `start`.
@@ -490,8 +531,9 @@ fn put(row0: &mut DVector<f64>, row1: &mut DVector<f64>, start: usize, block: &M
     }
 }
 
-/// An orthonormal basis (`3n × (3n − 6)`) of the LED corrections that move no LED set rigidly.
-fn gauge_free_basis(leds: &[Point3<f64>]) -> DMatrix<f64> {
+/// The gauge: the `3n × 6` LED corrections that move the LED set rigidly (a translation, a
+/// rotation about its centroid).
+fn gauge_directions(leds: &[Point3<f64>]) -> DMatrix<f64> {
     let n = leds.len();
     let centroid = leds.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n as f64;
     let mut g = DMatrix::zeros(3 * n, 6);
@@ -505,6 +547,13 @@ fn gauge_free_basis(leds: &[Point3<f64>]) -> DMatrix<f64> {
             }
         }
     }
+    g
+}
+
+/// An orthonormal basis (`3n × (3n − 6)`) of the LED corrections that move no LED set rigidly.
+fn gauge_free_basis(leds: &[Point3<f64>]) -> DMatrix<f64> {
+    let n = leds.len();
+    let g = gauge_directions(leds);
     // The projector onto the complement, and its unit-eigenvalue eigenvectors.
     let gtg = g.transpose() * &g;
     let Some(inv) = gtg.try_inverse() else { return DMatrix::zeros(3 * n, 0) };
@@ -560,6 +609,25 @@ impl Problem<'_> {
         let mut row1 = DVector::zeros(np);
         // The columns after the logs' starting poses: the models every log shares.
         let shared = 6 * self.layout.segments;
+        // The shared columns but the LED model's: a point's rows are non-zero in its log's block,
+        // these, and its own LED's three coordinates.
+        let led_range = self.layout.led.map_or(0..0, |(s, len)| s..s + len);
+        let others: Vec<usize> = (shared..np).filter(|c| !led_range.contains(c)).collect();
+        // The LED model's part, accumulated in the LEDs' own coordinates (each point touches only
+        // its LED's 3) and taken to the gauge-free basis once, at the end: per LED `Dⱼ = Σ JᵀJ`
+        // and `Σ Jᵀr`, and `Cⱼ = Σ Jᵀ row` against the other columns.
+        // The blocks against the other shared columns are accumulated compactly (`others` in
+        // order) and scattered into `h` once.
+        let n_o = others.len();
+        let logs = self.layout.segments;
+        let (mut h_oo, mut g_o) = (DMatrix::<f64>::zeros(n_o, n_o), DVector::<f64>::zeros(n_o));
+        let mut h_log_o = DMatrix::<f64>::zeros(6 * logs, n_o);
+        let (mut ro0, mut ro1) = (DVector::<f64>::zeros(n_o), DVector::<f64>::zeros(n_o));
+        let leds_n = if jacobian && self.layout.led.is_some() { leds.len() } else { 0 };
+        let mut led_h = vec![pbvs_core::nalgebra::Matrix3::<f64>::zeros(); leds_n];
+        let mut led_g = DVector::<f64>::zeros(3 * leds_n);
+        let mut led_log = DMatrix::<f64>::zeros(3 * leds_n, 6 * logs);
+        let mut led_o = DMatrix::<f64>::zeros(3 * leds_n, n_o);
         for (log, segment) in self.segments.iter().enumerate() {
             let motions = Self::motions(segment, state);
             let ad_e = adjoint(&state.e);
@@ -602,10 +670,13 @@ impl Problem<'_> {
                     let mut jd = Matrix2x6::zeros();
                     jd.fixed_view_mut::<2, 3>(0, 0).copy_from(&jp);
                     jd.fixed_view_mut::<2, 3>(0, 3).copy_from(&(-jp * skew(&p.coords)));
-                    // A point's rows are non-zero in its log's block and the shared one only.
+                    // A point's rows are non-zero in its log's block, the other shared columns
+                    // and its LED's (kept apart, below) only.
                     for row in [&mut row0, &mut row1] {
                         row.rows_mut(6 * log, 6).fill(0.0);
-                        row.rows_mut(shared, np - shared).fill(0.0);
+                        for &c in &others {
+                            row[c] = 0.0;
+                        }
                     }
                     put(&mut row0, &mut row1, 6 * log, &(jd * ad));
                     if let Some(s) = self.layout.hand_eye {
@@ -615,19 +686,6 @@ impl Problem<'_> {
                         let col = jd * d_tau;
                         row0[s] = col[0];
                         row1[s] = col[1];
-                    }
-                    if let Some((s, len)) = self.layout.led {
-                        let jr = jp * rotation.matrix();
-                        for c in 0..len {
-                            let b = Vector3::new(
-                                self.basis[(3 * j, c)],
-                                self.basis[(3 * j + 1, c)],
-                                self.basis[(3 * j + 2, c)],
-                            );
-                            let col = jr * b;
-                            row0[s + c] = col[0];
-                            row1[s + c] = col[1];
-                        }
                     }
                     if let Some(s) = self.layout.intrinsics {
                         row0[s] = xd / sigma;
@@ -642,18 +700,44 @@ impl Problem<'_> {
                         row1[s] = fy * y;
                         row1[s + 1] = fy * y * r2;
                     }
-                    // The upper blocks it touches: (log, log), (log, shared), (shared, shared);
-                    // O((6 + shared)²) a point, not O(all²) (the dense update grew with the cube of
-                    // the logs).
-                    let (lb, m) = (6 * log, np - shared);
-                    for (row, ri) in [(&row0, r[0]), (&row1, r[1])] {
-                        let (a, b) = (row.rows(lb, 6), row.rows(shared, m));
-                        h.view_mut((lb, lb), (6, 6)).ger(1.0, &a, &a, 1.0);
-                        h.view_mut((lb, shared), (6, m)).ger(1.0, &a, &b, 1.0);
-                        h.view_mut((shared, shared), (m, m)).ger(1.0, &b, &b, 1.0);
-                        g.rows_mut(lb, 6).axpy(ri, &a, 1.0);
-                        g.rows_mut(shared, m).axpy(ri, &b, 1.0);
+                    // The blocks it touches: (log, log), (log, others), (others, others), and its
+                    // LED's; O((6 + others)²) a point, not O(all²) (the dense update grew with the
+                    // cube of the logs and of the LEDs).
+                    let lb = 6 * log;
+                    for (ro, row) in [(&mut ro0, &row0), (&mut ro1, &row1)] {
+                        for (v, &c) in ro.iter_mut().zip(&others) {
+                            *v = row[c];
+                        }
                     }
+                    let jr = jp * rotation.matrix();
+                    for (k, (row, ro, ri)) in
+                        [(&row0, &ro0, r[0]), (&row1, &ro1, r[1])].into_iter().enumerate()
+                    {
+                        let a = row.rows(lb, 6);
+                        h.view_mut((lb, lb), (6, 6)).ger(1.0, &a, &a, 1.0);
+                        g.rows_mut(lb, 6).axpy(ri, &a, 1.0);
+                        h_log_o.view_mut((lb, 0), (6, n_o)).ger(1.0, &a, ro, 1.0);
+                        h_oo.ger(1.0, ro, ro, 1.0);
+                        g_o.axpy(ri, ro, 1.0);
+                        if leds_n > 0 {
+                            let l: Vector3<f64> = jr.row(k).transpose();
+                            led_h[j] += l * l.transpose();
+                            led_g.rows_mut(3 * j, 3).axpy(ri, &l, 1.0);
+                            led_log.view_mut((3 * j, lb), (3, 6)).ger(1.0, &l, &a, 1.0);
+                            led_o.view_mut((3 * j, 0), (3, n_o)).ger(1.0, &l, ro, 1.0);
+                        }
+                    }
+                }
+            }
+        }
+        if jacobian {
+            for (p, &cp) in others.iter().enumerate() {
+                g[cp] += g_o[p];
+                for (q, &cq) in others.iter().enumerate() {
+                    h[(cp, cq)] += h_oo[(p, q)];
+                }
+                for i in 0..6 * logs {
+                    h[(i, cp)] += h_log_o[(i, p)];
                 }
             }
         }
@@ -665,7 +749,26 @@ impl Problem<'_> {
             }
         }
         self.add_priors(state, jacobian, &mut h, &mut g, &mut cost);
-        Ok(Linearised { h, g, cost, pixel_ss })
+        let led_normal = match self.layout.led {
+            Some((ls, len)) if leds_n > 0 => {
+                // The LED model's prior ½‖β‖²/σ² is ½‖δP‖²/σ² in the LEDs' coordinates (B is
+                // orthonormal): I/σ² on each block, δP/σ² on the gradient.
+                let w = 1.0 / (self.options.prior.led_m * self.options.prior.led_m);
+                led_g.axpy(w, &(&self.basis * &state.beta), 1.0);
+                for d in &mut led_h {
+                    *d += pbvs_core::nalgebra::Matrix3::identity() * w;
+                }
+                // g_β = Bᵀ g_P
+                g.rows_mut(ls, len).copy_from(&self.basis.tr_mul(&led_g));
+                let outside: Vec<usize> = (0..6 * logs).chain(others.iter().copied()).collect();
+                let mut cross = DMatrix::<f64>::zeros(3 * leds_n, outside.len());
+                cross.columns_mut(0, 6 * logs).copy_from(&led_log);
+                cross.columns_mut(6 * logs, n_o).copy_from(&led_o);
+                Some(LedNormal { blocks: led_h, g: led_g, cross, outside })
+            }
+            _ => None,
+        };
+        Ok(Linearised { h, g, cost, pixel_ss, leds: led_normal })
     }
 
     /// The priors' residuals `(θ − θ_nominal)/σ_prior`, with their exact Jacobians.
@@ -715,10 +818,10 @@ impl Problem<'_> {
         if let Some(s) = self.layout.tau {
             add(&[s], state.tau / prior.time_offset_s, &[1.0 / prior.time_offset_s]);
         }
-        if let Some((s, len)) = self.layout.led {
-            for i in 0..len {
-                add(&[s + i], state.beta[i] / prior.led_m, &[1.0 / prior.led_m]);
-            }
+        // The LED model's prior: its cost here, its gradient and information in the LEDs' own
+        // coordinates ([`LedNormal`]).
+        if self.layout.led.is_some() {
+            add(&[], state.beta.norm() / prior.led_m, &[]);
         }
         if let Some(s) = self.layout.intrinsics {
             let (k, k0) = (&state.k, &self.nominal_k);
@@ -804,16 +907,22 @@ impl Problem<'_> {
         let mut iterations = 0;
         while iterations < self.options.max_iterations {
             iterations += 1;
-            let Some(delta) = block_arrow_solve(&lin.h, lambda, self.layout.segments, &lin.g) else {
+            let step = match (&lin.leds, self.layout.led) {
+                (Some(leds), Some(led)) => {
+                    led_solve(&lin.h, leds, &self.gauge, &self.basis, led, lambda, &lin.g)
+                }
+                _ => block_arrow_solve(&lin.h, lambda, self.layout.segments, &lin.g)
+                    .map(|d| (d.dot(&(&lin.h * &d)), d)),
+            };
+            let Some((quadratic, delta)) = step else {
                 lambda *= 10.0;
                 if lambda > 1e12 {
                     return Err(CalibrationError::Singular);
                 }
                 continue;
             };
-            let delta = -delta;
             // the step's length in standard deviations: δᵀHδ
-            let quadratic = delta.dot(&(&lin.h * &delta));
+            let delta = -delta;
             let candidate = self.apply(&state, &delta);
             match self.linearise(&candidate, sigma, true) {
                 Ok(next) if next.cost <= lin.cost => {
@@ -834,6 +943,87 @@ impl Problem<'_> {
         }
         Ok((state, lin, iterations))
     }
+}
+
+/// Solves the damped normal equations of a calibration with a LED model in the LEDs' own
+/// coordinates `δP`, the gauge held by the constraint `Gᵀ δP = 0` (so `δP = Bβ` exactly):
+///
+/// ```text
+/// [A_xx  Cᵀ  0] [δx]   [g_x]      A = H + λ·diag(H) (the LED blocks Dⱼ damped alike)
+/// [C     D   G] [δP] = [g_P]      D = blockdiag(Dⱼ): each LED eliminated on its own
+/// [0     Gᵀ  0] [μ ]   [0  ]
+/// ```
+///
+/// LED by LED, `Yⱼ = Dⱼ⁻¹[Cⱼ Gⱼ gⱼ]`; then `S = A_xx − ΣCⱼᵀYⱼ` (the other columns), `E = ΣCⱼᵀDⱼ⁻¹Gⱼ`,
+/// `W = ΣGⱼᵀDⱼ⁻¹Gⱼ`, and `(S + EW⁻¹Eᵀ)δx = r_x − EW⁻¹r_μ`. O(LEDs · n_x²) for `n_x` other
+/// columns, where the dense solve in the gauge-free basis is O(LEDs³). Returns `δᵀHδ` (undamped)
+/// and `δ` in the layout (`β = BᵀδP`); `None` when a block is not positive definite.
+fn led_solve(
+    h: &DMatrix<f64>,
+    leds: &LedNormal,
+    gauge: &DMatrix<f64>,
+    basis: &DMatrix<f64>,
+    (ls, len): (usize, usize),
+    lambda: f64,
+    g: &DVector<f64>,
+) -> Option<(f64, DVector<f64>)> {
+    use pbvs_core::nalgebra::{Matrix3, SMatrix, Vector6 as V6};
+    let outside = &leds.outside;
+    let nx = outside.len();
+    let damp = |v: f64| v + lambda * v.max(1e-12);
+    let h_xx = h.select_rows(outside).select_columns(outside);
+    let mut s = h_xx.clone();
+    for i in 0..nx {
+        s[(i, i)] = damp(h_xx[(i, i)]);
+    }
+    let mut r_x = DVector::from_fn(nx, |i, _| g[outside[i]]);
+    let mut e = DMatrix::<f64>::zeros(nx, 6);
+    let (mut w, mut r_mu) = (Matrix6::<f64>::zeros(), V6::<f64>::zeros());
+    let mut eliminated = Vec::with_capacity(leds.blocks.len());
+    for (j, d) in leds.blocks.iter().enumerate() {
+        let mut a: Matrix3<f64> = *d;
+        for i in 0..3 {
+            a[(i, i)] = damp(d[(i, i)]);
+        }
+        let chol = a.cholesky()?;
+        let c = leds.cross.rows(3 * j, 3);
+        let gj: SMatrix<f64, 3, 6> = gauge.fixed_view::<3, 6>(3 * j, 0).into_owned();
+        let y_c = chol.solve(&c.into_owned());
+        let y_g = chol.solve(&gj);
+        let y = chol.solve(&leds.g.fixed_rows::<3>(3 * j).into_owned());
+        s -= c.transpose() * &y_c;
+        e += c.transpose() * y_g;
+        w += gj.transpose() * y_g;
+        r_x -= c.transpose() * y;
+        r_mu -= gj.transpose() * y;
+        eliminated.push((y_c, y_g, y));
+    }
+    let w_chol = w.cholesky()?;
+    let w_inv_et = DMatrix::from_fn(6, nx, |r, c| {
+        let col = w_chol.solve(&V6::from_fn(|i, _| e[(c, i)]));
+        col[r]
+    });
+    let m = &s + &e * &w_inv_et;
+    let w_inv_rmu = w_chol.solve(&r_mu);
+    let rhs = &r_x - &e * DVector::from_column_slice(w_inv_rmu.as_slice());
+    let dx = m.cholesky()?.solve(&rhs);
+    // μ = −W⁻¹(r_μ + Eᵀδx)
+    let et_dx = e.tr_mul(&dx);
+    let mu = -w_chol.solve(&(r_mu + V6::from_column_slice(et_dx.as_slice())));
+    let mut dp = DVector::<f64>::zeros(3 * eliminated.len());
+    let mut quadratic = dx.dot(&(&h_xx * &dx));
+    for (j, (y_c, y_g, y)) in eliminated.iter().enumerate() {
+        let d: Vector3<f64> = y - y_c * &dx - y_g * mu;
+        dp.fixed_rows_mut::<3>(3 * j).copy_from(&d);
+        let cdx = leds.cross.rows(3 * j, 3) * &dx;
+        quadratic += 2.0 * d.dot(&Vector3::from_column_slice(cdx.as_slice())) + d.dot(&(leds.blocks[j] * d));
+    }
+    let mut delta = DVector::zeros(h.nrows());
+    for (i, &col) in outside.iter().enumerate() {
+        delta[col] = dx[i];
+    }
+    delta.rows_mut(ls, len).copy_from(&basis.tr_mul(&dp));
+    Some((quadratic, delta))
 }
 
 /// Solves `(H + λ·diag(H))·δ = g` for the block-arrow `H` of a calibration: each log's 6 × 6
@@ -1003,8 +1193,15 @@ pub fn calibrate_with_progress(
     // The other parameters are solved at fixed τ, and τ found on that profile (docs).
     let fixed_tau_options = CalibrationOptions { time_offset: false, ..*options };
     let solve_layout = Layout::new(&fixed_tau_options, basis.ncols(), segments.len());
-    let problem =
-        Problem { segments, nominal_leds, nominal_k: intrinsics, basis, layout: solve_layout, options };
+    let problem = Problem {
+        segments,
+        gauge: gauge_directions(&nominal_leds),
+        nominal_leds,
+        nominal_k: intrinsics,
+        basis,
+        layout: solve_layout,
+        options,
+    };
     let start = State {
         t0: starts,
         e: Pose::identity(),
@@ -1026,6 +1223,7 @@ pub fn calibrate_with_progress(
     let nominal_problem = Problem {
         layout: Layout::new(&nominal_options, 0, problem.segments.len()),
         basis: DMatrix::zeros(3 * n_leds, 0),
+        gauge: problem.gauge.clone(),
         options: &nominal_options,
         segments: problem.segments.clone(),
         nominal_leds: problem.nominal_leds.clone(),
@@ -1090,7 +1288,11 @@ pub fn calibrate_with_progress(
             s
         }
     };
-    let conditional = lin.h.clone().cholesky().ok_or(CalibrationError::Singular)?.inverse();
+    let conditional = lin
+        .h_full(&problem.basis, problem.layout.led)
+        .cholesky()
+        .ok_or(CalibrationError::Singular)?
+        .inverse();
     let covariance = match layout.tau {
         None => conditional,
         Some(tau_index) => {
@@ -1271,15 +1473,17 @@ pub fn calibrate_with_progress(
             nominal_leds: problem.nominal_leds.clone(),
             nominal_k: intrinsics,
             basis: problem.basis.clone(),
+            gauge: problem.gauge.clone(),
         };
         if let (Ok(l), Some(ki)) =
             (kept_problem.linearise(&state, sigma, true), kept_problem.layout.intrinsics)
         {
             let estimated: Vec<usize> =
                 (0..kept_problem.layout.len).filter(|i| !(ki..ki + 4).contains(i)).collect();
-            let h_ee = l.h.select_rows(&estimated).select_columns(&estimated);
+            let h = l.h_full(&kept_problem.basis, kept_problem.layout.led);
+            let h_ee = h.select_rows(&estimated).select_columns(&estimated);
             let dk = DVector::from_vec(vec![0.01 * state.k.fx, 0.01 * state.k.fy, 0.0, 0.0]);
-            let h_ek = l.h.select_rows(&estimated).columns(ki, 4).into_owned();
+            let h_ek = h.select_rows(&estimated).columns(ki, 4).into_owned();
             if let Some(chol) = h_ee.cholesky() {
                 let shift = -chol.solve(&(h_ek * dk));
                 // The hand-eye's rows sit at the same place in both layouts (τ comes after them).

@@ -180,6 +180,7 @@ fn gradient_matches_finite_differences() {
         segments: vec![Segment { frames, path: CommandPath::new(&twists, obs[0].stamp) }],
         nominal_leds: target.points_in_object().to_vec(),
         nominal_k: PinholeIntrinsics::default(),
+        gauge: gauge_directions(target.points_in_object()),
         basis,
         layout,
         options: &options,
@@ -507,5 +508,123 @@ fn the_block_arrow_solve_is_the_dense_solve() {
         let dense = a.cholesky().unwrap().solve(&g);
         let blocks = block_arrow_solve(&h, lambda, logs, &g).unwrap();
         assert!((&dense - &blocks).amax() < 1e-9 * dense.amax(), "λ {lambda}: {}", (&dense - &blocks).amax());
+    }
+}
+
+/// A target of `n` LEDs on a 0.3 m plate with 5 cm of relief (seeded), centred.
+fn many_led_target(n: usize, seed: u64) -> LedTarget {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let side = Normal::new(0.0, 0.08).unwrap();
+    let relief = Normal::new(0.0, 0.04).unwrap();
+    LedTarget::from_points(
+        (0..n)
+            .map(|_| Point3::new(side.sample(&mut rng), side.sample(&mut rng), relief.sample(&mut rng)))
+            .collect(),
+    )
+    .centred()
+}
+
+/// `truth` with a `leds`-LED target: the nominal one, and the true LEDs 1 mm from it (seeded).
+fn with_many_leds(mut truth: Truth, leds: usize, seed: u64) -> (Truth, LedTarget) {
+    let nominal = many_led_target(leds, seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed + 1);
+    let normal = Normal::new(0.0, 1e-3).unwrap();
+    truth.leds = nominal
+        .points_in_object()
+        .iter()
+        .map(|p| p + Vector3::from_fn(|_, _| normal.sample(&mut rng)))
+        .collect();
+    (truth, nominal)
+}
+
+/// The LED model's solve in the LEDs' own coordinates, the gauge held by its constraint, is the
+/// dense solve in the gauge-free basis of the same damped system (`H + λ·diag`, the LED blocks'
+/// diagonal taken in the LEDs' coordinates), and its `δᵀHδ` is the dense one's.
+#[test]
+fn the_led_solve_is_the_dense_solve_in_the_gauge_free_basis() {
+    let (truth, target) = with_many_leds(injected(6, 0.0), 12, 6);
+    let (obs, twists) = simulate(&truth, 40, 0.5, 6);
+    let options = CalibrationOptions { time_offset: false, ..every_part() };
+    let frames: Vec<Frame> = obs
+        .iter()
+        .map(|o| Frame {
+            t: (o.stamp.0 - obs[0].stamp.0) as f64 * 1e-9,
+            points: o.points.iter().map(|p| (p.id.unwrap() as usize, p.uv)).collect(),
+        })
+        .collect();
+    let basis = gauge_free_basis(target.points_in_object());
+    let layout = Layout::new(&options, basis.ncols(), 1);
+    let problem = Problem {
+        segments: vec![Segment { frames, path: CommandPath::new(&twists, obs[0].stamp) }],
+        nominal_leds: target.points_in_object().to_vec(),
+        nominal_k: PinholeIntrinsics::default(),
+        gauge: gauge_directions(target.points_in_object()),
+        basis,
+        layout,
+        options: &options,
+    };
+    let state = State {
+        t0: vec![obs[0].ground_truth_c_from_o.unwrap()],
+        e: Pose::identity(),
+        tau: 0.0,
+        beta: DVector::from_fn(layout.led.unwrap().1, |i, _| 1e-4 * ((i % 7) as f64 - 3.0)),
+        k: PinholeIntrinsics::new(790.0, 812.0, 390.0, 280.0),
+        radial: [-0.1, 0.05],
+    };
+    let lin = problem.linearise(&state, 0.5, true).unwrap();
+    let leds = lin.leds.as_ref().expect("a LED model");
+    let (ls, len) = layout.led.unwrap();
+    let h = lin.h_full(&problem.basis, layout.led);
+    // the damping's diagonal: the other columns', and the LED blocks' taken to the basis
+    let mut diag_p = DVector::<f64>::zeros(problem.basis.nrows());
+    for (j, d) in leds.blocks.iter().enumerate() {
+        for i in 0..3 {
+            diag_p[3 * j + i] = d[(i, i)];
+        }
+    }
+    let led_damping = problem.basis.transpose() * DMatrix::from_diagonal(&diag_p) * &problem.basis;
+    for lambda in [0.0, 1e-3, 10.0] {
+        let mut a = h.clone();
+        for &c in &leds.outside {
+            a[(c, c)] += lambda * h[(c, c)].max(1e-12);
+        }
+        let mut block = a.view_mut((ls, ls), (len, len));
+        block += &led_damping * lambda;
+        let dense = a.cholesky().unwrap().solve(&lin.g);
+        let (quadratic, delta) =
+            led_solve(&lin.h, leds, &problem.gauge, &problem.basis, (ls, len), lambda, &lin.g).unwrap();
+        let gap = (&dense - &delta).amax();
+        assert!(gap < 1e-8 * dense.amax(), "λ {lambda}: {gap} against {}", dense.amax());
+        let dense_quadratic = delta.dot(&(&h * &delta));
+        assert!(
+            (quadratic - dense_quadratic).abs() < 1e-9 * dense_quadratic,
+            "{quadratic} {dense_quadratic}"
+        );
+    }
+}
+
+/// A 30-LED target: noise-free, the LEDs (in the frame they define against the nominal model),
+/// the hand-eye and τ come back exactly.
+#[test]
+fn a_many_led_target_gives_its_models_back() {
+    let (truth, target) = with_many_leds(injected(7, 0.0), 30, 7);
+    let truth = Truth { k: PinholeIntrinsics::default(), radial: [0.0; 2], ..truth };
+    let (obs, twists) = simulate(&truth, 120, 0.0, 7);
+    let options = CalibrationOptions { pixel_std_px: Some(1e-4), ..CalibrationOptions::default() };
+    let c = calibrate(
+        &[Log { observations: &obs, twists: &twists }],
+        PinholeIntrinsics::default(),
+        &target,
+        &options,
+    )
+    .unwrap();
+    assert!(c.reprojection_rms_px < 1e-5, "{}", c.reprojection_rms_px);
+    let he = Twist::log(&(c.hand_eye * truth.e.inverse())).to_vector();
+    assert!(he.amax() < 1e-7, "hand-eye error {he}");
+    assert!((c.time_offset_s - truth.tau).abs() < 1e-7, "τ {} against {}", c.time_offset_s, truth.tau);
+    let fit = pbvs_core::rigid_fit(&truth.leds, target.points_in_object()).unwrap();
+    for (estimated, true_led) in c.leds.iter().zip(&truth.leds) {
+        let gap = (estimated - fit * true_led).norm();
+        assert!(gap < 1e-8, "LED {estimated} against {} ({gap} m)", fit * true_led);
     }
 }
