@@ -194,6 +194,16 @@ pub const TIME_OFFSET_SCAN_STEP_S: f64 = 0.01;
 pub const FAR_PRIOR_SIGMAS: f64 = 10.0;
 /// An estimate a 1 % change of a kept model moves by more than this many of its σ depends on it.
 pub const KEPT_MODEL_SIGMAS: f64 = 3.0;
+/// The changes of a kept model examined for [`Finding::DependsOnKept`]: what a nominal model is
+/// plausibly off by. The focal lengths by this fraction (1 %)…
+pub const KEPT_FOCAL_CHANGE: f64 = 0.01;
+/// … the principal point by this much on each axis (px) …
+pub const KEPT_PRINCIPAL_POINT_CHANGE_PX: f64 = 5.0;
+/// … each radial distortion coefficient by this much (points taken as undistorted that are not
+/// quite) …
+pub const KEPT_DISTORTION_CHANGE: f64 = 0.01;
+/// … and the LED model by this much in its worst shape direction (m).
+pub const KEPT_LED_CHANGE_M: f64 = 5e-4;
 /// Two parameters whose estimates correlate beyond this are identified only jointly.
 pub const CONFOUNDED_CORRELATION: f64 = 0.95;
 
@@ -230,12 +240,17 @@ pub enum Finding {
     DependsOnKept {
         /// The estimate.
         parameter: String,
-        /// The kept model.
-        kept: &'static str,
-        /// How far 1 % of that model moves the estimate (SI units: m, rad).
-        shift_per_percent: f64,
+        /// The kept model (`focal length`, `principal point cx`, `radial distortion k1`, `LED
+        /// model`, …).
+        kept: String,
+        /// The change of it examined (`1 % of the focal length`, `5 px of …`).
+        change: String,
+        /// How far that change moves the estimate (m, rad, px or none, as the estimate).
+        shift: f64,
         /// That shift in the estimate's σ.
         sigmas: f64,
+        /// The option that estimates the kept model instead.
+        option: &'static str,
     },
     /// Two parameters the log identifies only jointly (their estimates' correlation).
     Confounded {
@@ -293,17 +308,21 @@ impl std::fmt::Display for Finding {
             Self::FarFromNominal { parameter, prior_sigmas } => {
                 write!(f, "{parameter} is {prior_sigmas:+.1} prior σ from its nominal value")
             }
-            Self::DependsOnKept { parameter, kept, shift_per_percent, sigmas } => {
-                // The hand-eye's rows: ρ in metres, φ in radians.
+            Self::DependsOnKept { parameter, kept, change, shift, sigmas, option } => {
+                // the hand-eye's rows: ρ in metres, φ in radians; the intrinsics in px
                 let shift = if parameter.contains('φ') {
-                    format!("{:+.3}°", shift_per_percent.to_degrees())
+                    format!("{:+.3}°", shift.to_degrees())
+                } else if parameter.contains('ρ') {
+                    format!("{:+.2} mm", shift * 1e3)
+                } else if parameter.starts_with('k') {
+                    format!("{shift:+.4}")
                 } else {
-                    format!("{:+.2} mm", shift_per_percent * 1e3)
+                    format!("{shift:+.2} px")
                 };
                 write!(
                     f,
-                    "{parameter} moves by {shift} per 1 % of the {kept} ({sigmas:.0} σ): it is identified only \
-                     jointly with the kept {kept}; calibrate the intrinsics too (--intrinsics) if it is in doubt"
+                    "{parameter} moves by {shift} per {change} ({sigmas:.0} σ): it is identified only jointly with \
+                     the kept {kept}; estimate it too ({option}) if it is in doubt"
                 )
             }
             Self::Confounded { first, second, correlation } => write!(
@@ -945,6 +964,122 @@ impl Problem<'_> {
     }
 }
 
+/// What each kept model moves (module docs, `docs/calibration.md`): with every kept model made an
+/// unknown, the estimates' shift for a plausible change of one of its coordinates,
+/// `−H_ee⁻¹·H_ek·δk` from the normal equations at the solution, and the findings where a shift is
+/// beyond [`KEPT_MODEL_SIGMAS`] of the estimate's σ. Examined: the hand-eye and the estimated
+/// intrinsics and distortion (a LED model's shape coordinates have no meaning of their own); for a
+/// kept LED model, the worst direction of a [`KEPT_LED_CHANGE_M`] change.
+fn depends_on_kept(
+    problem: &Problem<'_>,
+    options: &CalibrationOptions,
+    state: &State,
+    sigma: f64,
+    layout: &Layout,
+    names: &[String],
+    std: &dyn Fn(usize) -> f64,
+) -> Vec<Finding> {
+    let o = options;
+    if o.intrinsics && o.distortion && o.leds {
+        return Vec::new();
+    }
+    // τ as a Gauss–Newton unknown here: its co-movement is part of the shift
+    let all = CalibrationOptions { intrinsics: true, distortion: true, leds: true, ..*o };
+    let basis = if o.leds { problem.basis.clone() } else { gauge_free_basis(&problem.nominal_leds) };
+    let wide = Problem {
+        layout: Layout::new(&all, basis.ncols(), problem.segments.len()),
+        options: &all,
+        segments: problem.segments.clone(),
+        nominal_leds: problem.nominal_leds.clone(),
+        nominal_k: problem.nominal_k,
+        gauge: problem.gauge.clone(),
+        basis,
+    };
+    let w = wide.layout;
+    let (Some(ki), Some(di), Some((li, ln))) = (w.intrinsics, w.distortion, w.led) else { return Vec::new() };
+    let beta = if o.leds { state.beta.clone() } else { DVector::zeros(ln) };
+    let Ok(lin) = wide.linearise(&State { beta, ..state.clone() }, sigma, true) else { return Vec::new() };
+    // the kept coordinates: (columns, what they are, the change examined, its unit, the option)
+    let k = &state.k;
+    let mut kept: Vec<(Vec<usize>, String, f64, &'static str, &'static str)> = Vec::new();
+    if !o.intrinsics {
+        kept.push((vec![ki, ki + 1], "focal length".into(), KEPT_FOCAL_CHANGE, "%", "--intrinsics"));
+        kept.push((
+            vec![ki + 2],
+            "principal point cx".into(),
+            KEPT_PRINCIPAL_POINT_CHANGE_PX,
+            "px",
+            "--intrinsics",
+        ));
+        kept.push((
+            vec![ki + 3],
+            "principal point cy".into(),
+            KEPT_PRINCIPAL_POINT_CHANGE_PX,
+            "px",
+            "--intrinsics",
+        ));
+    }
+    if !o.distortion {
+        kept.push((vec![di], "radial distortion k1".into(), KEPT_DISTORTION_CHANGE, "", "--distortion"));
+        kept.push((vec![di + 1], "radial distortion k2".into(), KEPT_DISTORTION_CHANGE, "", "--distortion"));
+    }
+    if !o.leds {
+        kept.push(((li..li + ln).collect(), "LED model".into(), KEPT_LED_CHANGE_M, "m", "no --no-leds"));
+    }
+    let kept_columns: Vec<usize> = kept.iter().flat_map(|k| k.0.iter().copied()).collect();
+    let estimated: Vec<usize> = (0..w.len).filter(|i| !kept_columns.contains(i)).collect();
+    let h = lin.h_full(&wide.basis, w.led);
+    let Some(chol) = h.select_rows(&estimated).select_columns(&estimated).cholesky() else {
+        return Vec::new();
+    };
+    // the examined estimates: (row in `estimated`, name and σ's index in the reported layout)
+    let position = |col: usize| estimated.iter().position(|&c| c == col);
+    let mut examined = Vec::new();
+    for (from, to, n) in [
+        (w.hand_eye, layout.hand_eye, 6),
+        (w.intrinsics, layout.intrinsics, 4),
+        (w.distortion, layout.distortion, 2),
+    ] {
+        if let (Some(f), Some(t)) = (from, to) {
+            examined.extend((0..n).filter_map(|i| Some((position(f + i)?, t + i))));
+        }
+    }
+    let mut findings = Vec::new();
+    for (columns, what, change, unit, option) in kept {
+        // the shift per unit change of each kept coordinate: −H_ee⁻¹ H_ek
+        let h_ek = h.select_rows(&estimated).select_columns(&columns);
+        let per_unit = -chol.solve(&h_ek);
+        for &(row, index) in &examined {
+            let shift = if what == "LED model" {
+                // the worst direction of the LED model's change: the row's norm
+                per_unit.row(row).norm() * change
+            } else if what == "focal length" {
+                per_unit[(row, 0)] * change * k.fx + per_unit[(row, 1)] * change * k.fy
+            } else {
+                per_unit[(row, 0)] * change
+            };
+            let sigmas = (shift / std(index)).abs();
+            if sigmas > KEPT_MODEL_SIGMAS {
+                let change = match unit {
+                    "%" => format!("{:.0} % of the {what}", change * 100.0),
+                    "px" => format!("{change} px of the {what}"),
+                    "m" => format!("{} mm of the {what} (its worst direction)", change * 1e3),
+                    _ => format!("{change} of the {what}"),
+                };
+                findings.push(Finding::DependsOnKept {
+                    parameter: names[index].clone(),
+                    kept: what.clone(),
+                    change,
+                    shift,
+                    sigmas,
+                    option,
+                });
+            }
+        }
+    }
+    findings
+}
+
 /// Solves the damped normal equations of a calibration with a LED model in the LEDs' own
 /// coordinates `δP`, the gauge held by the constraint `Gᵀ δP = 0` (so `δP = Bβ` exactly):
 ///
@@ -1462,47 +1597,7 @@ pub fn calibrate_with_progress(
         far("k1".into(), state.radial[0] / p.radial_distortion);
         far("k2".into(), state.radial[1] / p.radial_distortion);
     }
-    // What the kept focal length moves: the estimates' shift for a 1 % focal change, from the
-    // normal equations with the intrinsics as unknowns, −H_ee⁻¹·H_ek·δk.
-    if !options.intrinsics {
-        let kept = CalibrationOptions { time_offset: false, intrinsics: true, ..*options };
-        let kept_problem = Problem {
-            layout: Layout::new(&kept, problem.basis.ncols(), problem.segments.len()),
-            options: &kept,
-            segments: problem.segments.clone(),
-            nominal_leds: problem.nominal_leds.clone(),
-            nominal_k: intrinsics,
-            basis: problem.basis.clone(),
-            gauge: problem.gauge.clone(),
-        };
-        if let (Ok(l), Some(ki)) =
-            (kept_problem.linearise(&state, sigma, true), kept_problem.layout.intrinsics)
-        {
-            let estimated: Vec<usize> =
-                (0..kept_problem.layout.len).filter(|i| !(ki..ki + 4).contains(i)).collect();
-            let h = l.h_full(&kept_problem.basis, kept_problem.layout.led);
-            let h_ee = h.select_rows(&estimated).select_columns(&estimated);
-            let dk = DVector::from_vec(vec![0.01 * state.k.fx, 0.01 * state.k.fy, 0.0, 0.0]);
-            let h_ek = h.select_rows(&estimated).columns(ki, 4).into_owned();
-            if let Some(chol) = h_ee.cholesky() {
-                let shift = -chol.solve(&(h_ek * dk));
-                // The hand-eye's rows sit at the same place in both layouts (τ comes after them).
-                if let Some(s) = layout.hand_eye {
-                    for i in s..s + 6 {
-                        let sigmas = shift[i] / std(i);
-                        if sigmas.abs() > KEPT_MODEL_SIGMAS {
-                            findings.push(Finding::DependsOnKept {
-                                parameter: names[i].clone(),
-                                kept: "focal length",
-                                shift_per_percent: shift[i],
-                                sigmas: sigmas.abs(),
-                            });
-                        }
-                    }
-                }
-            }
-        }
-    }
+    findings.extend(depends_on_kept(&problem, options, &state, sigma, &layout, &names, &std));
     // Pairs the log identifies only jointly (the starting poses left aside: they always are).
     let first_model = 6 * layout.segments;
     for i in first_model..layout.len {

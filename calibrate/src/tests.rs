@@ -628,3 +628,40 @@ fn a_many_led_target_gives_its_models_back() {
         assert!(gap < 1e-8, "LED {estimated} against {} ({gap} m)", fit * true_led);
     }
 }
+
+/// A kept model's finding predicts what a change of it does: the principal point kept 5 px off
+/// moves the hand-eye's estimates as `depends_on_kept` said, to within a tenth (the prediction is
+/// linear, the re-calibration is not).
+#[test]
+fn depends_on_kept_predicts_the_shift_a_kept_principal_point_makes() {
+    let truth = Truth { k: PinholeIntrinsics::default(), radial: [0.0; 2], ..injected(4, 1e-3) };
+    let (obs, twists) = simulate(&truth, 200, 0.2, 4);
+    let options = CalibrationOptions::default();
+    let k0 = PinholeIntrinsics::default();
+    let at = |k: PinholeIntrinsics| {
+        calibrate(&[Log { observations: &obs, twists: &twists }], k, &LedTarget::default(), &options).unwrap()
+    };
+    let c0 = at(k0);
+    let predicted: Vec<(String, f64)> = c0
+        .findings
+        .iter()
+        .filter_map(|f| match f {
+            Finding::DependsOnKept { parameter, kept, shift, .. } if kept == "principal point cx" => {
+                Some((parameter.clone(), *shift))
+            }
+            _ => None,
+        })
+        .collect();
+    assert!(!predicted.is_empty(), "no finding for the kept cx: {:?}", c0.findings);
+    let c1 = at(PinholeIntrinsics::new(k0.fx, k0.fy, k0.cx + KEPT_PRINCIPAL_POINT_CHANGE_PX, k0.cy));
+    let moved = Twist::log(&(c1.hand_eye * c0.hand_eye.inverse())).to_vector();
+    let axes = ["hand_eye.ρx", "hand_eye.ρy", "hand_eye.ρz", "hand_eye.φx", "hand_eye.φy", "hand_eye.φz"];
+    for (parameter, shift) in predicted {
+        let axis = axes.iter().position(|a| *a == parameter).expect("a hand-eye row");
+        assert!(
+            (moved[axis] - shift).abs() < 0.1 * shift.abs(),
+            "{parameter}: predicted {shift:e}, moved {:e}",
+            moved[axis]
+        );
+    }
+}
