@@ -8,7 +8,8 @@ use pbvs_core::{LedPoint, LedTarget, Observation, Timestamp, Twist};
 
 use crate::calibration::CameraCalibration;
 use crate::episode::{Calibration, Episode, ReadWarning, TopicInfo, TopicMap, TwistAction};
-use crate::ingest::{Item, Kind, Role};
+use crate::ingest::{Kind, Role};
+use crate::item::Item;
 use crate::ros2::types::Ros2Channel;
 use crate::tf::TransformTree;
 use crate::{DatasetError, schema, topics};

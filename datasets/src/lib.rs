@@ -44,6 +44,7 @@ mod error;
 mod fast_json;
 pub mod image;
 mod ingest;
+mod item;
 mod reader;
 pub mod ros2;
 pub mod schema;

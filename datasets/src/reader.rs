@@ -11,7 +11,8 @@ use std::collections::{BTreeMap, HashMap};
 
 use crate::assemble::{Channel, Event, assemble};
 use crate::episode::{Episode, TopicInfo, TopicMap, Truncation};
-use crate::ingest::{Item, JsonKind, Kind, decode_json};
+use crate::ingest::{JsonKind, Kind, decode_json};
+use crate::item::Item;
 use crate::ros2::types::{Ros2Channel, Ros2Kind};
 use crate::{DatasetError, topics};
 

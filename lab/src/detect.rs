@@ -153,8 +153,8 @@ pub fn detect_log(log: &mut Episode, settings: &DetectSettings) -> Result<Detect
         }
         obs.points = points;
     }
-    report.time_us = crate::evaluate::Stats::of(times).map_or((f64::NAN, f64::NAN), |s| (s.median, s.p99));
-    report.centroid_error_px = crate::evaluate::Stats::of(errors).map(|s| (s.median, s.p95));
+    report.time_us = crate::stats::Stats::of(times).map_or((f64::NAN, f64::NAN), |s| (s.median, s.p99));
+    report.centroid_error_px = crate::stats::Stats::of(errors).map(|s| (s.median, s.p95));
     Ok(report)
 }
 

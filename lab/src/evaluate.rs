@@ -22,6 +22,7 @@ use serde::Serialize;
 use crate::{
     EstimatorConfig, EstimatorKind, FilterConfig, FilterKind, Kind,
     parts::{self, Labels, Sensing},
+    stats::{ChiSquare, Stats},
 };
 
 /// What a log's estimates are scored against.
@@ -63,15 +64,15 @@ pub enum NoiseSource {
 /// The pixel noise (px) the estimators and filters are given for `log`, and where it came
 /// from: `given`, else the recorded scenario's sensor noise, else the per-frame LM residuals
 /// (`σ̂² = Σ‖r‖²/Σ(2m − 6)`, floored at the smoother's 1e-3 px), else the ideal-sensor default.
-/// The factory's rule for an ideal sensor applies ([`parts::assumed_pixel_noise`]).
+/// The factory's rule for an ideal sensor applies ([`crate::scenario::assumed_pixel_noise`]).
 #[must_use]
 pub fn pixel_noise_of(log: &Episode, given: Option<f64>) -> (f64, NoiseSource) {
     if let Some(sigma) = given {
-        return (parts::assumed_pixel_noise(sigma), NoiseSource::Given);
+        return (crate::scenario::assumed_pixel_noise(sigma), NoiseSource::Given);
     }
     let recorded = crate::record::recorded_scenario(log).map(|s| s.sensor.noise_px);
     if let Some(sigma) = recorded {
-        return (parts::assumed_pixel_noise(sigma), NoiseSource::Recorded);
+        return (crate::scenario::assumed_pixel_noise(sigma), NoiseSource::Recorded);
     }
     let estimate = match (log.intrinsics, &log.target) {
         (Some(k), Some(target)) => PixelNoiseEstimate::from_frames(&k, target, &log.observations),
@@ -79,93 +80,7 @@ pub fn pixel_noise_of(log: &Episode, given: Option<f64>) -> (f64, NoiseSource) {
     };
     // Floored as the smoother floors its own estimate: a noise-free log would give σ ≈ 0.
     let sigma = estimate.std_px().map(|s| s.max(pbvs_smoother::MIN_ESTIMATED_PIXEL_STD));
-    (parts::assumed_pixel_noise(sigma.unwrap_or(0.0)), NoiseSource::Estimated)
-}
-
-/// Median, 95th percentile, 99th percentile and maximum of a sample.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Stats {
-    /// Median.
-    pub median: f64,
-    /// 95th percentile.
-    pub p95: f64,
-    /// 99th percentile.
-    pub p99: f64,
-    /// Maximum.
-    pub max: f64,
-}
-
-impl Stats {
-    /// Nearest-rank statistics of `values` (`sorted[round((n − 1)·p)]`); `None` when empty.
-    #[must_use]
-    pub fn of(mut values: Vec<f64>) -> Option<Self> {
-        if values.is_empty() {
-            return None;
-        }
-        values.sort_by(f64::total_cmp);
-        let q = |p: f64| values[((values.len() - 1) as f64 * p).round() as usize];
-        Some(Self { median: q(0.5), p95: q(0.95), p99: q(0.99), max: values[values.len() - 1] })
-    }
-}
-
-/// A sum of χ²-distributed terms over a log: a filter's NIS per frame, or an estimate's NEES
-/// against the truth (`δᵀΣ⁻¹δ`, `δ = log(T_true·T̂⁻¹)`, 6 dof).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct ChiSquare {
-    /// The sum of the terms.
-    pub sum: f64,
-    /// Their degrees of freedom, summed.
-    pub dof: usize,
-    /// The number of terms (frames).
-    pub frames: usize,
-}
-
-/// The standard normal's 97.5 % quantile.
-const Z_975: f64 = 1.959_963_984_540_054;
-
-impl ChiSquare {
-    /// Adds one term with its degrees of freedom.
-    pub fn add(&mut self, value: f64, dof: usize) {
-        if value.is_finite() && dof > 0 {
-            self.sum += value;
-            self.dof += dof;
-            self.frames += 1;
-        }
-    }
-
-    /// The sum per degree of freedom (1 for a consistent filter or covariance).
-    #[must_use]
-    pub fn per_dof(&self) -> Option<f64> {
-        (self.dof > 0).then(|| self.sum / self.dof as f64)
-    }
-
-    /// The central 95 % interval of `χ²(dof)/dof` (Wilson & Hilferty 1931:
-    /// `χ²_p(k) ≈ k (1 − 2/(9k) + z_p √(2/(9k)))³`, within 0.5 % for k ≥ 10). It assumes
-    /// independent terms: a filter's errors are correlated in time, so its NEES over one log is a
-    /// guide, not a test (the Monte Carlo tests use independent runs).
-    #[must_use]
-    pub fn interval_95(&self) -> Option<(f64, f64)> {
-        if self.dof == 0 {
-            return None;
-        }
-        let k = self.dof as f64;
-        let q = |z: f64| pbvs_core::chi_square_quantile(k, z) / k;
-        Some((q(-Z_975), q(Z_975)))
-    }
-
-    /// `consistent` inside the interval; `over-confident` above it (errors larger than the
-    /// covariance says); `under-confident` below.
-    #[must_use]
-    pub fn verdict(&self) -> Option<&'static str> {
-        let (v, (lo, hi)) = (self.per_dof()?, self.interval_95()?);
-        Some(if v > hi {
-            "over-confident"
-        } else if v < lo {
-            "under-confident"
-        } else {
-            "consistent"
-        })
-    }
+    (crate::scenario::assumed_pixel_noise(sigma.unwrap_or(0.0)), NoiseSource::Estimated)
 }
 
 /// The smoother's own uncertainty over a log's frames.
@@ -960,10 +875,7 @@ pub fn independent_frames(poses: &[Option<Pose>]) -> Option<(f64, f64)> {
     if t.len() < 10 {
         return None;
     }
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
+    let median = |v: Vec<f64>| Stats::of(v).map_or(0.0, |s| s.median);
     let jumps = median(t.windows(2).map(|w| (w[1] - w[0]).norm() / w[0].norm().max(1e-9)).collect());
     let d1 = median(t.windows(2).map(|w| (w[1] - w[0]).norm()).collect());
     let d2 = median(t.windows(3).map(|w| (w[2] - 2.0 * w[1] + w[0]).norm()).collect());

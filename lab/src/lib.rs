@@ -49,6 +49,7 @@ pub mod report;
 pub mod run;
 mod scenario;
 pub mod serve;
+pub mod stats;
 
 pub use kinds::{ControllerKind, EstimatorKind, FilterKind, Kind, UnknownKind};
 pub use scenario::{

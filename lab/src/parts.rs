@@ -2,8 +2,8 @@
 //! dataset generation and both experiments build every estimator, matcher, filter, controller
 //! and simulated plant here, so a part is the same wherever it is used.
 
-use pbvs_control::{NonlinearPbvs, PdBaseline, SingularityPolicy, ThetaUPbvs, VelocityLimits};
-use pbvs_core::{Controller, LedTarget, PinholeIntrinsics, Pose, PoseEstimator, PoseFilter};
+use pbvs_control::{NonlinearPbvs, PdBaseline, ServoLoop, SingularityPolicy, ThetaUPbvs, VelocityLimits};
+use pbvs_core::{Controller, LedTarget, PinholeIntrinsics, Plant, Pose, PoseEstimator, PoseFilter};
 use pbvs_estimators::{
     CvKalman, FeatureEkf, LedMatcher, LmPnp, Matched, Passthrough, Posit, TruthEstimator, UnscentedParams,
 };
@@ -12,19 +12,9 @@ use rand_chacha::{ChaCha8Rng, rand_core::SeedableRng};
 
 use crate::kinds::{ControllerKind, EstimatorKind, FilterKind};
 use crate::scenario::{
-    ControllerConfig, EstimatorConfig, FilterConfig, Scenario, ScenarioError, SingularityConfig, model_error,
+    ControllerConfig, EstimatorConfig, FilterConfig, Scenario, ScenarioError, SensorKind, ServoLoopDyn,
+    SingularityConfig, model_error,
 };
-
-/// The pixel noise the filters assume for an ideal sensor (px): a zero variance would make them
-/// trust every pixel infinitely.
-pub const IDEAL_SENSOR_ASSUMED_NOISE_PX: f64 = 0.5;
-
-/// The σ (px) the estimators and filters are given for a sensor of noise `sigma_px`: itself, or
-/// [`IDEAL_SENSOR_ASSUMED_NOISE_PX`] when it is 0 (or not a positive number).
-#[must_use]
-pub fn assumed_pixel_noise(sigma_px: f64) -> f64 {
-    if sigma_px > 0.0 && sigma_px.is_finite() { sigma_px } else { IDEAL_SENSOR_ASSUMED_NOISE_PX }
-}
 
 /// Whether the sensor tells the LEDs apart.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -47,7 +37,7 @@ pub struct Sensing {
     /// The LED model.
     pub target: LedTarget,
     /// The pixel noise σ (px) the estimator assumes: LM's covariance, the EKF's measurement
-    /// noise. Use [`assumed_pixel_noise`] on a sensor's σ.
+    /// noise. Use [`crate::scenario::assumed_pixel_noise`] on a sensor's σ.
     pub pixel_noise_px: f64,
     /// Labeled or identical LEDs.
     pub labels: Labels,
@@ -156,4 +146,61 @@ pub fn plant(scenario: &Scenario) -> Result<SimulatedEyeInHand<ChaCha8Rng>, Scen
     .unlabeled(scenario.sensor.unlabeled)
     .twist_hold(scenario.robot.twist_hold);
     Ok(plant)
+}
+
+/// The loop assembly: a scenario's parts, built here, around its plant.
+impl Scenario {
+    /// Validates the scenario and builds its loop through the factory (this module).
+    ///
+    /// # Errors
+    /// The first [`ScenarioError`] of [`Scenario::validate`].
+    pub fn build(&self) -> Result<ServoLoopDyn, ScenarioError> {
+        self.validate()?;
+        if self.sensor.model == SensorKind::Image {
+            let plant = image_plant(self)?;
+            return Ok(self.build_with_plant(Box::new(plant)));
+        }
+        let plant = plant(self)?;
+        Ok(self.build_with_plant(Box::new(plant)))
+    }
+
+    /// The loop of this scenario around another plant (a wrapper of the simulated one, or a
+    /// real robot). The scenario should be valid ([`Scenario::validate`]).
+    #[must_use]
+    pub fn build_with_plant(&self, plant: Box<dyn Plant>) -> ServoLoopDyn {
+        let c = &self.calibration;
+        let plant: Box<dyn Plant> = if c.wraps_the_plant() {
+            Box::new(
+                pbvs_plants::Calibrated::new(plant, &c.hand_eye(), c.stamp_offset_ms * 1e-3)
+                    .undistorting(self.loop_intrinsics(), c.radial_distortion),
+            )
+        } else {
+            plant
+        };
+        let estimator = estimator(
+            &self.estimator,
+            &Sensing {
+                intrinsics: self.loop_intrinsics(),
+                target: self.loop_target(),
+                pixel_noise_px: self.assumed_pixel_noise_px(),
+                labels: if self.points_are_unlabeled() {
+                    Labels::Unlabeled { prior: Some(self.initial.to_pose()) }
+                } else {
+                    Labels::Labeled
+                },
+            },
+        );
+        let controller: Box<dyn Controller> = if self.controller.calibration_motion {
+            let goals = self.calibration_goals();
+            let per_leg = (self.iterations / goals.len()).max(1);
+            let legs = goals.iter().map(|g| controller(&self.controller, &g.to_pose())).collect();
+            Box::new(pbvs_control::Waypoints::new(legs, per_leg))
+        } else {
+            controller(&self.controller, &self.desired.to_pose())
+        };
+        ServoLoop::new(plant, estimator, filter(&self.filter), controller)
+            .dt_secs(self.dt_secs)
+            .max_consecutive_failures(self.stop.max_consecutive_failures)
+            .latency(self.latency.loop_latency())
+    }
 }

@@ -13,11 +13,21 @@ use pbvs_plants::{ModelError, RobotField, RobotModel, SensorField, SensorModel, 
 use serde::{Deserialize, Deserializer, Serialize, de::DeserializeOwned};
 
 use crate::kinds::{ControllerKind, EstimatorKind, FilterKind};
-use crate::parts;
 
 /// The servo loop with run-time-chosen parts.
 pub type ServoLoopDyn =
     ServoLoop<Box<dyn Plant>, Box<dyn PoseEstimator>, Box<dyn PoseFilter>, Box<dyn Controller>>;
+
+/// The pixel noise the filters assume for an ideal sensor (px): a zero variance would make them
+/// trust every pixel infinitely.
+pub const IDEAL_SENSOR_ASSUMED_NOISE_PX: f64 = 0.5;
+
+/// The σ (px) the estimators and filters are given for a sensor of noise `sigma_px`: itself, or
+/// [`IDEAL_SENSOR_ASSUMED_NOISE_PX`] when it is 0 (or not a positive number).
+#[must_use]
+pub fn assumed_pixel_noise(sigma_px: f64) -> f64 {
+    if sigma_px > 0.0 && sigma_px.is_finite() { sigma_px } else { IDEAL_SENSOR_ASSUMED_NOISE_PX }
+}
 
 /// A scenario file or value is wrong; `key` is the dotted path of the offending key.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -976,7 +986,7 @@ impl Scenario {
     /// ideal sensor (a zero variance would make the filters trust every pixel infinitely).
     #[must_use]
     pub fn assumed_pixel_noise_px(&self) -> f64 {
-        parts::assumed_pixel_noise(self.sensor.noise_px)
+        assumed_pixel_noise(self.sensor.noise_px)
     }
 
     /// The stop rule.
@@ -984,20 +994,6 @@ impl Scenario {
     pub fn stop_rule(&self) -> StopRule {
         StopRule::iterations(self.iterations)
             .until_converged(self.stop.translation_m, self.stop.rotation_deg.map(f64::to_radians))
-    }
-
-    /// Validates the scenario and builds its loop through the factory ([`crate::parts`]).
-    ///
-    /// # Errors
-    /// The first [`ScenarioError`] of [`Scenario::validate`].
-    pub fn build(&self) -> Result<ServoLoopDyn, ScenarioError> {
-        self.validate()?;
-        if self.sensor.model == SensorKind::Image {
-            let plant = parts::image_plant(self)?;
-            return Ok(self.build_with_plant(Box::new(plant)));
-        }
-        let plant = parts::plant(self)?;
-        Ok(self.build_with_plant(Box::new(plant)))
     }
 
     /// Whether the estimator gets points without ids (identical LEDs, or an image sensor).
@@ -1041,46 +1037,6 @@ impl Scenario {
             other => bad("image.detector", other.to_string()),
         })?;
         Ok(())
-    }
-
-    /// The loop of this scenario around another plant (a wrapper of the simulated one, or a
-    /// real robot). The scenario should be valid ([`Scenario::validate`]).
-    #[must_use]
-    pub fn build_with_plant(&self, plant: Box<dyn Plant>) -> ServoLoopDyn {
-        let c = &self.calibration;
-        let plant: Box<dyn Plant> = if c.wraps_the_plant() {
-            Box::new(
-                pbvs_plants::Calibrated::new(plant, &c.hand_eye(), c.stamp_offset_ms * 1e-3)
-                    .undistorting(self.loop_intrinsics(), c.radial_distortion),
-            )
-        } else {
-            plant
-        };
-        let estimator = parts::estimator(
-            &self.estimator,
-            &parts::Sensing {
-                intrinsics: self.loop_intrinsics(),
-                target: self.loop_target(),
-                pixel_noise_px: self.assumed_pixel_noise_px(),
-                labels: if self.points_are_unlabeled() {
-                    parts::Labels::Unlabeled { prior: Some(self.initial.to_pose()) }
-                } else {
-                    parts::Labels::Labeled
-                },
-            },
-        );
-        let controller: Box<dyn Controller> = if self.controller.calibration_motion {
-            let goals = self.calibration_goals();
-            let per_leg = (self.iterations / goals.len()).max(1);
-            let legs = goals.iter().map(|g| parts::controller(&self.controller, &g.to_pose())).collect();
-            Box::new(pbvs_control::Waypoints::new(legs, per_leg))
-        } else {
-            parts::controller(&self.controller, &self.desired.to_pose())
-        };
-        ServoLoop::new(plant, estimator, parts::filter(&self.filter), controller)
-            .dt_secs(self.dt_secs)
-            .max_consecutive_failures(self.stop.max_consecutive_failures)
-            .latency(self.latency.loop_latency())
     }
 }
 

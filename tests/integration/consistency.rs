@@ -4,7 +4,8 @@
 
 use std::path::PathBuf;
 
-use pbvs_lab::evaluate::{ChiSquare, EvaluationRow, Options, ReferenceChoice, evaluate_log};
+use pbvs_lab::evaluate::{EvaluationRow, Options, ReferenceChoice, evaluate_log};
+use pbvs_lab::stats::ChiSquare;
 use pbvs_lab::{EstimatorKind, FilterKind};
 
 #[test]

@@ -15,7 +15,7 @@ use pbvs_core::{
 use super::msgdef::{self, Definitions, normalise};
 use super::value::{Decoder, Interest, Value, resolve_path, uniform_offset};
 use crate::calibration::CameraCalibration;
-use crate::ingest::{Item, Transform};
+use crate::item::{Item, Transform};
 
 macro_rules! msg {
     ($($name:literal => $path:literal),* $(,)?) => {

@@ -28,7 +28,8 @@ use pbvs_core::{PbvsState, Pose};
 use crate::imaging::ImageSensorConfig;
 use crate::{EstimatorKind, FilterKind, Scenario, SensorConfig, SensorKind};
 
-use super::{mean_ci95, parallel_map};
+use super::parallel_map;
+use crate::stats::mean_ci95;
 
 /// First and last (exclusive) iteration of the window the noise is measured over.
 pub const EARLY_WINDOW: (usize, usize) = (4, 29);

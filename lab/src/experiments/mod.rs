@@ -71,21 +71,6 @@ pub fn available_threads() -> usize {
     std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
 }
 
-/// Mean and the half-width of its 95 % confidence interval (normal approximation).
-#[must_use]
-pub fn mean_ci95(values: &[f64]) -> (f64, f64) {
-    let n = values.len() as f64;
-    if values.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let mean = values.iter().sum::<f64>() / n;
-    if values.len() < 2 {
-        return (mean, f64::NAN);
-    }
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
-    (mean, 1.96 * (var / n).sqrt())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -114,12 +99,5 @@ mod tests {
         // Four workers a core at most, whatever was asked.
         let workers = names.lock().unwrap().len();
         assert!(workers <= MAX_THREADS_PER_CORE * available_threads(), "{workers} workers");
-    }
-
-    #[test]
-    fn ci_of_a_known_sample() {
-        let (m, h) = mean_ci95(&[1.0, 2.0, 3.0, 4.0]);
-        assert_eq!(m, 2.5);
-        assert!((h - 1.96 * (1.666_666_666_666_666_7f64 / 4.0).sqrt()).abs() < 1e-12);
     }
 }

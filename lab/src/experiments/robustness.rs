@@ -31,6 +31,7 @@ use std::path::{Path, PathBuf};
 use pbvs_control::StopReason;
 
 use crate::plot::{Panel, PlotError, Series, draw};
+use crate::stats::median;
 use crate::{ControllerKind, EstimatorKind, FilterKind, Kind, Scenario, SensorConfig};
 
 use super::forward_motion::mix;
@@ -818,17 +819,6 @@ pub struct Cell {
     pub median_peak_linear_m_per_s: f64,
     /// Median peak |Ω| (°/s).
     pub median_peak_angular_deg_per_s: f64,
-}
-
-/// The median of the runs that have the figure (a failed run's NaN is left out).
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    v.retain(|x| !x.is_nan());
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
 }
 
 /// The cells of a whole sweep.
