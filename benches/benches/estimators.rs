@@ -10,7 +10,7 @@ use pbvs_benches::{FAR, NEAR, observe, random_poses, target};
 use pbvs_core::{
     LedTarget, Observation, PinholeIntrinsics, PoseEstimator, Situation, Timestamp, nalgebra::Point3,
 };
-use pbvs_estimators::{CoplanarPosit, FeatureEkf, LedMatcher, LmInit, LmPnp, Posit, UnscentedParams};
+use pbvs_estimators::{CoplanarPosit, FeatureEkf, LedMatcher, LmInit, LmPnp, Posit};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -103,12 +103,12 @@ fn ekf(c: &mut Criterion) {
             ("iterated/predict+update-1.2m-0.5px", "iekf"),
             ("unscented/predict+update-1.2m-0.5px", "ukf"),
         ] {
-            let mut ekf = FeatureEkf::new(k, t.clone()).pixel_std_px(SIGMA);
-            match variant {
-                "iekf" => ekf = ekf.iterated(10),
-                "ukf" => ekf = ekf.unscented(UnscentedParams::default()),
-                _ => {}
+            let mut ekf = match variant {
+                "iekf" => FeatureEkf::iekf(k, t.clone()),
+                "ukf" => FeatureEkf::ukf(k, t.clone()),
+                _ => FeatureEkf::new(k, t.clone()),
             }
+            .pixel_std_px(SIGMA);
             ekf.estimate(&frames[0]).unwrap();
             let mut frame = 0u64;
             g.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {

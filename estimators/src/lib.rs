@@ -30,11 +30,12 @@
 //! # Ok::<(), pbvs_core::EstimateError>(())
 //! ```
 
-mod ekf;
-mod filter;
+mod cv_kalman;
+mod feature;
 mod lm_pnp;
 mod matcher;
 mod noise;
+mod passthrough;
 mod posit;
 mod posit_coplanar;
 mod projection;
@@ -42,15 +43,14 @@ pub use projection::project_with_jacobian;
 mod se3_cv;
 mod small_linalg;
 mod truth;
-mod unscented;
 
-pub use ekf::{EkfUpdate, FeatureEkf};
-pub use filter::{CvKalman, Passthrough};
+pub use cv_kalman::CvKalman;
+pub use feature::{EkfUpdate, FeatureEkf, IEKF_DEFAULT_MAX_ITERATIONS, UnscentedParams};
 pub use lm_pnp::{LmInit, LmPnp};
 pub use matcher::{LedMatcher, MAX_EXHAUSTIVE_LEDS, MatchReport, Matched, MirrorPose};
 pub use noise::{OUTLIER_FRAME_FACTOR, PixelNoiseEstimate};
+pub use passthrough::Passthrough;
 pub use pbvs_core::ProcessNoise;
 pub use posit::Posit;
 pub use posit_coplanar::{CoplanarPosit, CoplanarSolutions};
 pub use truth::TruthEstimator;
-pub use unscented::UnscentedParams;

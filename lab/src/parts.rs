@@ -4,9 +4,7 @@
 
 use pbvs_control::{NonlinearPbvs, PdBaseline, ServoLoop, SingularityPolicy, ThetaUPbvs, VelocityLimits};
 use pbvs_core::{Controller, LedTarget, PinholeIntrinsics, Plant, Pose, PoseEstimator, PoseFilter};
-use pbvs_estimators::{
-    CvKalman, FeatureEkf, LedMatcher, LmPnp, Matched, Passthrough, Posit, TruthEstimator, UnscentedParams,
-};
+use pbvs_estimators::{CvKalman, FeatureEkf, LedMatcher, LmPnp, Matched, Passthrough, Posit, TruthEstimator};
 use pbvs_plants::SimulatedEyeInHand;
 use rand_chacha::{ChaCha8Rng, rand_core::SeedableRng};
 
@@ -43,10 +41,6 @@ pub struct Sensing {
     pub labels: Labels,
 }
 
-/// The iterated EKF's cap on Gauss–Newton steps per update (it stops on the step size first:
-/// two or three steps on noisy frames).
-pub const IEKF_MAX_ITERATIONS: usize = 10;
-
 /// The estimator of `config` for this sensing: POSIT with the configured iteration cap and
 /// tolerance, LM with the known σ, the EKF with σ as its measurement noise, or the truth; with a
 /// matcher in front of it for identical LEDs (except the truth, which reads no points).
@@ -59,12 +53,8 @@ pub fn estimator(config: &EstimatorConfig, sensing: &Sensing) -> Box<dyn PoseEst
         }
         EstimatorKind::Lm => Box::new(LmPnp::new(k, target).pixel_noise_std_px(Some(sigma))),
         EstimatorKind::Ekf => Box::new(FeatureEkf::new(k, target).pixel_std_px(sigma)),
-        EstimatorKind::Iekf => {
-            Box::new(FeatureEkf::new(k, target).pixel_std_px(sigma).iterated(IEKF_MAX_ITERATIONS))
-        }
-        EstimatorKind::Ukf => {
-            Box::new(FeatureEkf::new(k, target).pixel_std_px(sigma).unscented(UnscentedParams::default()))
-        }
+        EstimatorKind::Iekf => Box::new(FeatureEkf::iekf(k, target).pixel_std_px(sigma)),
+        EstimatorKind::Ukf => Box::new(FeatureEkf::ukf(k, target).pixel_std_px(sigma)),
         EstimatorKind::Truth => return Box::new(TruthEstimator),
     };
     match sensing.labels {

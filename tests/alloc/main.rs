@@ -12,7 +12,7 @@ use pbvs_core::{
     LedPoint, LedTarget, Observation, PinholeIntrinsics, PoseEstimator, PoseFilter, Situation, Timestamp,
     nalgebra::Point2,
 };
-use pbvs_estimators::{CvKalman, FeatureEkf, LmInit, LmPnp, Posit, UnscentedParams};
+use pbvs_estimators::{CvKalman, FeatureEkf, LmInit, LmPnp, Posit};
 
 struct Counting;
 
@@ -91,8 +91,8 @@ fn estimators_and_filters_allocate_nothing_per_frame() {
         Box::new(LmPnp::new(k, LedTarget::default())),
         Box::new(LmPnp::new(k, LedTarget::default()).init(LmInit::Previous)),
         Box::new(FeatureEkf::new(k, LedTarget::default())),
-        Box::new(FeatureEkf::new(k, LedTarget::default()).iterated(10)),
-        Box::new(FeatureEkf::new(k, LedTarget::default()).unscented(UnscentedParams::default())),
+        Box::new(FeatureEkf::iekf(k, LedTarget::default())),
+        Box::new(FeatureEkf::ukf(k, LedTarget::default())),
     ];
     for e in &mut estimators {
         e.estimate(&frames[0]).unwrap(); // buffers grow on the first frame

@@ -7,9 +7,7 @@ use pbvs_core::{
     Situation, Timestamp, Twist,
     nalgebra::{Matrix6, Vector3, Vector6},
 };
-use pbvs_estimators::{
-    CvKalman, FeatureEkf, LmInit, LmPnp, Passthrough, Posit, TruthEstimator, UnscentedParams,
-};
+use pbvs_estimators::{CvKalman, FeatureEkf, LmInit, LmPnp, Passthrough, Posit, TruthEstimator};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -40,12 +38,12 @@ fn estimators() -> Vec<Box<dyn PoseEstimator>> {
 
 /// The iterated EKF as the `iekf` estimator builds it.
 fn iekf() -> FeatureEkf {
-    FeatureEkf::new(k(), target()).iterated(pbvs_lab::parts::IEKF_MAX_ITERATIONS)
+    FeatureEkf::iekf(k(), target())
 }
 
 /// The unscented filter as the `ukf` estimator builds it.
 fn ukf() -> FeatureEkf {
-    FeatureEkf::new(k(), target()).unscented(UnscentedParams::default())
+    FeatureEkf::ukf(k(), target())
 }
 
 /// The unscented filter with every source of prior spread scaled by `s`: the pixel σ, the
@@ -480,8 +478,8 @@ fn every_estimator_reports_its_error_paths() {
         (Box::new(Posit::new(k(), target())), Box::new(Posit::new(k(), flat.clone()))),
         (Box::new(LmPnp::new(k(), target())), Box::new(LmPnp::new(k(), flat.clone()))),
         (Box::new(FeatureEkf::new(k(), target())), Box::new(FeatureEkf::new(k(), flat.clone()))),
-        (Box::new(iekf()), Box::new(FeatureEkf::new(k(), flat.clone()).iterated(10))),
-        (Box::new(ukf()), Box::new(FeatureEkf::new(k(), flat.clone()).unscented(UnscentedParams::default()))),
+        (Box::new(iekf()), Box::new(FeatureEkf::iekf(k(), flat.clone()))),
+        (Box::new(ukf()), Box::new(FeatureEkf::ukf(k(), flat.clone()))),
     ];
     for (mut e, mut on_flat) in per_frame {
         let name = e.name().to_owned();
@@ -548,7 +546,8 @@ fn lm_not_converged_carries_its_best_pose() {
 fn one_iteration_of_the_iterated_update_is_the_ekf_update() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let truth = Situation::new(0.03, -0.02, 0.8, 5.0, -10.0, 10.0).to_pose();
-    let (mut ekf, mut once) = (FeatureEkf::new(k(), target()), FeatureEkf::new(k(), target()).iterated(1));
+    let (mut ekf, mut once) =
+        (FeatureEkf::new(k(), target()), FeatureEkf::iekf(k(), target()).max_iterations(1));
     let u = Twist::new(Vector3::new(0.02, 0.0, -0.05), Vector3::new(0.0, 0.05, 0.0));
     let first = with_noise(&at(&observe(&k(), &target(), &truth), 0), 0.5, &mut rng);
     for f in [&mut ekf, &mut once] {
@@ -577,8 +576,8 @@ fn one_iteration_of_the_iterated_update_is_the_ekf_update() {
 #[test]
 fn the_iterated_update_with_an_uninformative_prior_is_the_frames_ml_pose() {
     let truth = Situation::new(0.02, 0.01, 1.0, 10.0, -10.0, 20.0).to_pose();
-    let mut f = FeatureEkf::new(k(), target())
-        .iterated(50)
+    let mut f = FeatureEkf::iekf(k(), target())
+        .max_iterations(50)
         .update_tolerance(1e-12)
         .process_noise(pbvs_core::ProcessNoise::uniform(1e12));
     let mut lm = LmPnp::new(k(), target()).noise_fraction(0.0).step_tolerance(1e-14).max_iterations(200);

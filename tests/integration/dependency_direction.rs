@@ -1,5 +1,6 @@
-//! The sibling crates depend on `pbvs_core` only (none on another, so each is usable alone); the
-//! smoother on core and the estimators; the application library on the layers below it.
+//! The layers of `docs/architecture.md`: the sibling crates depend on `pbvs_core` only (none on
+//! another, so each is usable alone); the smoother and calibration on core and the estimators;
+//! the application library on the layers below it.
 
 /// The `pbvs_*` dependencies a manifest names.
 fn internal_dependencies(crate_dir: &str) -> Vec<String> {
@@ -22,6 +23,12 @@ fn siblings_depend_on_core_only() {
     }
     // The batch smoother sits one layer up: it starts from the estimators' per-frame poses.
     assert_eq!(internal_dependencies("smoother"), ["pbvs_core", "pbvs_estimators"]);
+    // Calibration likewise: LM PnP gives each log's starting pose (its tests add core's
+    // `testing` feature, a second line for the same crate).
+    let mut calibrate = internal_dependencies("calibrate");
+    calibrate.sort();
+    calibrate.dedup();
+    assert_eq!(calibrate, ["pbvs_core", "pbvs_estimators"]);
     assert!(internal_dependencies("core").is_empty(), "core depends on no pbvs crate");
     // The wall-clock node: the loop's traits and limits, and the logs' CDR codec.
     assert_eq!(internal_dependencies("serve"), ["pbvs_core", "pbvs_control", "pbvs_datasets"]);

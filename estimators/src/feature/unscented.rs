@@ -1,5 +1,18 @@
-//! The unscented transform on SE(3) × ℝ⁶ for the feature filter's `ukf` variant (module docs of
-//! the EKF; derivation in `docs/ekf.md`).
+//! The unscented filter (estimator `ukf`, [`FeatureEkf::ukf`]; Julier & Uhlmann 1997, the
+//! scaled transform of Julier 2002). The same state, model, noise adaptation, gate, start and
+//! loss; the prediction moves 25 σ-points of `P` (12 states, retracted by `exp` on the pose)
+//! through the motion model and takes their mean on the group by iterated averaging; the update
+//! draws 13 σ-points on the pose, projects every LED through each, and fuses the points in one
+//! batch whose `2m × 2m` innovation covariance is inverted through a 13 × 13 matrix (the matrix
+//! inversion lemma; parameters and derivation in [`UnscentedParams`] and `docs/ekf.md`):
+//!
+//! ```text
+//! Yᵢ = [√Wc_k (π(T_k Pᵢ) − ẑᵢ)],  M = rI + Σ YᵢᵀYᵢ,  δ = Ξ' M⁻¹ Σ Yᵢᵀνᵢ,  P⁺_pp = r Ξ' M⁻¹ Ξ'ᵀ
+//! ```
+//! with `Ξ' = [√Wc_k δ_k]` the weighted pose deviations; the velocity by the iterated update's
+//! regression and reset.
+//!
+//! The transform on SE(3) × ℝ⁶ (derivation in `docs/ekf.md`):
 //!
 //! ```text
 //! σ-points      x_0 = x̂,  x_{±j} = x̂ ⊞ (±√(n+λ)·L_j),  P = L Lᵀ,  λ = α²(n+κ) − n
@@ -15,14 +28,15 @@
 //! same regression as the iterated update.
 
 use pbvs_core::{
-    Pose, ProcessNoise, Timestamp, Twist, TwistHistory,
-    nalgebra::{SMatrix, SVector, Vector6},
+    EstimateError, Pose, PoseEstimate, ProcessNoise, Timestamp, Twist, TwistHistory,
+    nalgebra::{Matrix2, Matrix6, SMatrix, SVector, Vector2, Vector6},
     twist_from_vector,
 };
 
+use super::{EkfUpdate, FeatureEkf, correct_pose};
 use crate::{
     se3_cv::{Matrix12, Se3Cv},
-    small_linalg::Cholesky,
+    small_linalg::{Cholesky, Cholesky6},
 };
 
 /// The points of the 12-state prediction.
@@ -213,6 +227,82 @@ pub(crate) fn predict(
 pub(crate) type Matrix13 = SMatrix<f64, UPDATE_POINTS, UPDATE_POINTS>;
 /// A 13-vector over the update's σ-points.
 pub(crate) type Vector13 = SVector<f64, UPDATE_POINTS>;
+
+impl FeatureEkf {
+    /// The unscented update of the predicted `state` (module docs): 13 σ-points on the pose, each
+    /// visible LED projected through all of them, gated at its own unscented `S_i`, then fused in
+    /// one batch whose `2m × 2m` innovation covariance is inverted through a 13 × 13 matrix.
+    pub(super) fn unscented_update(
+        &mut self,
+        mut state: Se3Cv,
+        params: &UnscentedParams,
+        mean_iterations: usize,
+    ) -> Result<PoseEstimate, EstimateError> {
+        let r = self.pixel_std_px * self.pixel_std_px + self.model_var;
+        let p_pp: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 0).into_owned();
+        let Some(prior) = Cholesky6::new(&p_pp) else { return Err(self.lose_track(&state)) };
+        let w = params.weights(6);
+        let sqrt_cov: [f64; UPDATE_POINTS] = std::array::from_fn(|k| w.cov(k).sqrt());
+        // the points T_k = exp(δ_k)·T⁻ and the weighted deviations Ξ' = [√W_c,k δ_k] (the centre's
+        // δ is zero)
+        let mut poses = [state.c_from_o; UPDATE_POINTS];
+        let mut xi = SMatrix::<f64, 6, UPDATE_POINTS>::zeros();
+        for j in 0..6 {
+            let column: Vector6<f64> = prior.l().column(j) * w.spread;
+            for (k, sign) in [(1 + j, 1.0), (7 + j, -1.0)] {
+                let d = column * sign;
+                poses[k] = pbvs_core::twist_from_vector(&d).exp(1.0) * state.c_from_o;
+                xi.set_column(k, &(d * sqrt_cov[k]));
+            }
+        }
+        // G = Σ_i Y_iᵀY_i and b = Σ_i Y_iᵀν_i over the fused LEDs, Y_i = [√W_c,k (z_ik − ẑ_i)]
+        let (mut g, mut b) = (Matrix13::zeros(), Vector13::zeros());
+        let mut update = EkfUpdate { iterations: 1, mean_iterations, ..EkfUpdate::default() };
+        let mut sum_sq = 0.0;
+        'points: for c in &self.correspondences {
+            let mut z = [Vector2::zeros(); UPDATE_POINTS];
+            for (zk, pose) in z.iter_mut().zip(&poses) {
+                // a σ-point that puts the LED behind the camera leaves it out of this frame
+                let Some(uv) = self.intrinsics.project(&(pose * c.point_in_object)) else {
+                    update.gated += 1;
+                    continue 'points;
+                };
+                *zk = uv.coords;
+            }
+            let z_hat: Vector2<f64> = z.iter().enumerate().map(|(k, zk)| zk * w.mean(k)).sum();
+            let y =
+                SMatrix::<f64, 2, UPDATE_POINTS>::from_fn(|row, k| sqrt_cov[k] * (z[k][row] - z_hat[row]));
+            let nu = c.uv.coords - z_hat;
+            let s = y * y.transpose() + Matrix2::identity() * r;
+            let d2 = s.try_inverse().map_or(f64::NAN, |s_inv| (nu.transpose() * s_inv * nu)[(0, 0)]);
+            if d2.is_nan() || d2 > self.gate {
+                update.gated += 1;
+                continue;
+            }
+            let yt = y.transpose();
+            g += yt * y;
+            b += yt * nu;
+            sum_sq += nu.norm_squared();
+            update.used += 1;
+        }
+        // S = YYᵀ + rI  ⇒  with M = rI + G:  S⁻¹ν = (ν − Y M⁻¹ b)/r,  P_pz S⁻¹ν = Ξ' M⁻¹ b,
+        // P_pz S⁻¹ P_zp = Ξ'(I − r M⁻¹)Ξ'ᵀ = P_pp − r Ξ' M⁻¹ Ξ'ᵀ
+        // M ≥ rI is positive definite unless a pixel or the noise is not finite: then, as for a
+        // prior with no σ-points, the track is lost and the next frame with 4 LEDs restarts it
+        let Some(m) = Cholesky::new(&(g + Matrix13::identity() * r)) else {
+            return Err(self.lose_track(&state));
+        };
+        let m_inv_b = m.solve(&b);
+        update.nis = (sum_sq - b.dot(&m_inv_b)) / r;
+        let delta = xi * m_inv_b;
+        // r Ξ' M⁻¹ Ξ'ᵀ = r XᵀX with X = L⁻¹Ξ'ᵀ (M = LLᵀ): symmetric positive semi-definite
+        let x = m.solve_lower(&xi.transpose());
+        let posterior = x.transpose() * x * r;
+        correct_pose(&mut state, &delta, &posterior, &prior.inverse());
+        let rms = if update.used > 0 { (sum_sq / update.used as f64).sqrt() } else { 0.0 };
+        self.finish(state, update, rms)
+    }
+}
 
 #[cfg(test)]
 mod tests {

@@ -1,7 +1,9 @@
-//! A Wilson-style EKF over image features (Wilson, Williams Hulls & Bell, IEEE TRA 1996; derived
-//! in `docs/ekf.md`): 12 states, relative pose and its velocity under a
-//! constant-velocity model, measured directly by the pixel coordinates of the LEDs visible in the
-//! frame. It keeps estimating through frames with 3, 2, 1 or even no LED, where every per-frame
+//! The feature filters: a Wilson-style EKF over image features (Wilson, Williams Hulls & Bell,
+//! IEEE TRA 1996; derived in `docs/ekf.md`), its iterated update and its unscented variant: 12
+//! states, relative pose and its velocity under a constant-velocity model, measured directly by
+//! the pixel coordinates of the LEDs visible in the frame. This module holds what the three
+//! share (state, gate, noise adaptation, start, loss and re-acquisition); each update is a file
+//! of its own. It keeps estimating through frames with 3, 2, 1 or even no LED, where every per-frame
 //! PnP must fail.
 //!
 //! ```text
@@ -11,11 +13,9 @@
 //!                 ν_i⁰ = z_i − π(T⁻P_i) ⇒ the point is an outlier, not fused (a test against the
 //!                 covariance earlier points left is tighter and, under a model error, drops good
 //!                 LEDs: docs/ekf.md)
-//! update          all H_i and predictions at T⁻; points fused one at a time (equivalent to the
-//!                 batch update for a fixed linearisation, with no 2n×12 matrices):
-//!                 ν_i = z_i − π(T⁻P_i) − H_i δ̂,  S_i = H_i P H_iᵀ + σ²I,
-//!                 K_i = P H_iᵀ S_i⁻¹,  δ̂ ← δ̂ + K_i ν_i,  P ← P − K_i S_i K_iᵀ
-//!                 then T = exp(δ̂_pose)·T⁻,  w = ŵ + δ̂_vel,  P symmetrised
+//! update          the EKF's ([`FeatureEkf::new`], `ekf.rs`), the iterated EKF's
+//!                 ([`FeatureEkf::iekf`], `iterated.rs`) or the unscented filter's
+//!                 ([`FeatureEkf::ukf`], `unscented.rs`): one paper each
 //! ```
 //!
 //! **Attitude.** Wilson's filter uses roll, pitch, yaw and their rates, with the Euler-rate map
@@ -47,41 +47,6 @@
 //! 20 under a 1 mm LED error, the residuals reaching 185 px). It then restarts from the frame's LM
 //! PnP pose (a frame with 4 LEDs), with `σ_m` at half the limit.
 //!
-//! **Iterated update** ([`FeatureEkf::iterated`], estimator `iekf`; Bell & Cathey 1993). The
-//! EKF linearises the projection once, at the prediction; under a large innovation (a latency or
-//! model error, a fast start) that linearisation is far from the posterior and the update
-//! overshoots. The iterated update instead minimises the update's own cost by Gauss–Newton on the
-//! manifold, with the same state, motion model, noise adaptation and gate:
-//!
-//! ```text
-//! cost(δ)  = ½ δᵀ P_pp⁻¹ δ + ½ Σ_i ‖z_i − π(exp(δ)·T⁻ P_i)‖² / r,     r = σ² + σ_m²
-//! step     at δ_j: H̃_i = J_i(exp(δ_j)T⁻)·𝒥(δ_j)   (𝒥 the SE(3) left Jacobian: ∂ of exp(δ)T⁻ in δ)
-//!          A = P_pp⁻¹ + Σ H̃_iᵀH̃_i / r,   δ_{j+1} = A⁻¹ Σ H̃_iᵀ (ν_i + H̃_i δ_j) / r
-//! stop     when the step's length in the posterior metric (δ_{j+1} − δ_j)ᵀ A (δ_{j+1} − δ_j)
-//!          is below `update_tolerance`² (default 10⁻³ of a σ), or after `max` iterations
-//! velocity δw = P_vp P_pp⁻¹ δ           (the measurement sees only the pose)
-//! P⁺       = P − G (P_pp − A⁻¹) Gᵀ,  G = P_·p P_pp⁻¹, then moved to the corrected pose's tangent
-//!          by 𝒥(δ) on the pose rows (the error-state reset)
-//! ```
-//! With one iteration this is the EKF's update (the batch form; the EKF fuses points one at a
-//! time, equal for one linearisation). With an uninformative prior it is the frame's own
-//! maximum-likelihood pose (LM PnP's). The frame's NIS is `νᵀS⁻¹ν` of all fused points at the
-//! prediction, by Woodbury: `Σ‖ν_i‖²/r − gᵀA₀⁻¹g`, `g = Σ H_iᵀν_i/r`.
-//!
-//! **Unscented filter** ([`FeatureEkf::unscented`], estimator `ukf`; Julier & Uhlmann 1997, the
-//! scaled transform of Julier 2002). The same state, model, noise adaptation, gate, start and
-//! loss; the prediction moves 25 σ-points of `P` (12 states, retracted by `exp` on the pose)
-//! through the motion model and takes their mean on the group by iterated averaging; the update
-//! draws 13 σ-points on the pose, projects every LED through each, and fuses the points in one
-//! batch whose `2m × 2m` innovation covariance is inverted through a 13 × 13 matrix (the matrix
-//! inversion lemma; parameters and derivation in [`UnscentedParams`] and `docs/ekf.md`):
-//!
-//! ```text
-//! Yᵢ = [√Wc_k (π(T_k Pᵢ) − ẑᵢ)],  M = rI + Σ YᵢᵀYᵢ,  δ = Ξ' M⁻¹ Σ Yᵢᵀνᵢ,  P⁺_pp = r Ξ' M⁻¹ Ξ'ᵀ
-//! ```
-//! with `Ξ' = [√Wc_k δ_k]` the weighted pose deviations; the velocity by the iterated update's
-//! regression and reset.
-//!
 //! **Start and loss.** The first frame with 4 LEDs initialises the state from LM PnP (pose and
 //! covariance). If the position uncertainty `√tr Σ_t` grows beyond `max_position_std_m` (too long
 //! without enough LEDs) the estimate is [`EstimateError::TrackLost`] and the next frame with 4 LEDs
@@ -100,16 +65,21 @@
 use pbvs_core::{
     Correspondences, EstimateError, LedTarget, Observation, PinholeIntrinsics, PoseEstimate, PoseEstimator,
     ProcessNoise, Timestamp, Twist, TwistHistory, collect_correspondences,
-    nalgebra::{Matrix2, Matrix2x6, Matrix6, SMatrix, Vector2, Vector6},
+    nalgebra::{Matrix2, Matrix2x6, Matrix6, Vector2, Vector6},
 };
 
 use crate::{
     LmPnp,
     projection::project_with_jacobian,
     se3_cv::{Se3Cv, Vector12},
-    small_linalg::{Cholesky, Cholesky6},
-    unscented::{self, Matrix13, UPDATE_POINTS, UnscentedParams, Vector13},
 };
+
+mod ekf;
+mod iterated;
+pub(crate) mod unscented;
+
+pub use iterated::IEKF_DEFAULT_MAX_ITERATIONS;
+pub use unscented::UnscentedParams;
 
 /// The standard normal quantile of the gate's probability, 0.999 (χ²₂(0.999) = 13.8).
 const GATE_Z: f64 = 3.090_232_306;
@@ -271,21 +241,39 @@ impl FeatureEkf {
         self
     }
 
-    /// The iterated update (module docs): up to `max_iterations` Gauss–Newton steps of the
-    /// update on the manifold (10 in the `iekf` estimator; 1 is the EKF's single linearisation,
-    /// in batch form).
+    /// The iterated EKF (estimator `iekf`; Bell & Cathey 1993): the same filter, its update
+    /// iterated by Gauss–Newton to the posterior mode, at most [`IEKF_DEFAULT_MAX_ITERATIONS`]
+    /// steps.
     #[must_use]
-    pub fn iterated(mut self, max_iterations: usize) -> Self {
-        self.update = UpdateKind::Iterated(max_iterations.max(1));
+    pub fn iekf(intrinsics: PinholeIntrinsics, target: LedTarget) -> Self {
+        Self { update: UpdateKind::Iterated(IEKF_DEFAULT_MAX_ITERATIONS), ..Self::new(intrinsics, target) }
+    }
+
+    /// The unscented filter (estimator `ukf`; Julier & Uhlmann 1997): the same state and model,
+    /// σ-points on SE(3) × ℝ⁶ for the prediction and on the pose for the update, with the
+    /// default [`UnscentedParams`].
+    #[must_use]
+    pub fn ukf(intrinsics: PinholeIntrinsics, target: LedTarget) -> Self {
+        Self { update: UpdateKind::Unscented(UnscentedParams::default()), ..Self::new(intrinsics, target) }
+    }
+
+    /// The iterated EKF's cap on Gauss–Newton steps per update (at least 1, the EKF's single
+    /// linearisation in batch form). The EKF and the unscented filter linearise once: no effect
+    /// on them.
+    #[must_use]
+    pub fn max_iterations(mut self, max_iterations: usize) -> Self {
+        if let UpdateKind::Iterated(max) = &mut self.update {
+            *max = max_iterations.max(1);
+        }
         self
     }
 
-    /// The unscented filter (module docs): σ-points on SE(3) × ℝ⁶ for the prediction and on the
-    /// pose for the update, with the scaled transform's parameters `params` (the `ukf` estimator
-    /// uses the default).
+    /// The unscented filter's transform parameters. No effect on the EKF and the iterated EKF.
     #[must_use]
-    pub fn unscented(mut self, params: UnscentedParams) -> Self {
-        self.update = UpdateKind::Unscented(params);
+    pub fn unscented_params(mut self, params: UnscentedParams) -> Self {
+        if let UpdateKind::Unscented(p) = &mut self.update {
+            *p = params;
+        }
         self
     }
 
@@ -295,21 +283,6 @@ impl FeatureEkf {
     pub fn update_tolerance(mut self, sigmas: f64) -> Self {
         self.update_tolerance = if sigmas.is_finite() { sigmas.max(0.0) } else { 1e-3 };
         self
-    }
-
-    /// Whether the update is the iterated one.
-    #[must_use]
-    pub fn is_iterated(&self) -> bool {
-        matches!(self.update, UpdateKind::Iterated(_))
-    }
-
-    /// The unscented transform's parameters, when the filter is the unscented one.
-    #[must_use]
-    pub fn unscented_params(&self) -> Option<UnscentedParams> {
-        match self.update {
-            UpdateKind::Unscented(params) => Some(params),
-            _ => None,
-        }
     }
 
     /// What the last call to `estimate` did.
@@ -408,186 +381,6 @@ impl FeatureEkf {
         update
     }
 
-    /// The EKF's update of the predicted `state` (module docs): every LED linearised at `T⁻`,
-    /// the accepted ones fused one at a time.
-    fn linear_update(&mut self, mut state: Se3Cv) -> Result<PoseEstimate, EstimateError> {
-        let r_var = self.pixel_std_px * self.pixel_std_px + self.model_var;
-        let r = Matrix2::identity() * r_var;
-        let p_prior: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 0).into_owned();
-        let mut update = EkfUpdate { iterations: 1, ..self.gate_at_prediction(&p_prior, r_var) };
-        let mut delta = Vector12::zeros();
-        let mut sum_sq = 0.0;
-        for (i, (c, (uv, j))) in self.correspondences.iter().zip(&self.predictions).enumerate() {
-            if !self.accepted[i] {
-                continue;
-            }
-            let d_pose: Vector6<f64> = delta.fixed_rows::<6>(0).into_owned();
-            let nu = Vector2::new(c.uv.x - uv.x, c.uv.y - uv.y) - j * d_pose;
-            let p_pp = state.p.fixed_view::<6, 6>(0, 0);
-            let s = j * p_pp * j.transpose() + r;
-            // S ≥ rI (P stays positive semi-definite): invertible
-            let Some(s_inv) = s.try_inverse() else { continue };
-            // P Hᵀ = P[:, 0..6] Jᵀ  (12×2)
-            let pht: SMatrix<f64, 12, 2> = state.p.fixed_view::<12, 6>(0, 0) * j.transpose();
-            let gain = pht * s_inv;
-            delta += gain * nu;
-            state.p -= gain * s * gain.transpose();
-            // the sequential NIS: its sum over the points is the batch NIS at the prediction
-            update.nis += (nu.transpose() * s_inv * nu)[(0, 0)];
-            sum_sq += nu.norm_squared();
-        }
-        state.correct(&delta);
-        let rms = if update.used > 0 { (sum_sq / update.used as f64).sqrt() } else { 0.0 };
-        self.finish(state, update, rms)
-    }
-
-    /// The iterated update of the predicted `state` (module docs), with the frame's predictions
-    /// at `T⁻` already in `self.predictions`.
-    fn iterated_update(&mut self, mut state: Se3Cv, max: usize) -> Result<PoseEstimate, EstimateError> {
-        let r = self.pixel_std_px * self.pixel_std_px + self.model_var;
-        let p_pp: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 0).into_owned();
-        let mut update = self.gate_at_prediction(&p_pp, r);
-        let Some(prior) = Cholesky6::new(&p_pp) else { return Err(self.lose_track(&state)) };
-        let prior_info = prior.inverse();
-        let t_prior = state.c_from_o;
-        // the Gauss–Newton iterate δ (prior tangent), its factor A, and the residuals there
-        let mut delta = Vector6::zeros();
-        // the factor of the information A at the last linearisation (none before the first)
-        let mut factor: Option<Cholesky6> = None;
-        let mut sum_sq = 0.0;
-        loop {
-            // at the prediction (δ = 0) 𝒥 = I and the linearisation is the one already made
-            let first = update.iterations == 0;
-            let (jl, t_j) = if first {
-                (Matrix6::identity(), t_prior)
-            } else {
-                let xi = pbvs_core::twist_from_vector(&delta);
-                (xi.left_jacobian(), xi.exp(1.0) * t_prior)
-            };
-            // A and Σ H̃ᵀ(ν + H̃δ)/r (at the prediction δ = 0: g = Σ Hᵀν/r, the NIS's)
-            let (mut a, mut rhs) = (prior_info, Vector6::zeros());
-            let mut ss = 0.0;
-            let mut behind = false;
-            for (i, c) in self.correspondences.iter().enumerate() {
-                if !self.accepted[i] {
-                    continue;
-                }
-                let linearised = if first {
-                    Some(self.predictions[i])
-                } else {
-                    project_with_jacobian(&self.intrinsics, &(t_j * c.point_in_object))
-                };
-                let Some((uv, j)) = linearised else {
-                    behind = true;
-                    break;
-                };
-                let nu = Vector2::new(c.uv.x - uv.x, c.uv.y - uv.y);
-                let h = if first { j } else { j * jl };
-                let ht = h.transpose() / r;
-                a += ht * h;
-                rhs += ht * if first { nu } else { nu + h * delta };
-                ss += nu.norm_squared();
-            }
-            // An iterate that puts a fused LED behind the camera is not taken: the previous one
-            // (and its linearisation) stands.
-            let next = if behind { None } else { Cholesky6::new(&a) };
-            let Some(next_factor) = next else { break };
-            if update.iterations == 0 {
-                // the frame's NIS at the prediction, by Woodbury
-                update.nis = ss / r - rhs.dot(&next_factor.solve(&rhs));
-            }
-            update.iterations += 1;
-            let next_delta = next_factor.solve(&rhs);
-            let step = next_delta - delta;
-            (delta, factor, sum_sq) = (next_delta, Some(next_factor), ss);
-            if step.dot(&(a * step)) < self.update_tolerance * self.update_tolerance
-                || update.iterations >= max
-            {
-                break;
-            }
-        }
-        // no linearisation taken (an information matrix that is not positive definite): the
-        // prior stands
-        let posterior = factor.map_or(p_pp, |f| f.inverse());
-        correct_pose(&mut state, &delta, &posterior, &prior_info);
-        let rms = if update.used > 0 { (sum_sq / update.used as f64).sqrt() } else { 0.0 };
-        self.finish(state, update, rms)
-    }
-
-    /// The unscented update of the predicted `state` (module docs): 13 σ-points on the pose, each
-    /// visible LED projected through all of them, gated at its own unscented `S_i`, then fused in
-    /// one batch whose `2m × 2m` innovation covariance is inverted through a 13 × 13 matrix.
-    fn unscented_update(
-        &mut self,
-        mut state: Se3Cv,
-        params: &UnscentedParams,
-        mean_iterations: usize,
-    ) -> Result<PoseEstimate, EstimateError> {
-        let r = self.pixel_std_px * self.pixel_std_px + self.model_var;
-        let p_pp: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 0).into_owned();
-        let Some(prior) = Cholesky6::new(&p_pp) else { return Err(self.lose_track(&state)) };
-        let w = params.weights(6);
-        let sqrt_cov: [f64; UPDATE_POINTS] = std::array::from_fn(|k| w.cov(k).sqrt());
-        // the points T_k = exp(δ_k)·T⁻ and the weighted deviations Ξ' = [√W_c,k δ_k] (the centre's
-        // δ is zero)
-        let mut poses = [state.c_from_o; UPDATE_POINTS];
-        let mut xi = SMatrix::<f64, 6, UPDATE_POINTS>::zeros();
-        for j in 0..6 {
-            let column: Vector6<f64> = prior.l().column(j) * w.spread;
-            for (k, sign) in [(1 + j, 1.0), (7 + j, -1.0)] {
-                let d = column * sign;
-                poses[k] = pbvs_core::twist_from_vector(&d).exp(1.0) * state.c_from_o;
-                xi.set_column(k, &(d * sqrt_cov[k]));
-            }
-        }
-        // G = Σ_i Y_iᵀY_i and b = Σ_i Y_iᵀν_i over the fused LEDs, Y_i = [√W_c,k (z_ik − ẑ_i)]
-        let (mut g, mut b) = (Matrix13::zeros(), Vector13::zeros());
-        let mut update = EkfUpdate { iterations: 1, mean_iterations, ..EkfUpdate::default() };
-        let mut sum_sq = 0.0;
-        'points: for c in &self.correspondences {
-            let mut z = [Vector2::zeros(); UPDATE_POINTS];
-            for (zk, pose) in z.iter_mut().zip(&poses) {
-                // a σ-point that puts the LED behind the camera leaves it out of this frame
-                let Some(uv) = self.intrinsics.project(&(pose * c.point_in_object)) else {
-                    update.gated += 1;
-                    continue 'points;
-                };
-                *zk = uv.coords;
-            }
-            let z_hat: Vector2<f64> = z.iter().enumerate().map(|(k, zk)| zk * w.mean(k)).sum();
-            let y =
-                SMatrix::<f64, 2, UPDATE_POINTS>::from_fn(|row, k| sqrt_cov[k] * (z[k][row] - z_hat[row]));
-            let nu = c.uv.coords - z_hat;
-            let s = y * y.transpose() + Matrix2::identity() * r;
-            let d2 = s.try_inverse().map_or(f64::NAN, |s_inv| (nu.transpose() * s_inv * nu)[(0, 0)]);
-            if d2.is_nan() || d2 > self.gate {
-                update.gated += 1;
-                continue;
-            }
-            let yt = y.transpose();
-            g += yt * y;
-            b += yt * nu;
-            sum_sq += nu.norm_squared();
-            update.used += 1;
-        }
-        // S = YYᵀ + rI  ⇒  with M = rI + G:  S⁻¹ν = (ν − Y M⁻¹ b)/r,  P_pz S⁻¹ν = Ξ' M⁻¹ b,
-        // P_pz S⁻¹ P_zp = Ξ'(I − r M⁻¹)Ξ'ᵀ = P_pp − r Ξ' M⁻¹ Ξ'ᵀ
-        // M ≥ rI is positive definite unless a pixel or the noise is not finite: then, as for a
-        // prior with no σ-points, the track is lost and the next frame with 4 LEDs restarts it
-        let Some(m) = Cholesky::new(&(g + Matrix13::identity() * r)) else {
-            return Err(self.lose_track(&state));
-        };
-        let m_inv_b = m.solve(&b);
-        update.nis = (sum_sq - b.dot(&m_inv_b)) / r;
-        let delta = xi * m_inv_b;
-        // r Ξ' M⁻¹ Ξ'ᵀ = r XᵀX with X = L⁻¹Ξ'ᵀ (M = LLᵀ): symmetric positive semi-definite
-        let x = m.solve_lower(&xi.transpose());
-        let posterior = x.transpose() * x * r;
-        correct_pose(&mut state, &delta, &posterior, &prior.inverse());
-        let rms = if update.used > 0 { (sum_sq / update.used as f64).sqrt() } else { 0.0 };
-        self.finish(state, update, rms)
-    }
-
     fn initialise(&mut self, observation: &Observation) -> Result<PoseEstimate, EstimateError> {
         let first = self.init.estimate(observation)?;
         self.start_from(observation, first)
@@ -672,7 +465,7 @@ impl FeatureEkf {
 /// `C = P_vp P_pp⁻¹` on the pose correction (`prior_info = P_pp⁻¹`): `P⁺ = P − G (P_pp − P⁺_pp) Gᵀ`
 /// with `G = [I; C]`, block by block, then the pose rows and columns moved into the tangent at the
 /// corrected pose by `𝒥(δ)` (the error-state reset).
-fn correct_pose(
+pub(super) fn correct_pose(
     state: &mut Se3Cv,
     delta: &Vector6<f64>,
     posterior: &Matrix6<f64>,
@@ -697,7 +490,7 @@ fn correct_pose(
 
 /// Which update (and prediction) the filter runs.
 #[derive(Clone, Copy, Debug, PartialEq)]
-enum UpdateKind {
+pub(super) enum UpdateKind {
     /// The EKF: one linearisation at the prediction, points fused one at a time.
     Linear,
     /// Gauss–Newton on the update's cost, at most this many steps.
