@@ -22,8 +22,10 @@
 //! ## Features
 //!
 //! * `serde`: `Serialize`/`Deserialize` for [`Situation`] and [`ImageSize`] (scenario files).
-//! * `testing`: seeded scenes for tests, benches and examples ([`testing`]: random poses, the
-//!   observation of every LED, proptest strategies).
+//! * `sampling`: seeded scenes (`sampling`: random poses, the observation of every LED, pixel
+//!   noise), what the dataset generator draws from.
+//! * `testing`: for tests, benches and examples (`testing`: the seeded scenes and proptest
+//!   strategies over poses).
 //!
 //! ```
 //! use pbvs_core::{PbvsState, Situation};
@@ -43,6 +45,8 @@ mod geometry;
 mod history;
 mod motion;
 mod observation;
+#[cfg(feature = "sampling")]
+pub mod sampling;
 mod state;
 mod target;
 #[cfg(feature = "testing")]

@@ -293,8 +293,8 @@ pub fn encode_png(image: &DecodedImage) -> Result<Vec<u8>, ImageDecodeError> {
 /// The logged image a fuzz input stands for (the fuzz target and its replay on stable share it):
 /// byte 0 even → the rest is a PNG; odd → a raw image whose encoding is picked by byte 0 / 2,
 /// width and height are bytes 1–2 and 3–4 (little-endian), step bytes 5–6, big-endian if byte 7
-/// is odd, the rest its data.
-#[doc(hidden)]
+/// is odd, the rest its data. Feature `fuzzing`.
+#[cfg(feature = "fuzzing")]
 #[must_use]
 pub fn fuzz_case(data: &[u8]) -> LoggedImage {
     let (stamp, frame_id) = (Timestamp(0), String::new());

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use pbvs_core::{
     GroundTruth, LedTarget, Observation, PinholeIntrinsics, Plant, PlantError, Timestamp, Twist,
-    testing::random_c_from_o,
+    sampling::random_c_from_o,
 };
 use pbvs_datasets::{DatasetError, EpisodeWriter};
 use pbvs_plants::SimulatedEyeInHand;

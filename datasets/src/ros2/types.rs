@@ -122,10 +122,12 @@ impl MessageReader {
     }
 }
 
-/// [`MessageReader::read`] of one message.
+/// [`MessageReader::read`] of one message (feature `fuzzing`: for the fuzz targets and the
+/// property tests that replay them).
 ///
 /// # Errors
 /// As [`MessageReader::new`] and [`MessageReader::read`].
+#[cfg(feature = "fuzzing")]
 pub fn read_message(
     schema_name: &str,
     schema_text: &str,
