@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use pbvs_core::{LedPoint, LedTarget, Observation, Timestamp, Twist};
 
 use crate::calibration::CameraCalibration;
-use crate::episode::{Calibration, Episode, ReadWarning, TopicInfo, TopicMap, TwistAction};
+use crate::episode::{Episode, LoggedCalibration, ReadWarning, TopicInfo, TopicMap, TwistAction};
 use crate::ingest::{Kind, Role};
 use crate::item::Item;
 use crate::ros2::types::Ros2Channel;
@@ -408,7 +408,8 @@ pub(crate) fn assemble(
                 }
             }
             calibration_frame = (!first.frame_id.is_empty()).then(|| first.frame_id.clone());
-            episode.calibration = Some(Calibration { stamp: Timestamp(*t0), logged: first.clone(), model });
+            episode.calibration =
+                Some(LoggedCalibration { stamp: Timestamp(*t0), logged: first.clone(), model });
         }
     }
 

@@ -46,7 +46,7 @@ pub struct CameraCalibration {
 /// Why a calibration cannot be used.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
-pub enum CalibrationError {
+pub enum CameraModelError {
     /// A distortion model pbvs does not undistort, with non-zero coefficients.
     #[error(
         "distortion model {model:?} with non-zero coefficients is not supported (pbvs undistorts \
@@ -77,7 +77,7 @@ pub enum CalibrationError {
     },
 }
 
-impl CalibrationError {
+impl CameraModelError {
     /// A stable `snake_case` name of the variant.
     #[must_use]
     pub fn kind(&self) -> &'static str {
@@ -176,7 +176,7 @@ impl CameraCalibration {
     ///
     /// # Errors
     /// A model pbvs does not undistort with non-zero coefficients, or a wrong coefficient count.
-    pub fn distortion(&self) -> Result<Option<Distortion>, CalibrationError> {
+    pub fn distortion(&self) -> Result<Option<Distortion>, CameraModelError> {
         if self.d.iter().all(|&c| c == 0.0) {
             return Ok(None);
         }
@@ -184,7 +184,7 @@ impl CameraCalibration {
         match self.distortion_model.as_str() {
             "plumb_bob" | "radtan" => {
                 if d.len() > 5 && d[5..].iter().any(|&c| c != 0.0) || d.len() < 4 {
-                    return Err(CalibrationError::CoefficientCount {
+                    return Err(CameraModelError::CoefficientCount {
                         model: "plumb_bob",
                         expected: "4 or 5",
                         got: d.len(),
@@ -198,7 +198,7 @@ impl CameraCalibration {
             }
             "rational_polynomial" => {
                 if d.len() < 8 || d[8..].iter().any(|&c| c != 0.0) {
-                    return Err(CalibrationError::CoefficientCount {
+                    return Err(CameraModelError::CoefficientCount {
                         model: "rational_polynomial",
                         expected: "8",
                         got: d.len(),
@@ -206,7 +206,7 @@ impl CameraCalibration {
                 }
                 Ok(Some(Distortion { k: [d[0], d[1], d[4]], p: [d[2], d[3]], k_den: [d[5], d[6], d[7]] }))
             }
-            other => Err(CalibrationError::UnsupportedDistortion { model: other.to_owned() }),
+            other => Err(CameraModelError::UnsupportedDistortion { model: other.to_owned() }),
         }
     }
 
@@ -214,15 +214,15 @@ impl CameraCalibration {
     /// `points_rectified`, in the rectified image: then `P` alone applies).
     ///
     /// # Errors
-    /// A [`CalibrationError`]: a model pbvs does not undistort, a matrix that is not a camera.
-    pub fn point_model(&self, points_rectified: bool) -> Result<PointModel, CalibrationError> {
+    /// A [`CameraModelError`]: a model pbvs does not undistort, a matrix that is not a camera.
+    pub fn point_model(&self, points_rectified: bool) -> Result<PointModel, CameraModelError> {
         let finite = |m: &[f64]| m.iter().all(|v| v.is_finite());
         if !finite(&self.k) || !finite(&self.p) || !finite(&self.r) || !finite(&self.d) {
-            return Err(CalibrationError::BadMatrix { matrix: "K, P, R or D", why: "a value is not finite" });
+            return Err(CameraModelError::BadMatrix { matrix: "K, P, R or D", why: "a value is not finite" });
         }
         let k = self.k;
         if !(k[0] > 0.0 && k[4] > 0.0) || k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0 {
-            return Err(CalibrationError::BadMatrix {
+            return Err(CameraModelError::BadMatrix {
                 matrix: "K",
                 why: "positive fx, fy and rows [* * *; 0 * *; 0 0 1]",
             });
@@ -244,7 +244,7 @@ impl CameraCalibration {
             || o[7] != 0.0
             || o[8] != 1.0
         {
-            return Err(CalibrationError::BadMatrix {
+            return Err(CameraModelError::BadMatrix {
                 matrix: if p_given { "P" } else { "K" },
                 why: "positive fx, fy, no skew, rows [* 0 *; 0 * *; 0 0 1]",
             });

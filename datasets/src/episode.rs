@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use pbvs_core::{LedTarget, Observation, PinholeIntrinsics, Timestamp, Twist, nalgebra::Vector3};
 
-use crate::calibration::{CalibrationError, CameraCalibration, PointModel};
+use crate::calibration::{CameraCalibration, CameraModelError, PointModel};
 use crate::ingest::Role;
 use crate::schema;
 
@@ -88,14 +88,14 @@ impl TopicMap {
 
 /// A camera calibration as logged and what it means for the points.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Calibration {
+pub struct LoggedCalibration {
     /// When it was logged.
     pub stamp: Timestamp,
     /// The calibration (the first, in time order).
     pub logged: CameraCalibration,
     /// The points' model, or why the calibration cannot be used (then the observations hold the
     /// points as logged, and [`Episode::intrinsics`] is `None`).
-    pub model: Result<PointModel, CalibrationError>,
+    pub model: Result<PointModel, CameraModelError>,
 }
 
 /// Something the reader did about a log that was not tidy. Each is also in `docs/log-format.md`.
@@ -327,7 +327,7 @@ pub struct Episode {
     /// Every topic seen, with its message count and role (unknown topics included, not decoded).
     pub topics: BTreeMap<String, TopicInfo>,
     /// The camera calibration, if logged.
-    pub calibration: Option<Calibration>,
+    pub calibration: Option<LoggedCalibration>,
     /// The intrinsics of the points in [`Self::observations`] (after any undistortion).
     pub intrinsics: Option<PinholeIntrinsics>,
     /// The LED target model, if logged.

@@ -53,10 +53,12 @@ mod writer;
 
 pub use assemble::STAMP_TOLERANCE_NS;
 pub use background::{BackgroundWriter, StepMessages};
-pub use calibration::{CalibrationError, CameraCalibration, PointModel};
+pub use calibration::{CameraCalibration, CameraModelError, PointModel};
 pub use crash_safe::CrashSafeFile;
 pub use csv::{CSV_COLUMNS, parse_led_tracks};
-pub use episode::{Calibration, Episode, Frames, ReadWarning, TopicInfo, TopicMap, Truncation, TwistAction};
+pub use episode::{
+    Episode, Frames, LoggedCalibration, ReadWarning, TopicInfo, TopicMap, Truncation, TwistAction,
+};
 pub use error::DatasetError;
 pub use ingest::Role;
 pub use reader::{

@@ -31,4 +31,4 @@ pub use render::{
     Distractor, EmitterConfig, ExposureConfig, LedTruth, MeanImage, OpticsConfig, RenderConfig, Rendered,
     Renderer,
 };
-pub use sensor::SensorConfig;
+pub use sensor::PixelSensor;

@@ -22,7 +22,7 @@ use pbvs_core::{
 };
 use rand::Rng;
 
-use crate::sensor::{AliasTable, SensorConfig};
+use crate::sensor::{AliasTable, PixelSensor};
 use crate::{GrayImage, RenderError, psf};
 
 /// How the LEDs emit.
@@ -130,7 +130,7 @@ pub struct RenderConfig {
     /// The exposure.
     pub exposure: ExposureConfig,
     /// The sensor.
-    pub sensor: SensorConfig,
+    pub sensor: PixelSensor,
     /// Reflections and other bright spots.
     pub distractors: Vec<Distractor>,
 }

@@ -17,11 +17,12 @@ use rand_distr::{Distribution, Poisson, StandardNormal};
 
 use crate::psf::normal_cdf;
 
-/// The sensor's settings.
+/// The image sensor's settings: its quantum efficiency, noise, full well, gain, dark level and
+/// bit depth (the `[image.render.sensor]` table of a scenario).
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "serde", serde(deny_unknown_fields, default))]
-pub struct SensorConfig {
+pub struct PixelSensor {
     /// Electrons per photon (0–1). Default 0.5.
     pub quantum_efficiency: f64,
     /// Read noise (e⁻ RMS). Default 10.
@@ -39,7 +40,7 @@ pub struct SensorConfig {
     pub background_e: f64,
 }
 
-impl Default for SensorConfig {
+impl Default for PixelSensor {
     fn default() -> Self {
         Self {
             quantum_efficiency: 0.5,
@@ -53,7 +54,7 @@ impl Default for SensorConfig {
     }
 }
 
-impl SensorConfig {
+impl PixelSensor {
     /// The gain in use (DN/e⁻).
     #[must_use]
     pub fn gain(&self) -> f64 {
@@ -199,7 +200,7 @@ mod tests {
 
     #[test]
     fn the_alias_table_samples_its_distribution() {
-        let s = SensorConfig::default();
+        let s = PixelSensor::default();
         let p = s.grey_level_distribution(20.0);
         let table = AliasTable::new(&p);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
