@@ -161,12 +161,14 @@ fn errors(c: &Calibration, truth: &Truth, options: &CalibrationOptions) -> (DVec
     (DVector::from_vec(e), cov)
 }
 
-#[test]
-fn gradient_matches_finite_differences() {
-    let truth = injected(1, 1e-3);
-    let (obs, twists) = simulate(&truth, 60, 0.5, 1);
-    let options = every_part();
-    let target = LedTarget::default();
+/// The calibration problem of one simulated log against the nominal `target` and the default
+/// camera.
+fn one_log_problem<'a>(
+    obs: &[Observation],
+    twists: &[(Timestamp, Twist)],
+    target: &LedTarget,
+    options: &'a CalibrationOptions,
+) -> Problem<'a> {
     let frames: Vec<Frame> = obs
         .iter()
         .map(|o| Frame {
@@ -175,16 +177,25 @@ fn gradient_matches_finite_differences() {
         })
         .collect();
     let basis = gauge_free_basis(target.points_in_object());
-    let layout = Layout::new(&options, basis.ncols(), 1);
-    let problem = Problem {
-        segments: vec![Segment { frames, path: CommandPath::new(&twists, obs[0].stamp) }],
+    Problem {
+        segments: vec![Segment { frames, path: CommandPath::new(twists, obs[0].stamp) }],
         nominal_leds: target.points_in_object().to_vec(),
         nominal_k: PinholeIntrinsics::default(),
         gauge: gauge_directions(target.points_in_object()),
+        layout: Layout::new(options, basis.ncols(), 1),
         basis,
-        layout,
-        options: &options,
-    };
+        options,
+    }
+}
+
+#[test]
+fn gradient_matches_finite_differences() {
+    let truth = injected(1, 1e-3);
+    let (obs, twists) = simulate(&truth, 60, 0.5, 1);
+    let options = every_part();
+    let target = LedTarget::default();
+    let problem = one_log_problem(&obs, &twists, &target, &options);
+    let layout = problem.layout;
     // a state away from the solution in every parameter
     let mut state = State {
         t0: vec![obs[0].ground_truth_c_from_o.unwrap()],
@@ -545,24 +556,8 @@ fn the_led_solve_is_the_dense_solve_in_the_gauge_free_basis() {
     let (truth, target) = with_many_leds(injected(6, 0.0), 12, 6);
     let (obs, twists) = simulate(&truth, 40, 0.5, 6);
     let options = CalibrationOptions { time_offset: false, ..every_part() };
-    let frames: Vec<Frame> = obs
-        .iter()
-        .map(|o| Frame {
-            t: (o.stamp.0 - obs[0].stamp.0) as f64 * 1e-9,
-            points: o.points.iter().map(|p| (p.id.unwrap() as usize, p.uv)).collect(),
-        })
-        .collect();
-    let basis = gauge_free_basis(target.points_in_object());
-    let layout = Layout::new(&options, basis.ncols(), 1);
-    let problem = Problem {
-        segments: vec![Segment { frames, path: CommandPath::new(&twists, obs[0].stamp) }],
-        nominal_leds: target.points_in_object().to_vec(),
-        nominal_k: PinholeIntrinsics::default(),
-        gauge: gauge_directions(target.points_in_object()),
-        basis,
-        layout,
-        options: &options,
-    };
+    let problem = one_log_problem(&obs, &twists, &target, &options);
+    let layout = problem.layout;
     let state = State {
         t0: vec![obs[0].ground_truth_c_from_o.unwrap()],
         e: Pose::identity(),
