@@ -26,8 +26,7 @@
 //! **Model error.** A wrong LED model or camera calibration, or an image older than the loop
 //! believes, gives residuals that no pose removes: systematic, not white, often several times the
 //! pixel noise. With `R = σ²I` alone the gate then rejects every point of every frame, the filter
-//! runs open loop and drifts (0.27 m median final error under a 1 mm LED error over 40 runs,
-//! where LM PnP ends at 20 mm). The filter therefore estimates the variance its model leaves
+//! runs open loop and drifts (measured in `docs/ekf.md`). The filter therefore estimates the variance its model leaves
 //! unexplained from its innovations (innovation-based adaptive estimation, covariance matching:
 //! Mehra 1972; Mohamed & Schwarz 1999, eq. 21: `R̂ = C_ν − H P⁻ Hᵀ`), per coordinate and
 //! robustly (the median over the frame's points, so one outlier LED does not inflate it),
@@ -43,8 +42,7 @@
 //! and ends where the per-frame estimators do instead of diverging. The first frame's LM residual
 //! sets `σ_m²` only when the pixel noise does not explain it (above χ²(2n − 6)'s 99 % quantile). When `σ_m` passes
 //! `max_model_noise_px` (3 px), the innovations are beyond any model error the filter can carry:
-//! its velocity states took the systematic error for motion and it is diverging (seen in 3 runs of
-//! 20 under a 1 mm LED error, the residuals reaching 185 px). It then restarts from the frame's LM
+//! its velocity states took the systematic error for motion and it is diverging. It then restarts from the frame's LM
 //! PnP pose (a frame with 4 LEDs), with `σ_m` at half the limit.
 //!
 //! **Start and loss.** The first frame with 4 LEDs initialises the state from LM PnP (pose and
@@ -203,8 +201,8 @@ impl FeatureEkf {
     /// Initial standard deviations of the target's own velocity (m/s, rad/s). Default: with the
     /// control input, 0.01 and 0.01 (a static target: the camera's motion is the commands'); without
     /// it, 0.5 and 0.5 (the velocity states must carry the camera's motion). A large prior lets
-    /// the velocity states take a model error's slow drift for motion and extrapolate it: under a
-    /// 1 mm LED error, 3 runs in 20 diverged by 0.16–0.7 m with 0.5 m/s.
+    /// the velocity states take a model error's slow drift for motion and extrapolate it
+    /// (`docs/ekf.md`).
     #[must_use]
     pub fn initial_velocity_std(mut self, linear: f64, angular: f64) -> Self {
         self.initial_velocity_std = Some([linear, angular]);
