@@ -64,7 +64,7 @@ pub enum NoiseSource {
 /// The pixel noise (px) the estimators and filters are given for `log`, and where it came
 /// from: `given`, else the recorded scenario's sensor noise, else the per-frame LM residuals
 /// (`σ̂² = Σ‖r‖²/Σ(2m − 6)`, floored at the smoother's 1e-3 px), else the ideal-sensor default.
-/// The factory's rule for an ideal sensor applies ([`crate::scenario::assumed_pixel_noise`]).
+/// The factory's rule for an ideal sensor applies ([`crate::assumed_pixel_noise`]).
 #[must_use]
 pub fn pixel_noise_of(log: &Episode, given: Option<f64>) -> (f64, NoiseSource) {
     if let Some(sigma) = given {

@@ -54,7 +54,7 @@ pub mod stats;
 pub use kinds::{ControllerKind, EstimatorKind, FilterKind, Kind, UnknownKind};
 pub use scenario::{
     CalibrationConfig, CameraConfig, ControllerConfig, ESTIMATOR_TOLERANCE_RANGE, EstimatorConfig,
-    FilterConfig, LatencyCompensation, LatencyConfig, MAX_ESTIMATOR_ITERATIONS, MAX_ITERATIONS, PaperRow,
-    RobotConfig, Scenario, ScenarioError, SensorConfig, SensorKind, ServoLoopDyn, SingularityConfig,
-    StopConfig, TargetConfig,
+    FilterConfig, IDEAL_SENSOR_ASSUMED_NOISE_PX, LatencyCompensation, LatencyConfig,
+    MAX_ESTIMATOR_ITERATIONS, MAX_ITERATIONS, PaperRow, RobotConfig, Scenario, ScenarioError, SensorConfig,
+    SensorKind, ServoLoopDyn, SingularityConfig, StopConfig, TargetConfig, assumed_pixel_noise,
 };

@@ -35,7 +35,7 @@ pub struct Sensing {
     /// The LED model.
     pub target: LedTarget,
     /// The pixel noise σ (px) the estimator assumes: LM's covariance, the EKF's measurement
-    /// noise. Use [`crate::scenario::assumed_pixel_noise`] on a sensor's σ.
+    /// noise. Use [`crate::assumed_pixel_noise`] on a sensor's σ.
     pub pixel_noise_px: f64,
     /// Labeled or identical LEDs.
     pub labels: Labels,
