@@ -2,15 +2,23 @@
 //! another, so each is usable alone); the smoother and calibration on core and the estimators;
 //! the application library on the layers below it.
 
-/// The `pbvs_*` dependencies a manifest names.
+/// The `pbvs_*` dependencies a manifest names, other than the crate itself (a dev-dependency on
+/// itself only turns a feature on for its own tests).
 fn internal_dependencies(crate_dir: &str) -> Vec<String> {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
     let manifest = std::fs::read_to_string(root.join(crate_dir).join("Cargo.toml")).unwrap();
+    let own = manifest
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("name = \""))
+        .and_then(|rest| rest.split('"').next())
+        .expect("a package name")
+        .to_owned();
     manifest
         .lines()
         .map(str::trim)
         .filter(|l| l.starts_with("pbvs_"))
         .map(|l| l.split(['.', ' ', '=']).next().unwrap().to_owned())
+        .filter(|d| *d != own)
         .collect()
 }
 
